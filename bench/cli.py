@@ -1,0 +1,66 @@
+"""The ``bench`` command."""
+
+from __future__ import annotations
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from bench import __version__
+
+app = typer.Typer(
+    help="bdft-bench: acquisition service of the collective-lever BDFT test bench.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+console = Console(width=120)
+
+
+@app.callback()
+def _main() -> None:
+    """bdft-bench command line."""
+
+
+@app.command()
+def version() -> None:
+    """Print the software version."""
+    console.print(__version__)
+
+
+@app.command()
+def demo(
+    averages: int = typer.Option(60, min=1, help="Welch averages"),
+    record_s: float = typer.Option(10.0, min=0.1, help="segment length, s"),
+    seed: int = typer.Option(1, help="random seed"),
+    every: int = typer.Option(5, min=1, help="print every N-th line"),
+) -> None:
+    """Estimate the model lever's H_CD from a synthetic random-torque test."""
+    from bench.demo import run_lever_demo
+
+    result = run_lever_demo(averages=averages, record_s=record_s, seed=seed)
+    frf, exact = result.frf, result.exact
+    lo, hi = frf.gain_ci95
+    table = Table(title=f"H_CD of the model lever: Hv from {frf.n_averages} averages vs exact")
+    for col in ("f Hz", "|Hv| rad/(N m)", "|H| exact", "gain err %", "phase err °", "γ²",
+                "95 % gain bounds", "inside"):
+        table.add_column(col, justify="right")
+    err = np.abs(frf.hv) / np.abs(exact) - 1.0
+    phase_err = np.degrees(np.angle(frf.hv / exact))
+    inside = np.abs(frf.hv - exact) <= frf.ci95_radius()
+    for i in range(0, frf.freq_hz.size, every):
+        table.add_row(
+            f"{frf.freq_hz[i]:.1f}", f"{abs(frf.hv[i]):.4g}", f"{abs(exact[i]):.4g}",
+            f"{100 * err[i]:+.2f}", f"{phase_err[i]:+.2f}", f"{frf.coherence[i]:.4f}",
+            f"{lo[i]:.4g} … {hi[i]:.4g}", "yes" if inside[i] else "no",
+        )
+    console.print(table)
+    console.print(
+        f"max |gain error| {100 * np.max(np.abs(err)):.2f} %, max |phase error| "
+        f"{np.max(np.abs(phase_err)):.2f}°, exact FRF inside the 95 % region on "
+        f"{100 * np.mean(inside):.0f} % of {frf.freq_hz.size} lines"
+    )
+
+
+if __name__ == "__main__":
+    app()
