@@ -370,6 +370,7 @@ class WelchAccumulator:
         if self._bins.size == 0:
             raise ValueError(f"band_hz={band_hz} holds no line of the {df:g} Hz grid")
         self.freq_hz = all_freq[self._bins]
+        self._window_dft = np.fft.rfft(win)[self._bins]
         # one-sided density scaling of scipy.signal.csd; band lines are never DC or Nyquist
         self._scale = 2.0 / (self.fs_hz * float(np.dot(win, win)))
         self.input = input or Channel("x")
@@ -381,6 +382,7 @@ class WelchAccumulator:
         self._sum_xx = np.zeros(self._bins.size)
         self._sum_yy = np.zeros((self.n_outputs, self._bins.size))
         self._sum_xy = np.zeros((self.n_outputs, self._bins.size), dtype=complex)
+        self._energy_x = 0.0  # Σ (w·x)² over the segments, the scale for "zero power"
         self._n_segments = 0
         self._n_samples = 0
 
@@ -432,7 +434,10 @@ class WelchAccumulator:
             self._pending[:, self._fill : self._fill + m] = data
             self._fill += m
             return 0
-        stream = np.concatenate([self._pending[:, : self._fill], data], axis=1)
+        if self._fill:
+            stream = np.concatenate([self._pending[:, : self._fill], data], axis=1)
+        else:
+            stream = data
         n_seg = 1 + (stream.shape[1] - self.nperseg) // self.step
         self._accumulate(stream, n_seg)
         rest = stream[:, n_seg * self.step :]
@@ -444,9 +449,13 @@ class WelchAccumulator:
         # segments: (channels, n_seg, nperseg), a strided view of the stream
         segs = np.lib.stride_tricks.sliding_window_view(stream, self.nperseg, axis=1)
         segs = segs[:, : (n_seg - 1) * self.step + 1 : self.step]
-        segs = segs - segs.mean(axis=-1, keepdims=True)
-        spec = np.fft.rfft(segs * self._window, axis=-1)[..., self._bins]
+        # removing each segment's mean before windowing is the same as subtracting
+        # mean·DFT(window) afterwards, on the band's lines only
+        windowed = segs * self._window
+        spec = np.fft.rfft(windowed, axis=-1)[..., self._bins]
+        spec -= segs.mean(axis=-1, keepdims=True) * self._window_dft
         x_spec, y_spec = spec[0], spec[1:]
+        self._energy_x += float(np.sum(windowed[0] ** 2))
         self._sum_xx += np.sum(x_spec.real**2 + x_spec.imag**2, axis=0)
         self._sum_yy += np.sum(y_spec.real**2 + y_spec.imag**2, axis=1)
         self._sum_xy += np.sum(np.conj(x_spec)[np.newaxis] * y_spec, axis=1)
@@ -461,7 +470,8 @@ class WelchAccumulator:
             )
         k = self._n_segments
         gxx = self._sum_xx * (self._scale / k)
-        if not np.any(gxx > 0):
+        # Parseval: band power this far below the windowed energy is round-off, not signal
+        if np.max(self._sum_xx) <= 1e-20 * self.nperseg * self._energy_x:
             raise ValueError("the input has zero power in the band: no FRF can be estimated")
         gyy = self._sum_yy * (self._scale / k)
         gxy = self._sum_xy * (self._scale / k)
