@@ -43,13 +43,16 @@ class DiscretePlant:
         self.fs_hz = float(fs_hz)
         self.ad, self.bd = zoh(model.a, model.b, 1.0 / fs_hz)
         self.x = np.zeros(len(model.states)) if x0 is None else np.asarray(x0, float).copy()
-        lam, vec = np.linalg.eig(self.ad)
-        self._modal = np.linalg.cond(vec) < 1e8
+        # eigenvectors of the balanced matrix: the states' scales differ by many decades
+        # (the reflex's Padé realisation), which diagonal scaling by powers of 2 undoes exactly
+        balanced, scale = linalg.matrix_balance(self.ad, permute=False)
+        lam, vec_b = np.linalg.eig(balanced)
+        self._modal = np.linalg.cond(vec_b) < 1e8
         if self._modal:
             self._lam = lam
-            self._vec = vec
-            self._vinv_b = np.linalg.solve(vec, self.bd)
-            self._vinv = np.linalg.inv(vec)
+            self._vec = scale @ vec_b
+            self._vinv = np.linalg.solve(vec_b, np.diag(1.0 / np.diag(scale)))
+            self._vinv_b = self._vinv @ self.bd
 
     def reconfigured(self, model: ContinuousModel) -> DiscretePlant:
         """A plant for ``model`` whose states start where this one's same-named states are.

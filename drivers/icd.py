@@ -1,0 +1,248 @@
+"""Codec of the rig interface control document's CAN frames (rig-icd.md §3).
+
+The one place that knows frame identifiers and byte layouts; the drivers (host side) and the
+simulated rig (rig side) both use it, so they cannot drift apart. Little-endian, classic 8-byte
+frames, 11-bit identifiers. Raw values only: calibration to engineering units belongs to the
+configuration, never to the codec.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from enum import IntEnum, IntFlag
+
+__all__ = [
+    "ACC_DATA", "CLOCK", "ENC_DATA", "FORCE_DATA", "FT6_A", "FT6_B", "HOST_HB", "NODE_IDS",
+    "SAFETY", "SHK_ACK", "SHK_BUF", "SHK_CMD", "SHK_DRIVE", "SHK_MON", "SIM_GRANT",
+    "STATUS_BASE", "AckResult", "Clock", "HostHeartbeat", "HostState", "HubState", "Interlock",
+    "ModuleState", "NodeError", "NodeState", "Safety", "ShakerAck", "ShakerBuffer", "ShakerCmd",
+    "ShakerCommand", "Status", "decode_grant", "decode_triplet", "encode_grant",
+    "encode_triplet", "unwrap_k16",
+]
+
+CLOCK = 0x080
+SAFETY = 0x0A0
+ENC_DATA = 0x100
+FORCE_DATA = 0x101
+ACC_DATA = 0x102
+FT6_A = 0x103
+FT6_B = 0x104
+SHK_MON = 0x105
+STATUS_BASE = 0x180  # STATUS of node n is STATUS_BASE + n
+HOST_HB = 0x200
+SHK_CMD = 0x210
+SHK_ACK = 0x290
+SHK_DRIVE = 0x211
+SHK_BUF = 0x291
+SIM_GRANT = 0x7F0
+
+#: Node numbers of the STATUS frames.
+NODE_IDS: dict[str, int] = {
+    "encoder": 1,
+    "stinger_load_cell": 2,
+    "grip_load_cell": 3,
+    "seat_accelerometer": 4,
+    "shaker_module": 5,
+    "hub": 6,
+    "safety": 7,
+}
+
+_CLOCK = struct.Struct("<IHBx")
+_SAFETY = struct.Struct("<BBBBI")
+_TRIPLET = struct.Struct("<Hhhh")
+_STATUS = struct.Struct("<BBHI")
+_HOST_HB = struct.Struct("<IB3x")
+_SHK_CMD = struct.Struct("<BB6x")
+_SHK_ACK = struct.Struct("<BBBB4x")
+_SHK_BUF = struct.Struct("<IHBB")
+_SIM_GRANT = struct.Struct("<I4x")
+
+INT16_MIN, INT16_MAX = -32768, 32767
+
+
+class HubState(IntEnum):
+    BOOT = 0
+    RUNNING = 1
+    FAULT = 3
+
+
+class NodeState(IntEnum):
+    BOOT = 0
+    OK = 1
+    WARNING = 2
+    FAULT = 3
+
+
+class NodeError(IntEnum):
+    NONE = 0
+    SENSOR_OPEN = 1
+    OVER_RANGE = 2
+    INTERNAL = 3
+
+
+class HostState(IntEnum):
+    IDLE = 0
+    RUNNING = 1
+    ABORTING = 2
+
+
+class ShakerCommand(IntEnum):
+    DISABLE = 0
+    ENABLE = 1
+    RESET_FAULT = 2
+
+
+class AckResult(IntEnum):
+    DONE = 0
+    REFUSED = 1
+    FAULT = 2
+
+
+class ModuleState(IntEnum):
+    DISABLED = 0
+    ENABLED = 1
+    FAULT = 3
+
+
+class Interlock(IntFlag):
+    HOST_WATCHDOG = 1
+    FORCE_LIMIT = 2
+    DRIVE_LIMIT = 4
+    ESTOP = 8
+    UNDERRUN = 16
+
+
+@dataclass(frozen=True)
+class Clock:
+    k_now: int
+    fs_hz: int
+    hub_state: int
+
+    def encode(self) -> bytes:
+        return _CLOCK.pack(self.k_now & 0xFFFFFFFF, self.fs_hz, self.hub_state)
+
+    @classmethod
+    def decode(cls, data: bytes) -> Clock:
+        return cls(*_CLOCK.unpack(data))
+
+
+@dataclass(frozen=True)
+class Safety:
+    estop: bool
+    lever_locked: bool
+    shaker_attached: bool
+    grip_contact: bool
+    k_now: int
+
+    def encode(self) -> bytes:
+        return _SAFETY.pack(
+            int(self.estop), int(self.lever_locked), int(self.shaker_attached),
+            int(self.grip_contact), self.k_now & 0xFFFFFFFF,
+        )
+
+    @classmethod
+    def decode(cls, data: bytes) -> Safety:
+        e, lock, att, grip, k = _SAFETY.unpack(data)
+        return cls(bool(e), bool(lock), bool(att), bool(grip), k)
+
+
+@dataclass(frozen=True)
+class Status:
+    state: int
+    error: int
+    k_now: int
+
+    def encode(self) -> bytes:
+        return _STATUS.pack(self.state, self.error, 0, self.k_now & 0xFFFFFFFF)
+
+    @classmethod
+    def decode(cls, data: bytes) -> Status:
+        state, error, _, k = _STATUS.unpack(data)
+        return cls(state, error, k)
+
+
+@dataclass(frozen=True)
+class HostHeartbeat:
+    counter: int
+    host_state: int
+
+    def encode(self) -> bytes:
+        return _HOST_HB.pack(self.counter & 0xFFFFFFFF, self.host_state)
+
+    @classmethod
+    def decode(cls, data: bytes) -> HostHeartbeat:
+        return cls(*_HOST_HB.unpack(data))
+
+
+@dataclass(frozen=True)
+class ShakerCmd:
+    cmd: int
+    seq: int
+
+    def encode(self) -> bytes:
+        return _SHK_CMD.pack(self.cmd, self.seq & 0xFF)
+
+    @classmethod
+    def decode(cls, data: bytes) -> ShakerCmd:
+        return cls(*_SHK_CMD.unpack(data))
+
+
+@dataclass(frozen=True)
+class ShakerAck:
+    cmd: int
+    seq: int
+    result: int
+    module_state: int
+
+    def encode(self) -> bytes:
+        return _SHK_ACK.pack(self.cmd, self.seq & 0xFF, self.result, self.module_state)
+
+    @classmethod
+    def decode(cls, data: bytes) -> ShakerAck:
+        return cls(*_SHK_ACK.unpack(data))
+
+
+@dataclass(frozen=True)
+class ShakerBuffer:
+    k_end: int
+    underruns: int
+    module_state: int
+    interlocks: int
+
+    def encode(self) -> bytes:
+        return _SHK_BUF.pack(
+            self.k_end & 0xFFFFFFFF, min(self.underruns, 0xFFFF), self.module_state,
+            self.interlocks,
+        )
+
+    @classmethod
+    def decode(cls, data: bytes) -> ShakerBuffer:
+        return cls(*_SHK_BUF.unpack(data))
+
+
+def encode_grant(k_until: int) -> bytes:
+    return _SIM_GRANT.pack(k_until & 0xFFFFFFFF)
+
+
+def decode_grant(data: bytes) -> int:
+    return _SIM_GRANT.unpack(data)[0]
+
+
+def encode_triplet(k16: int, v0: int, v1: int, v2: int) -> bytes:
+    """``k16`` then three int16 raw values (data, FT6, SHK_MON and SHK_DRIVE frames)."""
+    return _TRIPLET.pack(k16 & 0xFFFF, v0, v1, v2)
+
+
+def decode_triplet(data: bytes) -> tuple[int, int, int, int]:
+    return _TRIPLET.unpack(data)
+
+
+def unwrap_k16(k16: int, k_ref: int) -> int:
+    """The full sample index whose low 16 bits are ``k16``, nearest to ``k_ref``."""
+    k = (k_ref & ~0xFFFF) | (k16 & 0xFFFF)
+    if k - k_ref > 0x8000:
+        k -= 0x10000
+    elif k_ref - k > 0x8000:
+        k += 0x10000
+    return k

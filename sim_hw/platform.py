@@ -1,0 +1,274 @@
+"""Rig side of the MAVLink motion platform (rig-icd.md §6), heave axis only.
+
+A state machine (off, parked, engaging, engaged, parking, fault) and a reference generator:
+the heave reference the platform's position servo follows, sample by sample. It never touches
+a socket: incoming messages are handed to :meth:`PlatformSim.handle`, outgoing ones go through
+a pymavlink ``MAVLink`` encoder given at construction. Time is the hub's sample clock;
+``time_boot_ms = 1000·k/fs``.
+
+Stall rule: while engaged, the platform parks when the rig time passes the last scheduled
+setpoint (or the moment it engaged, if none came) by more than ``setpoint_stall_s``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from enum import IntEnum
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+from pydantic import BaseModel, ConfigDict, Field  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+__all__ = ["PlatformControllerParams", "PlatformSim", "PlatformState", "HEAVE_SETPOINT_TYPE_MASK"]
+
+#: use position, velocity and acceleration; ignore yaw and yaw rate (ICD §6)
+HEAVE_SETPOINT_TYPE_MASK = 0x0C00
+
+
+class PlatformState(IntEnum):
+    OFF = 0
+    PARKED = 1
+    ENGAGING = 2
+    ENGAGED = 3
+    PARKING = 4
+    FAULT = 5
+
+
+class PlatformControllerParams(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    parked_heave_m: float = Field(-0.20, description="heave of the parked platform, from neutral")
+    engage_s: float = Field(2.0, gt=0)
+    heave_limit_m: float = Field(0.15, gt=0)
+    velocity_limit_m_s: float = Field(0.6, gt=0)
+    accel_limit_m_s2: float = Field(7.8, gt=0)
+    washout_accel_m_s2: float = Field(1.0, gt=0)
+    setpoint_stall_s: float = Field(0.1, gt=0)
+    host_heartbeat_timeout_s: float = Field(3.0, gt=0)
+    buffer_ahead_s: float = Field(1.0, gt=0)
+    telemetry_hz: float = Field(50.0, gt=0)
+    heartbeat_hz: float = Field(1.0, gt=0)
+
+
+@dataclass(frozen=True)
+class _Move:
+    """Raised-cosine move from ``z0`` to ``z1`` starting at sample ``k0`` over ``n`` samples."""
+
+    k0: float
+    n: float
+    z0: float
+    z1: float
+
+    def at(self, k: NDArray[np.float64], fs_hz: float) -> tuple[NDArray, NDArray, NDArray]:
+        t = np.clip((k - self.k0) / self.n, 0.0, 1.0)
+        inside = (k >= self.k0) & (k <= self.k0 + self.n)
+        dur = self.n / fs_hz
+        d = self.z1 - self.z0
+        z = self.z0 + d * 0.5 * (1.0 - np.cos(np.pi * t))
+        v = np.where(inside, d * 0.5 * np.pi / dur * np.sin(np.pi * t), 0.0)
+        a = np.where(inside, d * 0.5 * (np.pi / dur) ** 2 * np.cos(np.pi * t), 0.0)
+        return z, v, a
+
+    def done(self, k: float) -> bool:
+        return k >= self.k0 + self.n
+
+
+class PlatformSim:
+    """Heave platform: state machine, setpoint schedule and telemetry (see module docstring)."""
+
+    def __init__(self, fs_hz: float, mav: mavlink.MAVLink,
+                 params: PlatformControllerParams = PlatformControllerParams()) -> None:
+        self.fs_hz = fs_hz
+        self.p = params
+        self.mav = mav
+        self.state = PlatformState.PARKED
+        self._move: _Move | None = None
+        self._hold_z = params.parked_heave_m
+        self._sp_k = np.zeros(0)
+        self._sp = np.zeros((3, 0))  # z, vz, az (heave up)
+        self._engaged_k = 0.0
+        self.last_host_hb_k: int | None = None
+        self.link_cut = False
+        self.statustexts: list[str] = []
+        self._measured = (params.parked_heave_m, 0.0, 0.0)
+        self._stall_n = params.setpoint_stall_s * fs_hz
+        self._hb_timeout_n = params.host_heartbeat_timeout_s * fs_hz
+
+    # -- messages ----------------------------------------------------------------------------
+
+    def _text(self, severity: int, text: str) -> None:
+        self.statustexts.append(text)
+        if not self.link_cut:
+            self.mav.statustext_send(severity, text.encode()[:50])
+
+    def _ack(self, command: int, result: int) -> None:
+        if not self.link_cut:
+            self.mav.command_ack_send(command, result)
+
+    def handle(self, msg: mavlink.MAVLink_message, k: int, *, estop: bool) -> None:
+        """Act on one message from the host received at rig sample ``k``."""
+        if self.link_cut:
+            return
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.last_host_hb_k = k
+        elif kind == "COMMAND_LONG":
+            self._command(msg, k, estop=estop)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._setpoint(msg, k)
+
+    def _command(self, msg: mavlink.MAVLink_command_long_message, k: int, *, estop: bool) -> None:
+        cmd = msg.command
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if msg.param1 >= 0.5:
+                if estop:
+                    self._ack(cmd, mavlink.MAV_RESULT_DENIED)
+                    self._text(mavlink.MAV_SEVERITY_WARNING, "engage refused: e-stop pressed")
+                elif self.state == PlatformState.PARKED:
+                    self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
+                    self.state = PlatformState.ENGAGING
+                    self._move = _Move(k, self.p.engage_s * self.fs_hz, self._hold_z, 0.0)
+                elif self.state in (PlatformState.ENGAGING, PlatformState.ENGAGED):
+                    self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
+                else:
+                    self._ack(cmd, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+                    self._text(mavlink.MAV_SEVERITY_WARNING,
+                               f"engage refused in state {self.state.name.lower()}")
+            else:
+                if self.state in (PlatformState.ENGAGING, PlatformState.ENGAGED):
+                    self._park(k, PlatformState.PARKING, "park commanded")
+                self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
+        elif cmd == mavlink.MAV_CMD_USER_1:
+            if self.state == PlatformState.FAULT and (self._move is None or self._move.done(k)):
+                self.state = PlatformState.PARKED
+                self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
+            else:
+                self._ack(cmd, mavlink.MAV_RESULT_DENIED)
+                self._text(mavlink.MAV_SEVERITY_WARNING, "clear fault refused: not in fault")
+        else:
+            self._ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED)
+
+    def _setpoint(self, msg: mavlink.MAVLink_set_position_target_local_ned_message, k: int) -> None:
+        if self.state != PlatformState.ENGAGED:
+            return
+        z, vz, az = -msg.z, -msg.vz, -msg.afz
+        bad = []
+        if abs(z) > self.p.heave_limit_m:
+            bad.append(f"heave {z:+.3f} m")
+        if abs(vz) > self.p.velocity_limit_m_s:
+            bad.append(f"velocity {vz:+.3f} m/s")
+        if abs(az) > self.p.accel_limit_m_s2:
+            bad.append(f"accel {az:+.2f} m/s2")
+        if msg.type_mask != HEAVE_SETPOINT_TYPE_MASK or msg.coordinate_frame != (
+            mavlink.MAV_FRAME_LOCAL_NED
+        ):
+            bad.append("frame or type_mask")
+        if bad:
+            self._park(k, PlatformState.FAULT, "setpoint refused: " + ", ".join(bad))
+            return
+        k_at = msg.time_boot_ms * self.fs_hz / 1000.0
+        if k_at > k + self.p.buffer_ahead_s * self.fs_hz:
+            self._text(mavlink.MAV_SEVERITY_WARNING, "setpoint beyond buffer dropped")
+            return
+        keep = self._sp_k < k_at  # a setpoint replaces any at or after its time
+        self._sp_k = np.append(self._sp_k[keep], k_at)
+        self._sp = np.column_stack([self._sp[:, keep], [z, vz, az]])
+
+    # -- events from the rig -----------------------------------------------------------------
+
+    def _park(self, k: int, state: PlatformState, reason: str) -> None:
+        z0 = self._measured[0]
+        dist = abs(self.p.parked_heave_m - z0)
+        dur_s = max(math.pi * math.sqrt(dist / (2.0 * self.p.washout_accel_m_s2)), 0.05)
+        self._move = _Move(k, dur_s * self.fs_hz, z0, self.p.parked_heave_m)
+        self._sp_k, self._sp = np.zeros(0), np.zeros((3, 0))
+        self.state = state
+        sev = mavlink.MAV_SEVERITY_CRITICAL if state == PlatformState.FAULT else (
+            mavlink.MAV_SEVERITY_NOTICE)
+        self._text(sev, reason)
+
+    def estop(self, k: int) -> None:
+        if self.state in (PlatformState.ENGAGING, PlatformState.ENGAGED):
+            self._park(k, PlatformState.PARKING, "e-stop: parking")
+
+    def fault(self, k: int, reason: str) -> None:
+        self._park(k, PlatformState.FAULT, reason)
+
+    def next_event(self, k: int) -> int | None:
+        """First sample ≥ k where a time-driven transition happens (engaged, stall, parked)."""
+        events: list[float] = []
+        if self._move is not None and not self._move.done(k):
+            events.append(self._move.k0 + self._move.n)
+        if self.state == PlatformState.ENGAGED:
+            last = max(self._engaged_k, self._sp_k[-1] if self._sp_k.size else 0.0)
+            events.append(last + self._stall_n)
+            if self.last_host_hb_k is not None:
+                events.append(self.last_host_hb_k + self._hb_timeout_n)
+        return max(k, int(math.ceil(min(events)))) if events else None
+
+    def check(self, k: int) -> None:
+        """Time-driven transitions at sample ``k``."""
+        if self.state == PlatformState.ENGAGING and self._move is not None and self._move.done(k):
+            self.state = PlatformState.ENGAGED
+            self._engaged_k = float(k)
+            self._hold_z = 0.0
+            self._move = None
+        elif self.state == PlatformState.PARKING and self._move is not None and self._move.done(k):
+            self.state = PlatformState.PARKED
+            self._hold_z = self.p.parked_heave_m
+            self._move = None
+        elif self.state == PlatformState.ENGAGED:
+            last = max(self._engaged_k, self._sp_k[-1] if self._sp_k.size else 0.0)
+            if k > last + self._stall_n:
+                self._park(k, PlatformState.PARKING, "setpoint stream stalled: parking")
+            elif self.last_host_hb_k is not None and k - self.last_host_hb_k >= self._hb_timeout_n:
+                self._park(k, PlatformState.PARKING, "host heartbeat lost: parking")
+
+    def reference(self, k0: int, n: int) -> NDArray[np.float64]:
+        """Heave reference (z, z', z'') for samples ``k0 … k0+n−1``, shape (3, n)."""
+        k = k0 + np.arange(n, dtype=float)
+        if self._move is not None:
+            return np.vstack(self._move.at(k, self.fs_hz))
+        if self.state == PlatformState.ENGAGED and self._sp_k.size:
+            ref = np.vstack([np.interp(k, self._sp_k, row) for row in self._sp])
+            before = k < self._sp_k[0]
+            ref[0, before], ref[1:, before] = self._hold_z, 0.0
+            after = k > self._sp_k[-1]
+            ref[1:, after] = 0.0
+            old = self._sp_k < k0 - self.fs_hz  # keep one second of history for interpolation
+            if np.any(old):
+                keep = ~old
+                keep[np.flatnonzero(old)[-1]] = True
+                self._sp_k, self._sp = self._sp_k[keep], self._sp[:, keep]
+            return ref
+        return np.vstack([np.full(n, self._hold_z), np.zeros(n), np.zeros(n)])
+
+    # -- telemetry ---------------------------------------------------------------------------
+
+    def measured(self, heave_m: float, vel_m_s: float, accel_m_s2: float) -> None:
+        self._measured = (heave_m, vel_m_s, accel_m_s2)
+
+    def heartbeat(self) -> None:
+        if self.link_cut:
+            return
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.state == PlatformState.ENGAGED:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        status = mavlink.MAV_STATE_CRITICAL if self.state == PlatformState.FAULT else (
+            mavlink.MAV_STATE_ACTIVE if self.state == PlatformState.ENGAGED else
+            mavlink.MAV_STATE_STANDBY)
+        self.mav.heartbeat_send(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, base,
+                                int(self.state), status)
+
+    def telemetry(self, k: int, heave_m: float, vel_m_s: float, accel_m_s2: float) -> None:
+        if self.link_cut:
+            return
+        ms = int(1000 * k // self.fs_hz)
+        self.mav.local_position_ned_send(ms, 0.0, 0.0, -heave_m, 0.0, 0.0, -vel_m_s)
+        self.mav.highres_imu_send(int(1_000_000 * k // self.fs_hz), 0.0, 0.0, -accel_m_s2,
+                                  0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0b100)

@@ -1,0 +1,426 @@
+"""The simulated rig: physics, CAN nodes, shaker module and platform on one sample clock.
+
+:class:`SimRig` is transport-agnostic. Host frames go in through :meth:`SimRig.handle_can`,
+MAVLink messages through :meth:`SimRig.handle_mavlink`; :meth:`SimRig.advance` simulates the
+next samples and returns every CAN frame the rig's nodes put on the bus in that span, in
+sample order (MAVLink goes out through the platform's encoder). The runner
+(:mod:`sim_hw.runner`) moves frames between this object and a real python-can bus or a
+socketcand server, paced by the wall clock or by SIM_GRANT.
+
+Frame schedule in rig time (rig-icd.md §3): data triplets (encoder, stinger load cell, seat
+accelerometer) for ``k0 = 0, 3, 6, …`` go out once sample ``k0+2`` is taken; FT6_A, FT6_B and
+SHK_MON every sample; CLOCK, SAFETY and STATUS at 10 Hz (SAFETY also on every change);
+SHK_BUF at 20 Hz; platform telemetry at 50 Hz and its HEARTBEAT at 1 Hz.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field
+from typing import Literal
+
+import can
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+from scipy import signal
+
+from drivers import icd
+from drivers.calibration import Calibration
+from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
+from sim_hw.model.params import RigPhysics
+from sim_hw.model.plant import DiscretePlant
+from sim_hw.platform import PlatformControllerParams, PlatformSim
+from sim_hw.shaker_module import ShakerModule, ShakerModuleParams
+
+__all__ = ["FaultRequest", "RigFaults", "SimRig", "SimRigConfig"]
+
+_OUT = {name: i for i, name in enumerate(OUTPUTS)}
+_IN = {name: i for i, name in enumerate(INPUTS)}
+_MAX_CHUNK = 512
+_TRIPLET_DTYPE = np.dtype([("k", "<u2"), ("v0", "<i2"), ("v1", "<i2"), ("v2", "<i2")])
+
+
+class SimRigConfig(BaseModel):
+    """Everything that makes one simulated rig."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    fs_hz: int = Field(512, ge=64, le=4096)
+    physics: RigPhysics = RigPhysics()
+    calibration: Calibration = Calibration()
+    shaker_module: ShakerModuleParams = ShakerModuleParams()
+    platform: PlatformControllerParams = PlatformControllerParams()
+    grip_tare_counts: tuple[int, int, int, int, int, int] = (120, -85, 310, 14, -42, 23)
+    seed: int = 0
+
+
+class FaultRequest(BaseModel):
+    """One fault to inject (``on``) or clear."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kind: Literal["node_silent", "node_fault", "garbage", "amplifier", "platform",
+                  "mavlink_cut", "estop"]
+    on: bool = True
+    node: str = ""
+    error: int = Field(int(icd.NodeError.INTERNAL), ge=1, le=3)
+    rate_per_s: float = Field(50.0, gt=0, le=5000)
+
+
+@dataclass
+class RigFaults:
+    """Injected faults (all off by default)."""
+
+    silent: set[str] = field(default_factory=set)
+    node_errors: dict[str, int] = field(default_factory=dict)
+    garbage_per_s: float = 0.0
+
+
+def _triplet_payloads(k: NDArray[np.int64], values: NDArray[np.int64]) -> NDArray[np.uint8]:
+    """(n, 8) payloads of ``k16`` and three int16 values per row; ``values`` is (n, 3)."""
+    rec = np.empty(k.size, dtype=_TRIPLET_DTYPE)
+    rec["k"] = k & 0xFFFF
+    rec["v0"], rec["v1"], rec["v2"] = values[:, 0], values[:, 1], values[:, 2]
+    return rec.view(np.uint8).reshape(k.size, 8)
+
+
+def _ticks(k0: int, n: int, rate_hz: float, fs_hz: float) -> NDArray[np.int64]:
+    """Samples in ``[k0, k0+n)`` at which a ``rate_hz`` periodic event falls due."""
+    k = np.arange(k0, k0 + n, dtype=np.int64)
+    prev = np.floor((k - 1) * rate_hz / fs_hz)
+    return k[np.floor(k * rate_hz / fs_hz) > prev]
+
+
+class SimRig:
+    """Simulated rig state on the sample clock (see the module docstring)."""
+
+    def __init__(self, config: SimRigConfig, platform_mav, setup: PhysicalSetup | None = None):
+        self.config = config
+        self.fs_hz = float(config.fs_hz)
+        self.cal = config.calibration
+        self.lock = threading.RLock()
+        self.rng = np.random.default_rng(config.seed)
+        self.k = 0
+        self.setup = setup or PhysicalSetup.for_test("cd")
+        self.estop = False
+        self.faults = RigFaults()
+        self.shaker = ShakerModule(self.fs_hz, config.shaker_module)
+        self.platform = PlatformSim(self.fs_hz, platform_mav, config.platform)
+        self.pilot = config.physics.pilot
+        self.plant = DiscretePlant(self._model(), self.fs_hz)
+        self.plant.x[self.plant.model.states.index("heave")] = config.platform.parked_heave_m
+        self.counters = {"malformed": 0, "unknown": 0, "host_frames": 0}
+        self._pending_triplets = np.zeros((0, 3), dtype=np.int64)  # raw enc, force, acc
+        self._pending_k0 = 0
+        self._out: list[tuple[int, int, int, bytes]] = []  # (k, order, id, data)
+        self._safety_changed = False
+        realism = config.physics.realism
+        self._remnant_sos = signal.butter(2, realism.remnant_corner_hz, fs=self.fs_hz,
+                                          output="sos")
+        self._remnant_zi = np.zeros((self._remnant_sos.shape[0], 2))
+        self._remnant_gain = realism.remnant_torque_nm * math.sqrt(
+            self.fs_hz / (2.0 * realism.remnant_corner_hz)
+        )
+        c = self.cal.grip_c
+        self._grip_c_inv = np.linalg.inv(c)
+        lev = config.physics.lever
+        le = config.physics.grip_arm_m
+        th0 = lev.theta0_rad
+        # wrench of a vertical hand force at the grip end per unit pivot torque
+        per_nm = np.zeros(6)
+        per_nm[0] = math.cos(th0) / le
+        per_nm[2] = math.sin(th0) / le
+        per_nm[4] = (lev.length_m - self.cal.grip_distance_m) * per_nm[0]
+        self._wrench_per_nm = per_nm
+        self.last_outputs = np.zeros(len(OUTPUTS))
+
+    # -- configuration -----------------------------------------------------------------------
+
+    def _model(self):
+        return build_model(self.config.physics, self.setup, self.pilot)
+
+    def set_setup(self, *, hand_on_grip: bool | None = None, lever_locked: bool | None = None,
+                  shaker_attached: bool | None = None) -> None:
+        """Change the physical set-up; the state carries over, the SAFETY frame follows."""
+        with self.lock:
+            new = PhysicalSetup(
+                self.setup.hand_on_grip if hand_on_grip is None else hand_on_grip,
+                self.setup.lever_locked if lever_locked is None else lever_locked,
+                self.setup.shaker_attached if shaker_attached is None else shaker_attached,
+            )
+            if new == self.setup:
+                return
+            if new.hand_on_grip and not self.setup.hand_on_grip:
+                self._draw_pilot()
+            self.setup = new
+            self.plant = self.plant.reconfigured(self._model())
+            self._safety_changed = True
+
+    def _draw_pilot(self) -> None:
+        sigma = self.config.physics.realism.variability
+        base = self.config.physics.pilot
+        if sigma > 0:
+            names = ("k_a_n_per_m", "b_a_ns_per_m", "k_p_n_per_m", "k_v_ns_per_m")
+            factors = dict(zip(names, np.exp(sigma * self.rng.standard_normal(len(names)))))
+            self.pilot = base.scaled(factors)
+        else:
+            self.pilot = base
+
+    def set_estop(self, pressed: bool) -> None:
+        with self.lock:
+            if pressed != self.estop:
+                self.estop = pressed
+                self._safety_changed = True
+                if pressed:
+                    self.platform.estop(self.k)
+
+    def inject(self, fault: FaultRequest) -> None:
+        """Inject or clear a fault (the control endpoint and tests use this)."""
+        with self.lock:
+            kind = fault.kind
+            if kind in ("node_silent", "node_fault") and fault.node not in icd.NODE_IDS:
+                raise ValueError(f"unknown node {fault.node!r}; one of {sorted(icd.NODE_IDS)}")
+            if kind == "node_silent":
+                (self.faults.silent.add if fault.on else self.faults.silent.discard)(fault.node)
+            elif kind == "node_fault":
+                if fault.on:
+                    self.faults.node_errors[fault.node] = fault.error
+                else:
+                    self.faults.node_errors.pop(fault.node, None)
+            elif kind == "garbage":
+                self.faults.garbage_per_s = fault.rate_per_s if fault.on else 0.0
+            elif kind == "amplifier":
+                if fault.on:
+                    self.shaker.amplifier_failed()
+                else:
+                    self.shaker.amplifier_fault = False
+            elif kind == "platform":
+                if fault.on:
+                    self.platform.fault(self.k, "platform drive fault")
+            elif kind == "mavlink_cut":
+                self.platform.link_cut = fault.on
+            elif kind == "estop":
+                self.set_estop(fault.on)
+
+    # -- host input --------------------------------------------------------------------------
+
+    def handle_can(self, msg: can.Message) -> int | None:
+        """Act on one host frame; return ``k_until`` if it is a SIM_GRANT."""
+        with self.lock:
+            aid, data = msg.arbitration_id, bytes(msg.data)
+            if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+                self.counters["malformed"] += 1
+                return None
+            if aid not in (icd.HOST_HB, icd.SHK_CMD, icd.SHK_DRIVE, icd.SIM_GRANT):
+                if aid not in _RIG_IDS:
+                    self.counters["unknown"] += 1
+                return None
+            if len(data) != 8:
+                self.counters["malformed"] += 1
+                return None
+            self.counters["host_frames"] += 1
+            if aid == icd.HOST_HB:
+                self.shaker.on_heartbeat(self.k)
+            elif aid == icd.SHK_CMD:
+                cmd = icd.ShakerCmd.decode(data)
+                result, state = self.shaker.command(
+                    cmd.cmd, self.k, estop=self.estop, attached=self.setup.shaker_attached
+                )
+                self._emit(self.k, 0, icd.SHK_ACK,
+                           icd.ShakerAck(cmd.cmd, cmd.seq, result, state).encode())
+            elif aid == icd.SHK_DRIVE:
+                k16, *raw = icd.decode_triplet(data)
+                self.shaker.write_drive(icd.unwrap_k16(k16, self.k), tuple(raw))
+            else:
+                return icd.decode_grant(data)
+            return None
+
+    def handle_mavlink(self, msg) -> None:
+        with self.lock:
+            self.platform.handle(msg, self.k, estop=self.estop)
+
+    # -- output ------------------------------------------------------------------------------
+
+    def _emit(self, k: int, order: int, arbitration_id: int, data: bytes) -> None:
+        self._out.append((k, order, arbitration_id, data))
+
+    def take_frames(self) -> list[can.Message]:
+        """Frames produced since the last call, in sample order, as python-can messages."""
+        out, self._out = self._out, []
+        out.sort(key=lambda f: (f[0], f[1]))
+        fs = self.fs_hz
+        return [
+            can.Message(timestamp=k / fs, arbitration_id=aid, data=data, is_extended_id=False)
+            for k, _, aid, data in out
+        ]
+
+    def clock_frame(self) -> can.Message:
+        """The CLOCK frame with ``k_now`` = the next sample (sent after each grant)."""
+        data = icd.Clock(self.k, int(self.fs_hz), icd.HubState.RUNNING).encode()
+        return can.Message(timestamp=self.k / self.fs_hz, arbitration_id=icd.CLOCK, data=data,
+                           is_extended_id=False)
+
+    # -- simulation --------------------------------------------------------------------------
+
+    def advance(self, n: int) -> None:
+        """Simulate samples ``k … k+n−1``; frames pile up for :meth:`take_frames`."""
+        with self.lock:
+            end = self.k + n
+            while self.k < end:
+                self.shaker.check(self.k, estop=self.estop)
+                self.platform.check(self.k)
+                stop = min(end, self.k + _MAX_CHUNK)
+                for ev in (self.shaker.next_event(self.k), self.platform.next_event(self.k)):
+                    if ev is not None and self.k < ev < stop:
+                        stop = ev
+                self._run_chunk(stop - self.k)
+
+    def _run_chunk(self, n: int) -> None:
+        k0 = self.k
+        saved_x = self.plant.x.copy()
+        volts = self.shaker.play(n)
+        u = self._inputs(k0, n, volts)
+        ext = self._friction()
+        y = self.plant.step(u, ext)
+        force = y[_OUT["stinger_force_n"]]
+        over = np.flatnonzero(np.abs(force) > self.config.shaker_module.force_limit_n)
+        if over.size and self.setup.shaker_attached:
+            # re-run up to and including the sample that tripped; the ramp starts after it
+            j = int(over[0]) + 1
+            self.plant.x = saved_x
+            y = self.plant.step(u[:, :j], ext)
+            self.shaker.k_play = k0 + j
+            self.shaker.last_output_v = float(volts[j - 1])
+            self.shaker.trip(icd.Interlock.FORCE_LIMIT)
+            volts, n = volts[:j], j
+        self.last_outputs = y[:, -1].copy()
+        self._measure(k0, n, y, volts)
+        self.k = k0 + n
+
+    def _inputs(self, k0: int, n: int, volts: NDArray) -> NDArray:
+        u = np.zeros((len(INPUTS), n))
+        u[_IN["drive_v"]] = volts
+        u[_IN["heave_ref_m"]: _IN["heave_acc_ref_m_s2"] + 1] = self.platform.reference(k0, n)
+        if self._remnant_gain > 0 and self.setup.hand_on_grip:
+            noise = self.rng.standard_normal(n)
+            rem, self._remnant_zi = signal.sosfilt(self._remnant_sos, noise, zi=self._remnant_zi)
+            u[_IN["remnant_nm"]] = self._remnant_gain * rem
+        return u
+
+    def _friction(self):
+        fc = self.config.physics.realism.coulomb_friction_nm
+        if fc <= 0 or self.setup.lever_locked:
+            return None
+        return lambda rate: -fc * math.tanh(rate / 0.005)
+
+    def _measure(self, k0: int, n: int, y: NDArray, volts: NDArray) -> None:
+        """Quantise the sensors to ICD counts and queue every frame due in the span."""
+        realism = self.config.physics.realism
+        cal, rng = self.cal, self.rng
+        ks = np.arange(k0, k0 + n, dtype=np.int64)
+
+        def counts(x: NDArray, sigma: float, scale: float) -> NDArray[np.int64]:
+            noisy = x + sigma * rng.standard_normal(x.size) if sigma > 0 else x
+            return np.clip(np.rint(noisy / scale), icd.INT16_MIN, icd.INT16_MAX).astype(np.int64)
+
+        angle = cal.theta0_rad + y[_OUT["theta_rad"]]
+        enc = counts(angle, realism.angle_noise_rad, cal.angle_rad_per_count)
+        force = counts(y[_OUT["stinger_force_n"]], realism.force_noise_n, cal.force_n_per_count)
+        acc = counts(y[_OUT["seat_accel_m_s2"]], realism.accel_noise_m_s2,
+                     cal.accel_m_s2_per_count)
+        wrench = np.outer(self._wrench_per_nm, y[_OUT["grip_torque_nm"]])
+        raw = self._grip_c_inv @ wrench + np.asarray(self.config.grip_tare_counts)[:, None]
+        if realism.grip_noise_counts > 0:
+            raw = raw + realism.grip_noise_counts * rng.standard_normal(raw.shape)
+        grip = np.clip(np.rint(raw), icd.INT16_MIN, icd.INT16_MAX).astype(np.int64)
+        drive_mon = counts(volts, 0.0, cal.drive_v_per_count)
+        current = counts(y[_OUT["coil_current_a"]], realism.current_noise_a,
+                         cal.current_a_per_count)
+
+        silent = self.faults.silent
+        # triplets: complete every k0 ≡ 0 (mod 3) group, carrying partial groups over
+        trip = np.vstack([self._pending_triplets, np.column_stack([enc, force, acc])])
+        start = self._pending_k0
+        n_full = trip.shape[0] // 3
+        if n_full:
+            grp = trip[: 3 * n_full].reshape(n_full, 3, 3)  # (group, sample, channel)
+            k_first = start + 3 * np.arange(n_full, dtype=np.int64)
+            for ch, (aid, node) in enumerate(((icd.ENC_DATA, "encoder"),
+                                              (icd.FORCE_DATA, "stinger_load_cell"),
+                                              (icd.ACC_DATA, "seat_accelerometer"))):
+                if node not in silent:
+                    self._emit_rows(k_first + 2, 1, aid, _triplet_payloads(k_first, grp[:, :, ch]))
+        self._pending_triplets = trip[3 * n_full:]
+        self._pending_k0 = start + 3 * n_full
+
+        if "grip_load_cell" not in silent:
+            self._emit_rows(ks, 2, icd.FT6_A, _triplet_payloads(ks, grip[:3].T))
+            self._emit_rows(ks, 3, icd.FT6_B, _triplet_payloads(ks, grip[3:].T))
+        if "shaker_module" not in silent:
+            mon = np.column_stack([drive_mon, current, np.zeros(n, dtype=np.int64)])
+            self._emit_rows(ks, 4, icd.SHK_MON, _triplet_payloads(ks, mon))
+        self._periodic(k0, n, y)
+
+    def _emit_rows(self, ks: NDArray[np.int64], order: int, aid: int, rows: NDArray) -> None:
+        payload = rows.tobytes()
+        self._out.extend(
+            (int(k), order, aid, payload[8 * i: 8 * i + 8]) for i, k in enumerate(ks.tolist())
+        )
+
+    def _periodic(self, k0: int, n: int, y: NDArray) -> None:
+        fs, silent = self.fs_hz, self.faults.silent
+        for k in _ticks(k0, n, 10.0, fs).tolist():
+            if "hub" not in silent:
+                self._emit(k, 5, icd.CLOCK,
+                           icd.Clock(k, int(fs), icd.HubState.RUNNING).encode())
+            if "safety" not in silent:
+                self._emit(k, 6, icd.SAFETY, self._safety(k).encode())
+            for node, nid in icd.NODE_IDS.items():
+                if node in silent:
+                    continue
+                err = self.faults.node_errors.get(node, icd.NodeError.NONE)
+                state = icd.NodeState.FAULT if err else icd.NodeState.OK
+                self._emit(k, 7, icd.STATUS_BASE + nid, icd.Status(state, err, k).encode())
+            self._garbage(k)
+        if self._safety_changed and "safety" not in silent:
+            self._emit(k0, 6, icd.SAFETY, self._safety(k0).encode())
+        self._safety_changed = False
+        if "shaker_module" not in silent:
+            for k in _ticks(k0, n, 20.0, fs).tolist():
+                buf = icd.ShakerBuffer(self.shaker.k_end, self.shaker.underruns,
+                                       int(self.shaker.state), int(self.shaker.interlocks))
+                self._emit(k, 8, icd.SHK_BUF, buf.encode())
+        heave, vel = y[_OUT["heave_m"]], y[_OUT["heave_vel_m_s"]]
+        accel = y[_OUT["seat_accel_m_s2"]]
+        self.platform.measured(float(heave[-1]), float(vel[-1]), float(accel[-1]))
+        for k in _ticks(k0, n, self.config.platform.telemetry_hz, fs).tolist():
+            i = k - k0
+            self.platform.telemetry(k, float(heave[i]), float(vel[i]), float(accel[i]))
+        for _ in _ticks(k0, n, self.config.platform.heartbeat_hz, fs):
+            self.platform.heartbeat()
+
+    def _safety(self, k: int) -> icd.Safety:
+        s = self.setup
+        return icd.Safety(self.estop, s.lever_locked, s.shaker_attached, s.hand_on_grip, k)
+
+    def _garbage(self, k: int) -> None:
+        rate = self.faults.garbage_per_s
+        if rate <= 0:
+            return
+        for _ in range(self.rng.poisson(rate / 10.0)):
+            if self.rng.random() < 0.5:
+                aid = int(self.rng.choice([0x123, 0x3FF, 0x555, 0x6AB]))
+                self._emit(k, 9, aid, bytes(self.rng.integers(0, 256, 8, dtype=np.uint8)))
+            else:  # a known identifier with the wrong length
+                aid = int(self.rng.choice([icd.ENC_DATA, icd.FT6_A, icd.CLOCK, icd.SHK_BUF]))
+                length = int(self.rng.integers(0, 8))
+                self._emit(k, 9, aid, bytes(self.rng.integers(0, 256, length, dtype=np.uint8)))
+
+
+_RIG_IDS = frozenset(
+    [icd.CLOCK, icd.SAFETY, icd.ENC_DATA, icd.FORCE_DATA, icd.ACC_DATA, icd.FT6_A, icd.FT6_B,
+     icd.SHK_MON, icd.SHK_ACK, icd.SHK_BUF]
+    + [icd.STATUS_BASE + n for n in icd.NODE_IDS.values()]
+)

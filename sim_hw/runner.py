@@ -1,0 +1,170 @@
+"""Pacing and transports of the simulated rig: virtual time (SIM_GRANT) or real time.
+
+:class:`SimRigRunner` moves frames between a :class:`~sim_hw.rig.SimRig` and its links — a
+python-can bus or a socketcand server for CAN, a pymavlink UDP connection for the platform —
+in a thread of its own.
+
+- Virtual time: the rig waits for SIM_GRANT. It reads every host frame in arrival order (they
+  were sent before the grant), drains the MAVLink socket, simulates up to ``k_until``, sends
+  every frame due, then a CLOCK frame with ``k_now = k_until``. Nothing moves without a grant.
+- Real time: every few milliseconds it simulates up to the sample the wall clock has reached.
+
+A host frame is stamped with the rig sample at which the rig reads it: in virtual time that is
+the start of the next granted span, so a host should grant spans no longer than its heartbeat
+period.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from typing import Literal, Protocol
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import can  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+
+from sim_hw.rig import SimRig, SimRigConfig  # noqa: E402
+
+__all__ = ["BusLink", "CanLink", "EmbeddedSimRig", "SimRigRunner", "open_platform_link"]
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["virtual", "realtime"]
+
+
+class CanLink(Protocol):
+    def recv(self, timeout: float | None = None) -> can.Message | None: ...
+    def send_many(self, msgs: list[can.Message]) -> None: ...
+    def shutdown(self) -> None: ...
+
+
+class BusLink:
+    """A python-can bus as the rig's CAN link."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        return self.bus.recv(timeout=timeout or 0.0)
+
+    def send_many(self, msgs: list[can.Message]) -> None:
+        for m in msgs:
+            self.bus.send(m)
+
+    def shutdown(self) -> None:
+        self.bus.shutdown()
+
+
+def open_platform_link(port: int, host: str = "127.0.0.1"):
+    """The platform's MAVLink endpoint: ``udpin`` on loopback, system 1, component 1."""
+    return mavutil.mavlink_connection(
+        f"udpin:{host}:{port}", source_system=1, source_component=1, dialect="common"
+    )
+
+
+class SimRigRunner:
+    """Runs a rig against its links in a background thread until :meth:`stop`."""
+
+    def __init__(self, rig: SimRig, can_link: CanLink, mav_conn, mode: Mode = "virtual",
+                 tick_s: float = 0.005) -> None:
+        self.rig, self.can, self.mav = rig, can_link, mav_conn
+        self.mode: Mode = mode
+        self.tick_s = tick_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"sim-rig-{mode}", daemon=True)
+        self.error: BaseException | None = None
+
+    def start(self) -> SimRigRunner:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def _drain_mavlink(self) -> None:
+        while True:
+            msg = self.mav.recv_match(blocking=False)
+            if msg is None:
+                return
+            if msg.get_type() != "BAD_DATA":
+                self.rig.handle_mavlink(msg)
+
+    def _flush(self) -> None:
+        self.can.send_many(self.rig.take_frames())
+
+    def _run(self) -> None:
+        try:
+            if self.mode == "virtual":
+                self._run_virtual()
+            else:
+                self._run_realtime()
+        except BaseException as exc:  # noqa: BLE001 - reported through .error and the log
+            self.error = exc
+            log.exception("simulated rig stopped on an error")
+
+    def _run_virtual(self) -> None:
+        while not self._stop.is_set():
+            msg = self.can.recv(timeout=0.05)
+            if msg is None:
+                continue
+            k_until = self.rig.handle_can(msg)
+            if k_until is None:
+                if self.rig._out:  # an ACK answers at once
+                    self._flush()
+                continue
+            self._drain_mavlink()
+            if k_until > self.rig.k:
+                self.rig.advance(k_until - self.rig.k)
+            self._flush()
+            self.can.send_many([self.rig.clock_frame()])
+
+    def _run_realtime(self) -> None:
+        t0 = time.monotonic()
+        k_start = self.rig.k
+        while not self._stop.is_set():
+            while (msg := self.can.recv(timeout=0.0)) is not None:
+                self.rig.handle_can(msg)
+            self._drain_mavlink()
+            target = k_start + int((time.monotonic() - t0) * self.rig.fs_hz)
+            if target > self.rig.k:
+                self.rig.advance(target - self.rig.k)
+            self._flush()
+            self._stop.wait(self.tick_s)
+
+
+class EmbeddedSimRig:
+    """The simulated rig in this process: python-can ``virtual`` bus and MAVLink on loopback.
+
+    ``with EmbeddedSimRig(channel="rig0", mavlink_port=14560) as sim:`` starts it; a host opens
+    ``can.Bus(interface="virtual", channel="rig0")`` and ``udpout:127.0.0.1:14560``.
+    """
+
+    def __init__(self, config: SimRigConfig = SimRigConfig(), *, channel: str = "bdft-sim",
+                 mavlink_port: int = 14560, mode: Mode = "virtual", setup=None) -> None:
+        self.channel = channel
+        self.mavlink_port = mavlink_port
+        self._bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        self._mav = open_platform_link(mavlink_port)
+        self.rig = SimRig(config, self._mav.mav, setup)
+        self.runner = SimRigRunner(self.rig, BusLink(self._bus), self._mav, mode)
+
+    def __enter__(self) -> EmbeddedSimRig:
+        self.runner.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.runner.stop()
+        self._bus.shutdown()
+        self._mav.close()
