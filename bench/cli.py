@@ -62,5 +62,36 @@ def demo(
     )
 
 
+@app.command("sim-rig")
+def sim_rig(
+    realtime: bool = typer.Option(False, "--realtime", help="pace the rig by the wall clock"),
+    virtual_time: bool = typer.Option(
+        False, "--virtual-time", help="advance only on SIM_GRANT (the default)"
+    ),
+    can_port: int = typer.Option(29536, min=0, max=65535, help="socketcand TCP port"),
+    mavlink_port: int = typer.Option(14560, min=1, max=65535, help="MAVLink UDP port"),
+    control_port: int = typer.Option(29537, min=0, max=65535, help="control HTTP port"),
+    pilot: str = typer.Option("", help="e.g. sex=female,age=26,mass_kg=53,height_m=1.72,task=relaxed"),
+    setup: str = typer.Option("cd", help="initial physical set-up: cd, fdft, b2fol or bdft"),
+    seed: int = typer.Option(0, help="random seed of noise and variability"),
+) -> None:
+    """Run the simulated rig as its own process until SIGINT/SIGTERM."""
+    from sim_hw.model.linear import PhysicalSetup
+    from sim_hw.model.params import RigPhysics, Subject
+    from sim_hw.rig import SimRigConfig
+    from sim_hw.standalone import serve
+
+    if realtime and virtual_time:
+        raise typer.BadParameter("choose one of --realtime and --virtual-time")
+    try:
+        subject = Subject.parse_spec(pilot)
+        initial = PhysicalSetup.for_test(setup)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from exc
+    config = SimRigConfig(physics=RigPhysics(subject=subject), seed=seed)
+    serve(config, mode="realtime" if realtime else "virtual", can_port=can_port,
+          mavlink_port=mavlink_port, control_port=control_port, setup=initial)
+
+
 if __name__ == "__main__":
     app()
