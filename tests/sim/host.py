@@ -38,6 +38,7 @@ class Host:
         self.bus = bus
         self.k = 0
         self.hb = 0
+        self.hb_k = -1
         self.heartbeat = True
         self.frames: dict[int, list[tuple[int, bytes]]] = defaultdict(list)  # id → (k_clock, data)
         self.drive_v: np.ndarray | None = None  # full drive record, volts per sample
@@ -94,6 +95,7 @@ class Host:
             end = min(k_until, self.k + span)
             if self.heartbeat:
                 self.hb += 1
+                self.hb_k = self.k  # the rig stamps it with the sample it reads it at
                 self.send(ID_HB, struct.pack("<IB3x", self.hb, 1))
             if self.drive_v is not None:
                 lead = min(self.drive_v.size, end + 3 * span)  # keep the buffer ahead of play
