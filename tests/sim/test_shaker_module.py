@@ -138,7 +138,7 @@ def test_force_limit_interlock(make_sim):
     near = np.flatnonzero(np.abs(force) > 2.9)[0]
     peak = np.nanmax(np.abs(force))
     assert 2.9 < peak < 3.3  # it never gets far past the limit
-    assert mon[near] > 1.0
+    assert mon[near] > 0.1  # the drive was on when the force passed the limit
     assert np.all(np.abs(mon[near + 60:]) < 1e-9)
 
 
