@@ -279,7 +279,7 @@ class SimRig:
 
     def _run_chunk(self, n: int) -> None:
         k0 = self.k
-        saved_x = self.plant.x.copy()
+        saved = (self.plant.x.copy(), self.plant.u_prev.copy())
         volts = self.shaker.play(n)
         u = self._inputs(k0, n, volts)
         ext = self._friction()
@@ -289,7 +289,7 @@ class SimRig:
         if over.size and self.setup.shaker_attached:
             # re-run up to and including the sample that tripped; the ramp starts after it
             j = int(over[0]) + 1
-            self.plant.x = saved_x
+            self.plant.x, self.plant.u_prev = saved
             y = self.plant.step(u[:, :j], ext)
             self.shaker.k_play = k0 + j
             self.shaker.last_output_v = float(volts[j - 1])

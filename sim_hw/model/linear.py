@@ -14,6 +14,11 @@ The pilot's torque on the lever (what the grip load cell measures, hand inertia 
 ``F = Bl G V − m_s (r θ'' + a) − c_s r θ' − k_s r θ`` (armature riding on the crank). The lever:
 ``J θ'' + c θ' + K θ = −S cos θ0 · a + r F + T_pilot + T_ext``.
 
+The sensed channels (lever angle, stinger force, seat acceleration, grip torque) pass through
+the DAQ's anti-alias filter, a 2nd-order Butterworth low-pass, before they are sampled: without
+it, the kinks of a linearly interpolated platform command alias back into the band (0.2 % of
+H_BDFT). Every FRF is a ratio of two sensed channels, so the common filter cancels in it.
+
 Each model is built from linear expressions over (states, inputs), so that every equation above
 appears once, in the form written here.
 """
@@ -52,6 +57,10 @@ OUTPUTS: tuple[str, ...] = (
     "heave_m",
     "heave_vel_m_s",
 )
+
+
+#: Outputs a sensor samples through the DAQ's anti-alias filter.
+_SENSED = ("theta_rad", "stinger_force_n", "seat_accel_m_s2", "grip_torque_nm")
 
 
 @dataclass(frozen=True)
@@ -180,6 +189,7 @@ def build_model(physics: RigPhysics, setup: PhysicalSetup, pilot=None) -> Contin
     if free:
         states += ["theta", "theta_rate"]
     states += [f"reflex{i}" for i in range(n_reflex)]
+    states += [f"aa_{name}{suffix}" for name in _SENSED for suffix in ("", "_rate")]
     m = _Builder(states)
 
     wp = 2.0 * math.pi * plat.bandwidth_hz
@@ -255,6 +265,13 @@ def build_model(physics: RigPhysics, setup: PhysicalSetup, pilot=None) -> Contin
         "heave_m": z,
         "heave_vel_m_s": vz,
     }
+    # the DAQ's anti-alias filter (2nd-order Butterworth) on every sampled sensor channel
+    wa = 2.0 * math.pi * physics.daq_antialias_hz
+    for name in _SENSED:
+        w, dw = m.x(f"aa_{name}"), m.x(f"aa_{name}_rate")
+        derivs[f"aa_{name}"] = dw
+        derivs[f"aa_{name}_rate"] = wa**2 * (outputs[name] - w) - math.sqrt(2.0) * wa * dw
+        outputs[name] = w
     a = np.array([derivs[s].cx for s in states])
     b = np.array([derivs[s].cu for s in states])
     c = np.array([outputs[o].cx for o in OUTPUTS])

@@ -193,6 +193,7 @@ class RigPhysics(BaseModel):
     platform: PlatformParams = PlatformParams()
     realism: RealismParams = RealismParams()
     reflex_pade_order: int = Field(4, ge=2, le=8)
+    daq_antialias_hz: float = Field(100.0, gt=0, description="DAQ anti-alias filter corner")
 
     @property
     def pilot(self) -> PilotParams:

@@ -1,7 +1,11 @@
 """Exact discrete-time stepping of the rig's linear models at the sample rate.
 
-Inputs are held over each sample (zero-order hold), so the discretisation by matrix exponential
-is exact for the model as sampled. Blocks of samples are stepped in modal coordinates: each
+Inputs are interpolated linearly between samples (first-order hold), and the discretisation by
+matrix exponential is exact for such inputs. Linear interpolation matters here: with a
+zero-order hold, outputs with a direct feed-through (stinger force from the drive, seat
+acceleration from the platform command) would lead the state outputs by half a sample, a
+phase error of 2.6° at 7.5 Hz between an FRF's input and output; with a first-order hold
+every output sees the same, zero-delay reconstruction of the input. Blocks of samples are stepped in modal coordinates: each
 mode is a first-order complex recursion run by ``scipy.signal.lfilter`` over the whole block,
 so the cost per sample is a few vectorised operations rather than a Python loop. A nonlinear
 lever torque (Coulomb friction) needs the state at every sample and falls back to a loop.
@@ -17,7 +21,7 @@ from scipy import linalg, signal
 
 from sim_hw.model.linear import INPUTS, OUTPUTS, ContinuousModel
 
-__all__ = ["DiscretePlant", "zoh"]
+__all__ = ["DiscretePlant", "foh"]
 
 #: ``external(theta_rate_rad_s) -> torque_nm`` evaluated at every sample (e.g. friction).
 ExternalTorque = Callable[[float], float]
@@ -26,13 +30,19 @@ _EXTERNAL = INPUTS.index("external_nm")
 _THETA_RATE = OUTPUTS.index("theta_rate_rad_s")
 
 
-def zoh(a: NDArray, b: NDArray, dt_s: float) -> tuple[NDArray, NDArray]:
-    """Zero-order-hold discretisation ``(A_d, B_d)`` by the matrix exponential."""
+def foh(a: NDArray, b: NDArray, dt_s: float) -> tuple[NDArray, NDArray, NDArray]:
+    """First-order-hold discretisation: ``x[k+1] = Φ x[k] + Γ0 u[k] + Γ1 u[k+1]``.
+
+    The input ramps linearly from ``u[k]`` to ``u[k+1]`` over the step; the matrix exponential
+    of the system augmented with the input and its slope gives ``(Φ, Γ0, Γ1)`` exactly.
+    """
     n, m = b.shape
-    block = np.zeros((n + m, n + m))
-    block[:n, :n], block[:n, n:] = a, b
-    e = linalg.expm(block * dt_s)
-    return e[:n, :n], e[:n, n:]
+    big = np.zeros((n + 2 * m, n + 2 * m))
+    big[:n, :n], big[:n, n : n + m] = a, b
+    big[n : n + m, n + m :] = np.eye(m)
+    e = linalg.expm(big * dt_s)
+    phi, g1, g2 = e[:n, :n], e[:n, n : n + m], e[:n, n + m :] / dt_s
+    return phi, g1 - g2, g2
 
 
 class DiscretePlant:
@@ -41,8 +51,9 @@ class DiscretePlant:
     def __init__(self, model: ContinuousModel, fs_hz: float, x0: NDArray | None = None) -> None:
         self.model = model
         self.fs_hz = float(fs_hz)
-        self.ad, self.bd = zoh(model.a, model.b, 1.0 / fs_hz)
+        self.ad, self.b0, self.b1 = foh(model.a, model.b, 1.0 / fs_hz)
         self.x = np.zeros(len(model.states)) if x0 is None else np.asarray(x0, float).copy()
+        self.u_prev = np.zeros(len(INPUTS))  # the input at the sample of ``x``
         # eigenvectors of the balanced matrix: the states' scales differ by many decades
         # (the reflex's Padé realisation), which diagonal scaling by powers of 2 undoes exactly
         balanced, scale = linalg.matrix_balance(self.ad, permute=False)
@@ -52,7 +63,8 @@ class DiscretePlant:
             self._lam = lam
             self._vec = scale @ vec_b
             self._vinv = np.linalg.solve(vec_b, np.diag(1.0 / np.diag(scale)))
-            self._vinv_b = self._vinv @ self.bd
+            self._vinv_b0 = self._vinv @ self.b0
+            self._vinv_b1 = self._vinv @ self.b1
 
     def reconfigured(self, model: ContinuousModel) -> DiscretePlant:
         """A plant for ``model`` whose states start where this one's same-named states are.
@@ -62,41 +74,45 @@ class DiscretePlant:
         """
         old = dict(zip(self.model.states, self.x))
         x0 = np.array([old.get(s, 0.0) for s in model.states])
-        return DiscretePlant(model, self.fs_hz, x0)
+        plant = DiscretePlant(model, self.fs_hz, x0)
+        plant.u_prev = self.u_prev.copy()
+        return plant
 
     def step(
         self, u: NDArray[np.float64], external: ExternalTorque | None = None
     ) -> NDArray[np.float64]:
         """Advance by ``u.shape[1]`` samples; return outputs (outputs × samples).
 
-        ``y[:, k] = C x[k] + D u[:, k]`` is the measurement at the sample instant, before the
-        held input ``u[:, k]`` moves the state on to ``x[k+1]``.
+        ``self.x`` is the state at the last sample stepped, reached with the input ``u_prev``;
+        each new sample ``k`` moves it on with ``u[k−1]`` and ``u[k]``, then
+        ``y[:, k] = C x[k] + D u[:, k]`` is the measurement at that sample instant.
         """
         u = np.asarray(u, dtype=float)
         n_samples = u.shape[1]
-        if external is not None:
+        if n_samples == 0:
+            return np.zeros((len(OUTPUTS), 0))
+        if external is not None or not self._modal:
             return self._step_loop(u.copy(), external)
-        if not self._modal:
-            return self._step_loop(u, None)
-        g = self._vinv_b @ u
+        u_before = np.concatenate([self.u_prev[:, None], u[:, :-1]], axis=1)
+        g = self._vinv_b0 @ u_before + self._vinv_b1 @ u
         q0 = self._vinv @ self.x
-        q = np.empty((q0.size, n_samples + 1), dtype=complex)
-        q[:, 0] = q0
+        q = np.empty((q0.size, n_samples), dtype=complex)
         for i, lam in enumerate(self._lam):
-            q[i, 1:] = signal.lfilter([1.0], [1.0, -lam], g[i], zi=[lam * q0[i]])[0]
+            q[i] = signal.lfilter([1.0], [1.0, -lam], g[i], zi=[lam * q0[i]])[0]
         x = (self._vec @ q).real
         self.x = x[:, -1].copy()
-        return self.model.c @ x[:, :-1] + self.model.d @ u
+        self.u_prev = u[:, -1].copy()
+        return self.model.c @ x + self.model.d @ u
 
     def _step_loop(self, u: NDArray, external: ExternalTorque | None) -> NDArray:
         c, d = self.model.c, self.model.d
         y = np.empty((c.shape[0], u.shape[1]))
-        x = self.x
+        x, u_prev = self.x, self.u_prev
         for k in range(u.shape[1]):
-            if external is not None:
-                rate = float(c[_THETA_RATE] @ x)
-                u[_EXTERNAL, k] += external(rate)
+            if external is not None:  # explicit: the torque of the previous sample's rate
+                u[_EXTERNAL, k] += external(float(c[_THETA_RATE] @ x))
+            x = self.ad @ x + self.b0 @ u_prev + self.b1 @ u[:, k]
             y[:, k] = c @ x + d @ u[:, k]
-            x = self.ad @ x + self.bd @ u[:, k]
-        self.x = x
+            u_prev = u[:, k]
+        self.x, self.u_prev = x, u_prev.copy()
         return y
