@@ -279,7 +279,7 @@ class SimRig:
 
     def _run_chunk(self, n: int) -> None:
         k0 = self.k
-        saved = (self.plant.x.copy(), self.plant.u_prev.copy())
+        saved = (self.plant.x.copy(), self.plant.u_prev)
         volts = self.shaker.play(n)
         u = self._inputs(k0, n, volts)
         ext = self._friction()

@@ -53,7 +53,7 @@ class DiscretePlant:
         self.fs_hz = float(fs_hz)
         self.ad, self.b0, self.b1 = foh(model.a, model.b, 1.0 / fs_hz)
         self.x = np.zeros(len(model.states)) if x0 is None else np.asarray(x0, float).copy()
-        self.u_prev = np.zeros(len(INPUTS))  # the input at the sample of ``x``
+        self.u_prev: NDArray | None = None  # the input at the sample of ``x``; None: at rest
         # eigenvectors of the balanced matrix: the states' scales differ by many decades
         # (the reflex's Padé realisation), which diagonal scaling by powers of 2 undoes exactly
         balanced, scale = linalg.matrix_balance(self.ad, permute=False)
@@ -75,7 +75,7 @@ class DiscretePlant:
         old = dict(zip(self.model.states, self.x))
         x0 = np.array([old.get(s, 0.0) for s in model.states])
         plant = DiscretePlant(model, self.fs_hz, x0)
-        plant.u_prev = self.u_prev.copy()
+        plant.u_prev = None if self.u_prev is None else self.u_prev.copy()
         return plant
 
     def step(
@@ -91,6 +91,8 @@ class DiscretePlant:
         n_samples = u.shape[1]
         if n_samples == 0:
             return np.zeros((len(OUTPUTS), 0))
+        if self.u_prev is None:  # a plant at rest has held its first input forever
+            self.u_prev = u[:, 0].copy()
         if external is not None or not self._modal:
             return self._step_loop(u.copy(), external)
         u_before = np.concatenate([self.u_prev[:, None], u[:, :-1]], axis=1)
