@@ -1,0 +1,127 @@
+"""The simulated rig's physics: exact FRFs, biometric scaling, discretisation, set-up changes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from bench.analysis.decomposition import decompose
+from sim_hw.model import (
+    INPUTS, OUTPUTS, DiscretePlant, PhysicalSetup, PilotParams, RigPhysics, Subject,
+    build_model, exact_frfs,
+)
+from sim_hw.model.linear import pade_delay
+from sim_hw.model.plant import foh
+
+F = np.round(np.arange(0.5, 7.51, 0.1), 10)
+REF_MALE = dict(sex="male", mass_kg=80.0, height_m=1.78, age_years=30)
+
+
+def test_h_cd_is_the_lever_model_whatever_the_shaker_does():
+    physics = RigPhysics()
+    np.testing.assert_allclose(exact_frfs(F, physics)["h_cd"], physics.lever.h_cd(F), rtol=1e-10)
+
+
+def test_exact_frfs_obey_the_decomposition_identities():
+    e = exact_frfs(F, RigPhysics())
+    d = decompose(e["h_cd"], e["h_fdft"], e["h_b2fol"], e["h_cdft"])
+    np.testing.assert_allclose(d.h_bdft, e["h_bdft"], rtol=1e-9)
+    np.testing.assert_allclose(d.h_adm, e["h_adm"], rtol=1e-9)
+    assert e["h_adm"][0].real < 0  # negative-real at low frequency (science §1)
+
+
+@pytest.mark.parametrize("task, f_peak, gain", [
+    ("stiff", 2.9, 0.032), ("relaxed", 1.5, 0.056), ("compliant", 0.8, 0.145)])
+def test_reference_male_reproduces_the_task_table(task, f_peak, gain):
+    physics = RigPhysics(subject=Subject(task=task, **REF_MALE))
+    f = np.arange(0.2, 8.0, 0.01)
+    h = np.abs(exact_frfs(f, physics)["h_bdft"])
+    assert f[np.argmax(h)] == pytest.approx(f_peak, abs=0.1)
+    assert h.max() == pytest.approx(gain, rel=0.05)
+
+
+def test_biometric_scaling():
+    ref = PilotParams.from_subject(Subject(task="relaxed", **REF_MALE))
+    assert ref.m_t_kg == pytest.approx(36.4, abs=0.05)
+    assert ref.k_t_n_per_m == pytest.approx(43.5e3, rel=0.01)
+    assert ref.c_t_ns_per_m == pytest.approx(831, rel=0.01)
+    assert ref.m_a_kg == pytest.approx(1.94)
+    assert (ref.k_a_n_per_m, ref.b_a_ns_per_m) == pytest.approx((300.0, 20.0))
+    paper = PilotParams.from_subject(Subject())  # female, 53 kg
+    # m_t = 53·(0.0668 + 0.1545 + 0.1465 + 0.0255 + 0.0138 + 0.0056 + 0.0255/2)
+    assert paper.m_t_kg == pytest.approx(53 * 0.42545, rel=1e-9)
+    arm = (0.0255 + 0.0138 + 0.0056) * 53 / ((0.0271 + 0.0162 + 0.0061) * 80)
+    assert paper.k_a_n_per_m == pytest.approx(300 * arm)
+    assert Subject(age_years=70).model_dump() != Subject().model_dump()
+    assert PilotParams.from_subject(Subject(age_years=70)) == paper  # age: documented no-op
+
+
+def test_subject_spec_parsing():
+    s = Subject.parse_spec("sex=male,age=40,mass_kg=90,height_m=1.85,task=stiff")
+    assert (s.sex, s.age_years, s.mass_kg, s.task) == ("male", 40, 90, "stiff")
+    with pytest.raises(ValueError, match="key=value"):
+        Subject.parse_spec("male")
+    with pytest.raises(ValueError, match="mass_kg"):
+        Subject.parse_spec("mass_kg=5")
+
+
+def test_pade_delay_matches_the_true_delay_in_band():
+    num, den = pade_delay(0.03, 4)
+    s = 2j * np.pi * F
+    approx = np.polyval(num, s) / np.polyval(den, s)
+    np.testing.assert_allclose(approx, np.exp(-s * 0.03), atol=1e-6)
+
+
+def test_foh_step_is_exact_for_a_ramp_input():
+    """First-order hold integrates a linear input exactly: compare with scipy's lsim."""
+    model = build_model(RigPhysics(), PhysicalSetup.for_test("cd"))
+    fs = 512.0
+    t = np.arange(200) / fs
+    u = np.zeros((len(INPUTS), t.size))
+    u[0] = np.interp(t, [0, 0.1, 0.2, 0.39], [0, 1.0, -0.5, 0.2])
+    plant = DiscretePlant(model, fs)
+    y = plant.step(u)
+    sys = signal.StateSpace(model.a, model.b, model.c, model.d)
+    t_fine = np.arange(0, t[-1], 1 / (fs * 64))
+    u_fine = np.vstack([np.interp(t_fine, t, row) for row in u])
+    _, y_ref, _ = signal.lsim(sys, u_fine.T, t_fine, interp=True)
+    k = OUTPUTS.index("theta_rad")
+    np.testing.assert_allclose(y[k, :-1], y_ref[::64, k], atol=1e-7 * np.max(np.abs(y[k])))
+
+
+def test_modal_block_stepping_equals_the_sample_loop():
+    model = build_model(RigPhysics(), PhysicalSetup.for_test("fdft"))
+    u = np.zeros((len(INPUTS), 3000))
+    u[0] = np.random.default_rng(3).standard_normal(3000)
+    modal = DiscretePlant(model, 512.0)
+    loop = DiscretePlant(model, 512.0)
+    loop._modal = False
+    y_modal = np.hstack([modal.step(u[:, i: i + 77]) for i in range(0, 3000, 77)])
+    y_loop = loop.step(u)
+    scale = np.maximum(np.max(np.abs(y_loop), axis=1, keepdims=True), 1e-6)  # idle rows: 0
+    assert np.max(np.abs(y_modal - y_loop) / scale) < 1e-9
+
+
+def test_reconfiguration_keeps_shared_states():
+    physics = RigPhysics()
+    plant = DiscretePlant(build_model(physics, PhysicalSetup.for_test("fdft")), 512.0)
+    u = np.zeros((len(INPUTS), 512))
+    u[0] = 0.3
+    plant.step(u)
+    theta = plant.x[plant.model.states.index("theta")]
+    free = plant.reconfigured(build_model(physics, PhysicalSetup(False, False, True)))
+    assert free.x[free.model.states.index("theta")] == theta
+    locked = plant.reconfigured(build_model(physics, PhysicalSetup.for_test("b2fol")))
+    assert "theta" not in locked.model.states
+    np.testing.assert_array_equal(locked.x[:4], plant.x[:4])  # platform and torso carry over
+
+
+def test_foh_matrices():
+    a = np.array([[0.0, 1.0], [-4.0, -0.4]])
+    b = np.array([[0.0], [1.0]])
+    phi, g0, g1 = foh(a, b, 0.01)
+    # a constant input: Γ0 + Γ1 equals the zero-order-hold input matrix
+    zoh = signal.cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), 0.01, method="zoh")
+    np.testing.assert_allclose(phi, zoh[0], rtol=1e-12)
+    np.testing.assert_allclose(g0 + g1, zoh[1], rtol=1e-10)
