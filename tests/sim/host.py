@@ -120,7 +120,8 @@ class Host:
                 assert m is not None, f"rig silent while granting up to {end}"
                 self._keep(m)
                 # periodic CLOCKs inside the span carry k_now < end; the closing one k_now = end
-                if m.arbitration_id == ID_CLOCK and struct.unpack("<I", m.data[:4])[0] == end:
+                if m.arbitration_id == ID_CLOCK and len(m.data) == 8 and \
+                        struct.unpack("<I", m.data[:4])[0] == end:
                     break
             self.k = end
             self.mav_drain()
