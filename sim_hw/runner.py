@@ -52,6 +52,10 @@ class BusLink:
         return self.bus.recv(timeout=timeout or 0.0)
 
     def send_many(self, msgs: list[can.Message]) -> None:
+        batch = getattr(self.bus, "send_many", None)
+        if batch is not None:
+            batch(msgs)
+            return
         for m in msgs:
             self.bus.send(m)
 
@@ -142,17 +146,20 @@ class SimRigRunner:
 
 
 class EmbeddedSimRig:
-    """The simulated rig in this process: python-can ``virtual`` bus and MAVLink on loopback.
+    """The simulated rig in this process: a python-can bus and MAVLink on loopback.
 
     ``with EmbeddedSimRig(channel="rig0", mavlink_port=14560) as sim:`` starts it; a host opens
     ``can.Bus(interface="virtual", channel="rig0")`` and ``udpout:127.0.0.1:14560``.
+    ``interface="bdft_inproc"`` uses the copy-free in-process bus instead (about 3× faster).
     """
 
     def __init__(self, config: SimRigConfig = SimRigConfig(), *, channel: str = "bdft-sim",
-                 mavlink_port: int = 14560, mode: Mode = "virtual", setup=None) -> None:
+                 mavlink_port: int = 14560, mode: Mode = "virtual", setup=None,
+                 interface: str = "virtual") -> None:
         self.channel = channel
+        self.interface = interface
         self.mavlink_port = mavlink_port
-        self._bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        self._bus = can.Bus(interface=interface, channel=channel, receive_own_messages=False)
         self._mav = open_platform_link(mavlink_port)
         self.rig = SimRig(config, self._mav.mav, setup)
         self.runner = SimRigRunner(self.rig, BusLink(self._bus), self._mav, mode)

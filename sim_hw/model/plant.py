@@ -6,7 +6,8 @@ zero-order hold, outputs with a direct feed-through (stinger force from the driv
 acceleration from the platform command) would lead the state outputs by half a sample, a
 phase error of 2.6° at 7.5 Hz between an FRF's input and output; with a first-order hold
 every output sees the same, zero-delay reconstruction of the input. Blocks of samples are stepped in modal coordinates: each
-mode is a first-order complex recursion run by ``scipy.signal.lfilter`` over the whole block,
+mode is a first-order complex recursion, solved for a chunk of up to 64 samples and every mode
+at once by one batched product with the lower-triangular matrix of powers of its eigenvalue,
 so the cost per sample is a few vectorised operations rather than a Python loop. A nonlinear
 lever torque (Coulomb friction) needs the state at every sample and falls back to a loop.
 """
@@ -17,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import linalg, signal
+from scipy import linalg
 
 from sim_hw.model.linear import INPUTS, OUTPUTS, ContinuousModel
 
@@ -27,6 +28,7 @@ __all__ = ["DiscretePlant", "foh"]
 ExternalTorque = Callable[[float], float]
 
 _EXTERNAL = INPUTS.index("external_nm")
+_CHUNK = 64  # samples per batched modal product (power matrices: modes × 64 × 64)
 _THETA_RATE = OUTPUTS.index("theta_rate_rad_s")
 
 
@@ -65,6 +67,22 @@ class DiscretePlant:
             self._vinv = np.linalg.solve(vec_b, np.diag(1.0 / np.diag(scale)))
             self._vinv_b0 = self._vinv @ self.b0
             self._vinv_b1 = self._vinv @ self.b1
+            self._power_cache: dict[int, tuple[NDArray, NDArray]] = {}
+
+    def _powers(self, n: int) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+        """For a chunk of ``n`` samples: ``λ^(k−j)`` (k ≥ j, else 0) and ``λ^(k+1)``, per mode.
+
+        Mode ``i`` obeys ``q[k] = λ q[k−1] + g[k]``, so over a chunk
+        ``q[k] = Σ_{j≤k} λ^(k−j) g[j] + λ^(k+1) q[−1]``: one batched matrix product.
+        """
+        cached = self._power_cache.get(n)
+        if cached is None:
+            k = np.arange(n)
+            lag = k[:, None] - k[None, :]
+            lower = np.where(lag >= 0, self._lam[:, None, None] ** np.maximum(lag, 0), 0.0)
+            cached = (lower, self._lam[:, None] ** (k + 1))
+            self._power_cache[n] = cached
+        return cached
 
     def reconfigured(self, model: ContinuousModel) -> DiscretePlant:
         """A plant for ``model`` whose states start where this one's same-named states are.
@@ -97,10 +115,13 @@ class DiscretePlant:
             return self._step_loop(u.copy(), external)
         u_before = np.concatenate([self.u_prev[:, None], u[:, :-1]], axis=1)
         g = self._vinv_b0 @ u_before + self._vinv_b1 @ u
-        q0 = self._vinv @ self.x
-        q = np.empty((q0.size, n_samples), dtype=complex)
-        for i, lam in enumerate(self._lam):
-            q[i] = signal.lfilter([1.0], [1.0, -lam], g[i], zi=[lam * q0[i]])[0]
+        q_last = self._vinv @ self.x
+        q = np.empty((q_last.size, n_samples), dtype=complex)
+        for s in range(0, n_samples, _CHUNK):
+            n = min(_CHUNK, n_samples - s)
+            lower, lam_pow = self._powers(n)
+            q[:, s : s + n] = (lower @ g[:, s : s + n, None])[..., 0] + lam_pow * q_last[:, None]
+            q_last = q[:, s + n - 1]
         x = (self._vec @ q).real
         self.x = x[:, -1].copy()
         self.u_prev = u[:, -1].copy()
