@@ -93,5 +93,90 @@ def sim_rig(
           mavlink_port=mavlink_port, control_port=control_port, setup=initial)
 
 
+rig_app = typer.Typer(help="Talk to the rig (real or simulated) through the drivers.",
+                      no_args_is_help=True)
+app.add_typer(rig_app, name="rig")
+
+
+@rig_app.command("check")
+def rig_check(
+    can_url: str = typer.Option(None, "--can", help="CAN URL, e.g. socketcand://127.0.0.1:29536/can0"),
+    mavlink: str = typer.Option("udpout:127.0.0.1:14560", "--mavlink", help="MAVLink URL"),
+    config: str = typer.Option(None, "--config", help="rig configuration TOML"),
+    seconds: float = typer.Option(2.0, min=0.1, help="rig seconds to read"),
+    sim: bool = typer.Option(False, "--sim", help="start the embedded simulated rig"),
+    virtual_time: bool = typer.Option(False, "--virtual-time",
+                                      help="the rig at --can is a simulated rig in virtual time"),
+    tare: bool = typer.Option(False, "--tare", help="tare the grip load cell on 2 s first"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON document"),
+) -> None:
+    """Read S seconds of rig time and report channels, nodes, SAFETY bits and platform."""
+    import json
+
+    from drivers.check import check_rig
+    from drivers.config import RigConfig, RigConfigError, load_rig_config
+    from drivers.rig import RigConnection
+
+    try:
+        cfg = load_rig_config(config) if config else RigConfig()
+        if sim:
+            cfg = cfg.model_copy(update={"can": "inproc://bench-rig-check"})
+        elif can_url:
+            cfg = RigConfig.model_validate({**cfg.model_dump(), "can": can_url,
+                                            "mavlink": mavlink})
+    except (RigConfigError, ValueError) as exc:
+        console.print(f"[red]bad configuration:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    embedded = None
+    if sim:
+        import socket
+
+        from sim_hw.runner import EmbeddedSimRig
+
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        embedded = EmbeddedSimRig(channel="bench-rig-check", mavlink_port=port,
+                                  interface="bdft_inproc").__enter__()
+        cfg = cfg.model_copy(update={"mavlink": f"udpout:127.0.0.1:{port}"})
+    try:
+        with RigConnection.open(cfg, simulated_time=sim or virtual_time) as rig:
+            report = check_rig(rig, seconds, tare=tare)
+    finally:
+        if embedded is not None:
+            embedded.close()
+    bad = [n for n, h in report["nodes"].items() if h["state"] in ("missing", "lost", "fault")]
+    if as_json:
+        print(json.dumps(report, indent=2, default=str))
+    else:
+        _print_report(report)
+    if bad:
+        if not as_json:
+            console.print(f"[red]nodes missing, lost or in fault: {', '.join(bad)}[/red]")
+        raise typer.Exit(1)
+
+
+def _print_report(report: dict) -> None:
+    table = Table(title=f"channels over {report['rig_seconds']:.1f} s of rig time")
+    for col in ("channel", "unit", "rate Hz", "lost", "mean", "std", "min", "max"):
+        table.add_column(col, justify="right" if col not in ("channel", "unit") else "left")
+    for name, c in report["channels"].items():
+        fmt = (lambda v: "-" if v is None else f"{v:.5g}")
+        table.add_row(name, c["unit"], f"{c['rate_hz']:.1f}", str(c["lost_samples"]),
+                      fmt(c["mean"]), fmt(c["std"]), fmt(c["min"]), fmt(c["max"]))
+    console.print(table)
+    nodes = Table(title="nodes")
+    nodes.add_column("node")
+    nodes.add_column("state")
+    nodes.add_column("error")
+    for name, h in report["nodes"].items():
+        nodes.add_row(name, h["state"], h["error"])
+    console.print(nodes)
+    console.print(f"SAFETY: {report['safety']}")
+    console.print(f"platform: {report['platform']}")
+    console.print(f"shaker module: {report['shaker']}")
+    console.print(f"frame counters: {report['counters']}")
+
+
 if __name__ == "__main__":
     app()

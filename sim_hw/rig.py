@@ -228,8 +228,9 @@ class SimRig:
                 result, state = self.shaker.command(
                     cmd.cmd, self.k, estop=self.estop, attached=self.setup.shaker_attached
                 )
-                self._emit(self.k, 0, icd.SHK_ACK,
-                           icd.ShakerAck(cmd.cmd, cmd.seq, result, state).encode())
+                if "shaker_module" not in self.faults.silent:
+                    self._emit(self.k, 0, icd.SHK_ACK,
+                               icd.ShakerAck(cmd.cmd, cmd.seq, result, state).encode())
             elif aid == icd.SHK_DRIVE:
                 k16, *raw = icd.decode_triplet(data)
                 self.shaker.write_drive(icd.unwrap_k16(k16, self.k), tuple(raw))

@@ -1,0 +1,212 @@
+"""The host's CAN layer: one reader thread, ICD decoding, sample-index unwrapping, supervision.
+
+A :class:`can.Notifier` runs the bus's reader thread and hands every frame to
+:class:`CanLayer`. Control frames (CLOCK, SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded at
+once; sensor data frames are only filed, with the rig time they arrived at, and decoded in bulk
+by numpy when a consumer takes them (:meth:`CanLayer.take`): that keeps the per-frame cost to a
+dictionary lookup and two list appends.
+
+Sample indices: data frames carry the low 16 bits ``k16``; each is unwrapped against the last
+CLOCK's full ``k_now`` (the nearest index with those low bits). Frames that arrive before the
+first CLOCK cannot be placed and are counted as ``unsynced``.
+
+Supervision (rig-icd.md §3): a node is lost once the rig time has moved ``node_lost_s`` past
+the last frame it sent; its STATUS state and error code are kept as reported.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import can
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers import icd
+
+__all__ = ["DATA_IDS", "NODE_FRAMES", "CanLayer", "NodeHealth"]
+
+#: Sensor data frames decoded in bulk; each payload is k16 + three int16.
+DATA_IDS: tuple[int, ...] = (icd.ENC_DATA, icd.FORCE_DATA, icd.ACC_DATA, icd.FT6_A, icd.FT6_B,
+                             icd.SHK_MON)
+
+#: Which frames show that a node is alive.
+NODE_FRAMES: dict[str, tuple[int, ...]] = {
+    "encoder": (icd.ENC_DATA,),
+    "stinger_load_cell": (icd.FORCE_DATA,),
+    "grip_load_cell": (icd.FT6_A, icd.FT6_B),
+    "seat_accelerometer": (icd.ACC_DATA,),
+    "shaker_module": (icd.SHK_MON, icd.SHK_BUF, icd.SHK_ACK),
+    "hub": (icd.CLOCK,),
+    "safety": (icd.SAFETY,),
+}
+
+_TRIPLET = np.dtype([("k", "<u2"), ("v", "<i2", (3,))])
+_STATUS_NODE = {icd.STATUS_BASE + n: name for name, n in icd.NODE_IDS.items()}
+_FRAME_NODE = {aid: name for name, ids in NODE_FRAMES.items() for aid in ids}
+_FRAME_NODE.update(_STATUS_NODE)
+
+
+def _name(enum: type, value: int) -> str:
+    try:
+        return enum(value).name.lower()
+    except ValueError:
+        return f"code {value}"
+
+
+@dataclass(frozen=True)
+class NodeHealth:
+    """What the host knows of one node."""
+
+    name: str
+    state: str  # boot / ok / warning / fault / lost / missing
+    error: str  # none / sensor_open / over_range / internal
+    last_k: int | None
+
+
+class CanLayer(can.Listener):
+    """Decodes and supervises everything the rig sends on one bus."""
+
+    def __init__(self, bus: can.BusABC, fs_hz: float, node_lost_s: float = 0.2) -> None:
+        self.bus = bus
+        self.fs_hz = float(fs_hz)
+        self.node_lost_n = int(round(node_lost_s * fs_hz))
+        self._lock = threading.Lock()
+        self._clock_changed = threading.Condition(self._lock)
+        self._ack_arrived = threading.Condition(self._lock)
+        self._data: dict[int, list[bytes]] = {aid: [] for aid in DATA_IDS}
+        self._kref: dict[int, list[int]] = {aid: [] for aid in DATA_IDS}
+        self.k_now: int | None = None
+        self.hub_state: int | None = None
+        self.safety: icd.Safety | None = None
+        self.shaker_buffer: icd.ShakerBuffer | None = None
+        self._acks: dict[int, icd.ShakerAck] = {}
+        self.status: dict[str, icd.Status] = {}
+        self.last_seen_k: dict[str, int] = {}
+        self.counters = {"frames": 0, "malformed": 0, "unknown": 0, "unsynced": 0}
+        self._handlers = {
+            icd.CLOCK: self._on_clock,
+            icd.SAFETY: self._on_safety,
+            icd.SHK_ACK: self._on_ack,
+            icd.SHK_BUF: self._on_buffer,
+            **{aid: self._on_status for aid in _STATUS_NODE},
+        }
+        self.notifier = can.Notifier(bus, [self], timeout=0.05)
+
+    # -- reader thread -----------------------------------------------------------------------
+
+    def on_message_received(self, msg: can.Message) -> None:
+        aid = msg.arbitration_id
+        data = msg.data
+        with self._lock:
+            self.counters["frames"] += 1
+            if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+                self.counters["malformed"] += 1
+                return
+            store = self._data.get(aid)
+            if store is not None:
+                if len(data) != 8:
+                    self.counters["malformed"] += 1
+                elif self.k_now is None:
+                    self.counters["unsynced"] += 1
+                else:
+                    store.append(bytes(data))
+                    self._kref[aid].append(self.k_now)
+                    self.last_seen_k[_FRAME_NODE[aid]] = self.k_now
+                return
+            handler = self._handlers.get(aid)
+            if handler is None:
+                if aid not in (icd.HOST_HB, icd.SHK_CMD, icd.SHK_DRIVE, icd.SIM_GRANT):
+                    self.counters["unknown"] += 1
+                return
+            if len(data) != 8:
+                self.counters["malformed"] += 1
+                return
+            handler(aid, bytes(data))
+
+    def on_error(self, exc: Exception) -> None:
+        with self._lock:
+            self.counters["malformed"] += 1
+
+    def _on_clock(self, aid: int, data: bytes) -> None:
+        c = icd.Clock.decode(data)
+        self.k_now, self.hub_state = c.k_now, c.hub_state
+        self.last_seen_k["hub"] = c.k_now
+        self._clock_changed.notify_all()
+
+    def _on_safety(self, aid: int, data: bytes) -> None:
+        self.safety = icd.Safety.decode(data)
+        self.last_seen_k["safety"] = self.safety.k_now
+
+    def _on_ack(self, aid: int, data: bytes) -> None:
+        ack = icd.ShakerAck.decode(data)
+        self._acks[ack.seq] = ack
+        if self.k_now is not None:
+            self.last_seen_k["shaker_module"] = self.k_now
+        self._ack_arrived.notify_all()
+
+    def _on_buffer(self, aid: int, data: bytes) -> None:
+        self.shaker_buffer = icd.ShakerBuffer.decode(data)
+        if self.k_now is not None:
+            self.last_seen_k["shaker_module"] = self.k_now
+
+    def _on_status(self, aid: int, data: bytes) -> None:
+        node = _STATUS_NODE[aid]
+        st = icd.Status.decode(data)
+        self.status[node] = st
+        self.last_seen_k[node] = max(self.last_seen_k.get(node, 0), st.k_now)
+
+    # -- consumers ---------------------------------------------------------------------------
+
+    def take(self, aid: int) -> tuple[NDArray[np.int64], NDArray[np.int16]]:
+        """Every frame of data stream ``aid`` since the last call: (full k of the first sample
+        of each frame, raw values (frames, 3))."""
+        with self._lock:
+            payloads, krefs = self._data[aid], self._kref[aid]
+            self._data[aid], self._kref[aid] = [], []
+        if not payloads:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int16)
+        rec = np.frombuffer(b"".join(payloads), dtype=_TRIPLET)
+        kref = np.asarray(krefs, dtype=np.int64)
+        k16 = rec["k"].astype(np.int64)
+        k = kref + ((k16 - kref + 0x8000) & 0xFFFF) - 0x8000
+        return k, rec["v"]
+
+    def wait_clock(self, k_target: int, timeout_s: float) -> bool:
+        """Block until a CLOCK frame reports ``k_now ≥ k_target`` (wall-clock timeout)."""
+        with self._clock_changed:
+            return self._clock_changed.wait_for(
+                lambda: self.k_now is not None and self.k_now >= k_target, timeout_s
+            )
+
+    def wait_ack(self, seq: int, timeout_s: float) -> icd.ShakerAck | None:
+        with self._ack_arrived:
+            self._ack_arrived.wait_for(lambda: seq in self._acks, timeout_s)
+            return self._acks.pop(seq, None)
+
+    def nodes(self) -> dict[str, NodeHealth]:
+        """Health of every ICD node at the current rig time."""
+        with self._lock:
+            k_now = self.k_now
+            out = {}
+            for name in icd.NODE_IDS:
+                last = self.last_seen_k.get(name)
+                st = self.status.get(name)
+                if last is None:
+                    state = "missing"
+                elif k_now is not None and k_now - last > self.node_lost_n:
+                    state = "lost"
+                elif st is None:
+                    state = "ok"
+                else:
+                    state = _name(icd.NodeState, st.state)
+                error = _name(icd.NodeError, st.error) if st is not None else "none"
+                out[name] = NodeHealth(name, state, error, last)
+            return out
+
+    def send(self, aid: int, data: bytes) -> None:
+        self.bus.send(can.Message(arbitration_id=aid, data=data, is_extended_id=False))
+
+    def close(self) -> None:
+        self.notifier.stop()

@@ -1,0 +1,203 @@
+"""The run's one clock: the only code that knows whether rig time is simulated.
+
+Protocol code never sleeps; it asks the clock to :meth:`RigClock.advance` by a number of
+samples, or to :meth:`RigClock.wait_until` a condition holds, with a timeout in rig seconds.
+Before each step the clock runs the registered *hooks* ``hook(k_from, k_to)``: the health
+source's heartbeats, and whatever the run must send ahead of the play position (shaker drive,
+platform setpoints).
+
+- :class:`VirtualClock` follows the simulated rig's sample clock through SIM_GRANT: it grants
+  the next span, and the span is over when the CLOCK frame ``k_now = k_until`` arrives.
+- :class:`RealClock` follows the wall clock: a span is over when the hub's CLOCK frames say the
+  rig has reached it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from abc import ABC, abstractmethod
+from typing import Callable
+
+from drivers import icd
+from drivers.can_layer import CanLayer
+
+__all__ = ["ClockStalled", "HealthSource", "HeartbeatThread", "RealClock", "RigClock",
+           "VirtualClock"]
+
+Hook = Callable[[int, int], None]
+
+
+class ClockStalled(RuntimeError):
+    """The rig's sample clock did not reach the expected index in time (hub lost)."""
+
+
+class HealthSource:
+    """One source of liveness for HOST_HB (10 Hz) and the MAVLink HEARTBEAT (1 Hz).
+
+    Heartbeats go out only while the service loop keeps calling :meth:`feed`: when the loop
+    stalls for ``stall_s`` of wall time, both stop and the rig's watchdogs take over.
+    """
+
+    def __init__(self, layer: CanLayer, send_mavlink_heartbeat: Callable[[], None] | None,
+                 fs_hz: float, stall_s: float | None = 0.25) -> None:
+        self.layer = layer
+        self.send_mavlink_heartbeat = send_mavlink_heartbeat
+        self.fs_hz = fs_hz
+        self.stall_s = stall_s
+        self.host_state = icd.HostState.IDLE
+        self.counter = 0
+        self._fed = time.monotonic()
+        self._next_hb_k: int | None = None
+        self._next_mav_k: int | None = None
+
+    def feed(self) -> None:
+        self._fed = time.monotonic()
+
+    @property
+    def healthy(self) -> bool:
+        """Fed recently (always, with ``stall_s=None``: in virtual time a stalled loop grants
+        no time, so the rig cannot tell)."""
+        return self.stall_s is None or time.monotonic() - self._fed < self.stall_s
+
+    def tick(self, k_from: int, k_to: int) -> None:
+        """Send the heartbeats due in rig samples ``[k_from, k_to)`` (a clock hook)."""
+        if not self.healthy:
+            return
+        hb_period = self.fs_hz / 10.0
+        if self._next_hb_k is None or self._next_hb_k < k_from:
+            self._next_hb_k = k_from
+        while self._next_hb_k < k_to:
+            self.counter += 1
+            self.layer.send(icd.HOST_HB,
+                            icd.HostHeartbeat(self.counter, int(self.host_state)).encode())
+            self._next_hb_k += int(round(hb_period))
+        if self.send_mavlink_heartbeat is not None:
+            if self._next_mav_k is None or self._next_mav_k < k_from:
+                self._next_mav_k = k_from
+            while self._next_mav_k < k_to:
+                self.send_mavlink_heartbeat()
+                self._next_mav_k += int(self.fs_hz)
+
+
+class RigClock(ABC):
+    """Rig time for protocol code (see the module docstring)."""
+
+    def __init__(self, layer: CanLayer, fs_hz: float, step_s: float = 0.1) -> None:
+        self.layer = layer
+        self.fs_hz = float(fs_hz)
+        self.step_n = max(1, int(round(step_s * fs_hz)))
+        self.hooks: list[Hook] = []
+        self.k = 0  # the sample index the clock has reached
+
+    def add_hook(self, hook: Hook) -> None:
+        self.hooks.append(hook)
+
+    def remove_hook(self, hook: Hook) -> None:
+        if hook in self.hooks:
+            self.hooks.remove(hook)
+
+    def seconds(self, s: float) -> int:
+        return int(round(s * self.fs_hz))
+
+    def _run_hooks(self, k_from: int, k_to: int) -> None:
+        for hook in list(self.hooks):
+            hook(k_from, k_to)
+
+    def advance(self, n_samples: int) -> int:
+        """Let ``n_samples`` of rig time pass; return the sample index reached."""
+        end = self.k + n_samples
+        while self.k < end:
+            nxt = min(end, self.k + self.step_n)
+            self._run_hooks(self.k, nxt)
+            self._step_to(nxt)
+            self.k = nxt
+        return self.k
+
+    def wait_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Advance step by step until ``predicate()`` holds or ``timeout_s`` of rig time pass."""
+        end = self.k + self.seconds(timeout_s)
+        while not predicate():
+            if self.k >= end:
+                return predicate()
+            self.advance(min(self.step_n, end - self.k))
+        return True
+
+    @abstractmethod
+    def _step_to(self, k: int) -> None: ...
+
+    @abstractmethod
+    def start(self) -> None:
+        """Synchronise with the rig's clock."""
+
+
+class VirtualClock(RigClock):
+    """Rig time granted with SIM_GRANT: nothing moves until the host grants it."""
+
+    simulated = True
+
+    def __init__(self, layer: CanLayer, fs_hz: float, step_s: float = 0.1,
+                 wall_timeout_s: float = 10.0) -> None:
+        super().__init__(layer, fs_hz, step_s)
+        self.wall_timeout_s = wall_timeout_s
+
+    def start(self) -> None:
+        # the rig reports where it is with the CLOCK frame that closes a grant of nothing
+        self.layer.send(icd.SIM_GRANT, icd.encode_grant(0))
+        if not self.layer.wait_clock(0, self.wall_timeout_s):
+            raise ClockStalled("no CLOCK frame from the simulated rig's hub")
+        self.k = int(self.layer.k_now or 0)
+
+    def _step_to(self, k: int) -> None:
+        self.layer.send(icd.SIM_GRANT, icd.encode_grant(k))
+        if not self.layer.wait_clock(k, self.wall_timeout_s):
+            raise ClockStalled(f"hub did not confirm the grant up to sample {k} within "
+                               f"{self.wall_timeout_s} s")
+
+
+class RealClock(RigClock):
+    """Rig time that passes by itself; the clock waits for the hub to report it."""
+
+    simulated = False
+
+    def __init__(self, layer: CanLayer, fs_hz: float, step_s: float = 0.1,
+                 slack_s: float = 1.0) -> None:
+        super().__init__(layer, fs_hz, step_s)
+        self.slack_s = slack_s
+
+    def start(self) -> None:
+        if not self.layer.wait_clock(0, 2.0):
+            raise ClockStalled("no CLOCK frame from the hub within 2 s")
+        self.k = int(self.layer.k_now or 0)
+
+    def _step_to(self, k: int) -> None:
+        wait = (k - (self.layer.k_now or 0)) / self.fs_hz + self.slack_s
+        if not self.layer.wait_clock(k, max(wait, self.slack_s)):
+            raise ClockStalled(f"hub clock did not reach sample {k} in time")
+
+
+class HeartbeatThread:
+    """Real time only: ticks the health source from the wall clock while it is fed."""
+
+    def __init__(self, health: HealthSource, period_s: float = 0.02) -> None:
+        self.health = health
+        self.period_s = period_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True, name="heartbeats")
+
+    def start(self) -> HeartbeatThread:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        t0 = time.monotonic()
+        fs = self.health.fs_hz
+        last = 0
+        while not self._stop.wait(self.period_s):
+            now = int((time.monotonic() - t0) * fs) + 1
+            self.health.tick(last, now)
+            last = now
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)

@@ -1,0 +1,98 @@
+"""Rig configuration: transports, calibration and the service's own safety limits.
+
+Loaded from TOML into validated pydantic models; a bad file fails with the dotted key and the
+reason (``RigConfigError: rig.toml: limits.drive_v: Input should be greater than 0``). The
+example lives in ``deploy/rig.example.toml``.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from urllib.parse import urlparse
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from drivers.calibration import Calibration
+
+__all__ = ["RigConfig", "RigConfigError", "SafetyLimits", "load_rig_config"]
+
+CAN_SCHEMES = ("socketcan", "virtual", "inproc", "socketcand")
+
+
+class RigConfigError(ValueError):
+    """A rig configuration file that cannot be used; the message names the key."""
+
+
+class SafetyLimits(BaseModel):
+    """Limits the service checks on every block, inside the hardware's own."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    drive_v: float = Field(8.0, gt=0, le=10.0, description="peak shaker drive the host sends")
+    drive_rms_v: float = Field(4.0, gt=0, le=10.0)
+    stinger_force_n: float = Field(300.0, gt=0, le=400.0)
+    lever_angle_deg: float = Field(10.0, gt=0, le=37.5, description="|θ_cd| allowed")
+    heave_m: float = Field(0.12, gt=0, le=0.15)
+    heave_vel_m_s: float = Field(0.5, gt=0, le=0.6)
+    heave_accel_m_s2: float = Field(6.0, gt=0, le=7.8)
+    node_lost_s: float = Field(0.2, gt=0, le=1.0)
+    platform_link_lost_s: float = Field(3.0, gt=0, le=10.0)
+
+
+class RigConfig(BaseModel):
+    """Everything the drivers need to talk to one rig."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    can: str = Field("virtual://bdft-sim", description="CAN transport URL")
+    mavlink: str = Field("udpout:127.0.0.1:14560", description="pymavlink connection string")
+    fs_hz: int = Field(512, ge=64, le=4096, description="rig sample rate the host expects")
+    calibration: Calibration = Calibration()
+    limits: SafetyLimits = SafetyLimits()
+    ack_timeout_s: float = Field(0.5, gt=0, le=10.0)
+
+    @field_validator("can")
+    @classmethod
+    def _can_url(cls, url: str) -> str:
+        parsed = urlparse(url)
+        if parsed.scheme not in CAN_SCHEMES:
+            raise ValueError(f"CAN URL {url!r}: scheme must be one of {', '.join(CAN_SCHEMES)}")
+        if parsed.scheme == "socketcand":
+            if not parsed.hostname or not parsed.port or not parsed.path.strip("/"):
+                raise ValueError(f"CAN URL {url!r}: expected socketcand://HOST:PORT/CHANNEL")
+        elif not (parsed.netloc or parsed.path.strip("/")):
+            raise ValueError(f"CAN URL {url!r}: the channel name is missing")
+        return url
+
+    @field_validator("mavlink")
+    @classmethod
+    def _mavlink_url(cls, url: str) -> str:
+        kind, _, rest = url.partition(":")
+        host, _, port = rest.rpartition(":")
+        if kind not in ("udpout", "udpin", "udp", "tcp") or not host or not port.isdigit():
+            raise ValueError(f"MAVLink URL {url!r}: expected e.g. udpout:127.0.0.1:14560")
+        return url
+
+
+def _describe(exc: ValidationError, source: str) -> str:
+    lines = []
+    for err in exc.errors(include_url=False):
+        key = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        lines.append(f"{source}: {key}: {err['msg']}")
+    return "\n".join(lines)
+
+
+def load_rig_config(path: str | Path) -> RigConfig:
+    """Read and validate a rig configuration TOML file."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise RigConfigError(f"{p}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise RigConfigError(f"{p}: not valid TOML: {exc}") from exc
+    try:
+        return RigConfig.model_validate(data.get("rig", data))
+    except ValidationError as exc:
+        raise RigConfigError(_describe(exc, str(p))) from exc

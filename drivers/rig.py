@@ -1,0 +1,78 @@
+"""One connection to a rig: CAN layer, streams, clock, heartbeats, shaker and platform.
+
+``RigConnection.open(config, simulated_time=...)`` builds every driver on the transports of a
+:class:`~drivers.config.RigConfig`; whether rig time is virtual is decided here, by choosing
+the clock, and nowhere else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from drivers.can_layer import CanLayer
+from drivers.clock import HealthSource, HeartbeatThread, RealClock, RigClock, VirtualClock
+from drivers.config import RigConfig
+from drivers.platform import PlatformDriver
+from drivers.shaker import ShakerDriver
+from drivers.streams import SensorStreams
+from drivers.transport import open_can
+
+__all__ = ["RigConnection"]
+
+
+@dataclass
+class RigConnection:
+    config: RigConfig
+    layer: CanLayer
+    streams: SensorStreams
+    clock: RigClock
+    health: HealthSource
+    shaker: ShakerDriver
+    platform: PlatformDriver | None
+    _heartbeats: HeartbeatThread | None = field(default=None, repr=False)
+
+    @classmethod
+    def open(cls, config: RigConfig, *, simulated_time: bool, with_platform: bool = True,
+             step_s: float = 0.1) -> RigConnection:
+        bus = open_can(config.can)
+        layer = CanLayer(bus, config.fs_hz, config.limits.node_lost_s)
+        platform = None
+        try:
+            if with_platform:
+                platform = PlatformDriver(config.mavlink, layer, config.limits, config.fs_hz)
+            health = HealthSource(layer, platform.heartbeat if platform else None,
+                                  config.fs_hz, stall_s=None if simulated_time else 0.25)
+            clock: RigClock
+            heartbeats = None
+            if simulated_time:
+                clock = VirtualClock(layer, config.fs_hz, step_s)
+                clock.add_hook(health.tick)
+            else:
+                clock = RealClock(layer, config.fs_hz, step_s)
+                heartbeats = HeartbeatThread(health).start()
+            clock.start()
+            shaker = ShakerDriver(layer, config.limits,
+                                  drive_v_per_count=config.calibration.drive_v_per_count,
+                                  ack_timeout_s=config.ack_timeout_s)
+            streams = SensorStreams(layer, config.calibration)
+        except BaseException:
+            if platform is not None:
+                platform.close()
+            layer.close()
+            bus.shutdown()
+            raise
+        return cls(config, layer, streams, clock, health, shaker, platform, heartbeats)
+
+    def close(self) -> None:
+        if self._heartbeats is not None:
+            self._heartbeats.stop()
+        if self.platform is not None:
+            self.platform.close()
+        self.layer.close()
+        self.layer.bus.shutdown()
+
+    def __enter__(self) -> RigConnection:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
