@@ -10,8 +10,9 @@ Sample indices: data frames carry the low 16 bits ``k16``; each is unwrapped aga
 CLOCK's full ``k_now`` (the nearest index with those low bits). Frames that arrive before the
 first CLOCK cannot be placed and are counted as ``unsynced``.
 
-Supervision (rig-icd.md §3): a node is lost once the rig time has moved ``node_lost_s`` past
-the last frame it sent; its STATUS state and error code are kept as reported.
+Supervision (rig-icd.md §3): a node is lost once the rig time (the last CLOCK's ``k_now``) has
+moved ``node_lost_s`` past the last sample index it reported (a data frame's last sample, a
+STATUS frame's ``k_now``); its STATUS state and error code are kept as reported.
 """
 
 from __future__ import annotations
@@ -42,6 +43,9 @@ NODE_FRAMES: dict[str, tuple[int, ...]] = {
     "safety": (icd.SAFETY,),
 }
 
+#: index of the last sample a data frame carries, relative to its k16
+_LAST_OFFSET = {icd.ENC_DATA: 2, icd.FORCE_DATA: 2, icd.ACC_DATA: 2, icd.FT6_A: 0,
+                icd.FT6_B: 0, icd.SHK_MON: 0}
 _TRIPLET = np.dtype([("k", "<u2"), ("v", "<i2", (3,))])
 _STATUS_NODE = {icd.STATUS_BASE + n: name for name, n in icd.NODE_IDS.items()}
 _FRAME_NODE = {aid: name for name, ids in NODE_FRAMES.items() for aid in ids}
@@ -112,8 +116,11 @@ class CanLayer(can.Listener):
                     self.counters["unsynced"] += 1
                 else:
                     store.append(bytes(data))
-                    self._kref[aid].append(self.k_now)
-                    self.last_seen_k[_FRAME_NODE[aid]] = self.k_now
+                    kref = self.k_now
+                    self._kref[aid].append(kref)
+                    k16 = data[0] | (data[1] << 8)
+                    k = kref + ((k16 - kref + 0x8000) & 0xFFFF) - 0x8000
+                    self.last_seen_k[_FRAME_NODE[aid]] = k + _LAST_OFFSET[aid]
                 return
             handler = self._handlers.get(aid)
             if handler is None:

@@ -1,0 +1,145 @@
+"""Decoding, unwrapping, supervision and gap reporting against the simulated rig."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers.calibration import Calibration
+from drivers.config import RigConfig
+from drivers.streams import Block, Gap
+from sim_hw.model.linear import OUTPUTS
+from sim_hw.model.params import RealismParams, RigPhysics
+from sim_hw.rig import FaultRequest, SimRigConfig
+
+NO_NOISE = SimRigConfig(physics=RigPhysics(realism=RealismParams(
+    angle_noise_rad=0, force_noise_n=0, accel_noise_m_s2=0, grip_noise_counts=0,
+    current_noise_a=0)))
+
+
+def collect(rig, seconds):
+    blocks, gaps = [], []
+    end = rig.clock.k + rig.clock.seconds(seconds)
+    while rig.clock.k < end:
+        rig.clock.advance(min(rig.clock.step_n, end - rig.clock.k))
+        for item in rig.streams.poll():
+            (blocks if isinstance(item, Block) else gaps).append(item)
+    return blocks, gaps
+
+
+def record_model(sim):
+    """Wrap the rig's measurement step to keep the model's noise-free outputs per sample."""
+    truth: dict[int, np.ndarray] = {}
+    original = sim.rig._measure
+
+    def spy(k0, n, y, volts):
+        for i in range(n):
+            truth[k0 + i] = y[:, i].copy()
+        original(k0, n, y, volts)
+
+    sim.rig._measure = spy
+    return truth
+
+
+def test_decoded_values_equal_the_model_across_the_index_wrap(connect):
+    sim, rig = connect(NO_NOISE, setup="fdft")
+    truth = record_model(sim)
+    rig.clock.advance(51)  # the module needs to have seen the host's heartbeat
+    rig.shaker.enable()
+    n = 65536 + 4 * 512  # past 128 s: the 16-bit index wraps
+    t = np.arange(n + 600) / 512
+    drive = 0.3 * np.sin(2 * np.pi * 1.3 * t) + 0.2 * np.sin(2 * np.pi * 5.1 * t)
+    written = [0]
+
+    def feed(k_from, k_to):
+        upto = k_to + 256
+        rig.shaker.write(written[0], drive[written[0]:upto])
+        written[0] = upto
+
+    rig.clock.add_hook(feed)
+    rig.streams.set_grip_tare(np.asarray(NO_NOISE.grip_tare_counts, dtype=float))
+    blocks, gaps = collect(rig, n / 512)
+    assert gaps == []
+    k = np.concatenate([b.k0 + np.arange(b.n) for b in blocks])
+    assert np.all(np.diff(k) == 1) and k[-1] > 65536
+    model = np.array([truth[int(i)] for i in k])
+
+    def decoded(name):
+        return np.concatenate([b.data[name] for b in blocks])
+
+    def out(name):
+        return model[:, OUTPUTS.index(name)]
+
+    assert np.std(decoded("drive_voltage")) > 0.1 and np.std(out("theta_rad")) > 1e-3
+    # equal to quantisation: half a count (the grip's half counts through C and d)
+    assert np.max(np.abs(decoded("theta_cd") - out("theta_rad"))) <= 0.5 * 2e-5 + 1e-12
+    assert np.max(np.abs(decoded("stinger_force") - out("stinger_force_n"))) <= 0.01 + 1e-9
+    assert np.max(np.abs(decoded("coil_current") - out("coil_current_a"))) <= 5e-4 + 1e-9
+    assert np.max(np.abs(decoded("grip_torque") - out("grip_torque_nm"))) <= 6e-3
+
+
+def test_tare_and_calibration_are_applied(connect):
+    cal = Calibration(angle_rad_per_count=4e-5)  # the host believes a different scale
+    sim, rig = connect(NO_NOISE, rig_config=RigConfig(calibration=cal))
+    blocks, _ = collect(rig, 1.0)
+    angle = np.concatenate([b.data["lever_angle"] for b in blocks])
+    assert np.mean(angle) == pytest.approx(2 * math.radians(22.0), abs=2e-4)
+    raw = np.hstack([b.grip_raw for b in blocks])
+    untared = np.concatenate([b.data["grip_fz"] for b in blocks])
+    assert abs(np.mean(untared)) > 1.0  # C·raw of the tare offset
+    rig.streams.set_grip_tare(raw.mean(axis=1))
+    blocks, _ = collect(rig, 1.0)
+    for comp in ("fx", "fy", "fz", "mx", "my", "mz"):
+        assert abs(np.mean(np.concatenate([b.data[f"grip_{comp}"] for b in blocks]))) < 1e-6
+    with pytest.raises(ValueError, match="6 finite raw values"):
+        rig.streams.set_grip_tare([1.0, 2.0])
+
+
+def test_silenced_node_is_lost_within_200_to_300_ms_and_the_gap_is_exact(connect):
+    sim, rig = connect()
+    collect(rig, 1.0)
+    k_silent = rig.clock.k
+    sim.rig.inject(FaultRequest(kind="node_silent", node="seat_accelerometer"))
+    # the accelerometer's last frame carries samples up to the last k0 + 2 below k_silent
+    last_frame_k = (k_silent - 3) - (k_silent - 3) % 3 + 2
+    lost_at = None
+    for _ in range(40):
+        rig.clock.advance(10)
+        if rig.layer.nodes()["seat_accelerometer"].state == "lost":
+            lost_at = rig.clock.k
+            break
+    assert lost_at is not None
+    assert 0.2 * 512 <= lost_at - last_frame_k <= 0.3 * 512
+    assert rig.layer.nodes()["encoder"].state == "ok"
+    k_back = rig.clock.k + 100
+    rig.clock.advance(100)
+    sim.rig.inject(FaultRequest(kind="node_silent", node="seat_accelerometer", on=False))
+    _, gaps = collect(rig, 1.5)
+    # triplets are sent when their third sample is taken: frames with k0 + 2 in
+    # [k_silent, k_back) are missing, i.e. samples from the first such k0 to the last + 2
+    first = k_silent - 2 + (-(k_silent - 2)) % 3
+    last = (k_back - 3) - (k_back - 3) % 3
+    assert [(g.k0, g.n, g.missing) for g in gaps] == [(first, last + 3 - first, ("acc",))]
+    assert rig.layer.nodes()["seat_accelerometer"].state == "ok"
+
+
+def test_garbage_is_counted_and_ignored_and_node_faults_reported(connect):
+    sim, rig = connect()
+    sim.rig.inject(FaultRequest(kind="garbage", rate_per_s=300.0))
+    sim.rig.inject(FaultRequest(kind="node_fault", node="encoder", error=1))
+    blocks, gaps = collect(rig, 2.0)
+    assert gaps == []
+    c = rig.layer.counters
+    assert c["unknown"] > 50 and c["malformed"] > 50
+    assert sum(b.n for b in blocks) >= 2 * 512 - 300
+    enc = rig.layer.nodes()["encoder"]
+    assert (enc.state, enc.error) == ("fault", "sensor_open")
+
+
+def test_virtual_clock_grants_exactly(connect):
+    sim, rig = connect()
+    k0 = rig.clock.k
+    rig.clock.advance(777)
+    assert rig.clock.k == k0 + 777 == sim.rig.k == rig.layer.k_now
