@@ -90,6 +90,7 @@ class PlatformDriver:
         self.armed = False
         self.last_heartbeat_k: int | None = None
         self.heave = (np.nan, np.nan, np.nan)  # z, vz, accel (up) from telemetry
+        self.telemetry_k: int | None = None  # rig sample of the last position report
         self.events: list[str] = []
         self._acks: dict[int, int] = {}
         self._stop = threading.Event()
@@ -121,6 +122,7 @@ class PlatformDriver:
                     self.events.append(msg.text)
                 elif kind == "LOCAL_POSITION_NED":
                     self.heave = (-msg.z, -msg.vz, self.heave[2])
+                    self.telemetry_k = int(round(msg.time_boot_ms * self.fs_hz / 1000.0))
                 elif kind == "HIGHRES_IMU":
                     self.heave = (self.heave[0], self.heave[1], -msg.zacc)
 

@@ -1,0 +1,131 @@
+"""Shaker and platform drivers: every refusal, fault and timeout gives a clear error."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drivers.config import SafetyLimits
+from drivers.platform import PlatformError, heave_profile
+from drivers.shaker import ShakerError, ShakerLimitError
+from sim_hw.rig import FaultRequest
+
+
+def test_enable_write_and_status(connect):
+    sim, rig = connect()
+    rig.clock.advance(51)
+    rig.shaker.enable()
+    k = rig.clock.k
+    rig.shaker.write(k, np.full(600, 0.5))
+    rig.clock.advance(51)
+    st = rig.shaker.status()
+    assert st.state == "enabled" and st.interlocks == ()
+    assert st.k_end >= k + 540  # the buffer reaches ahead of the play position
+    with pytest.raises(ShakerLimitError, match=r"\+9\.000 V at sample \d+ exceeds"):
+        rig.shaker.write(rig.clock.k, np.r_[np.zeros(10), 9.0])
+    with pytest.raises(ShakerLimitError, match="finite"):
+        rig.shaker.write(rig.clock.k, [np.nan])
+    rig.shaker.disable()
+    rig.clock.advance(51)
+    assert rig.shaker.status().state == "disabled"
+
+
+def test_refusals_say_why(connect):
+    sim, rig = connect(setup="bdft")  # stinger detached
+    rig.clock.advance(51)
+    with pytest.raises(ShakerError, match="refused enable: stinger not attached"):
+        rig.shaker.enable()
+    sim.rig.set_setup(shaker_attached=True)
+    sim.rig.set_estop(True)
+    rig.clock.advance(51)
+    with pytest.raises(ShakerError, match="e-stop pressed"):
+        rig.shaker.enable()
+
+
+def test_watchdog_fault_and_reset(connect):
+    sim, rig = connect()
+    rig.clock.advance(51)
+    rig.shaker.enable()
+    rig.clock.remove_hook(rig.health.tick)  # the service stops its heartbeat
+    rig.clock.advance(256)
+    st = rig.shaker.status()
+    assert st.state == "fault" and "host_watchdog" in st.interlocks
+    rig.clock.add_hook(rig.health.tick)
+    rig.clock.advance(51)
+    with pytest.raises(ShakerError, match="in fault.*host_watchdog"):
+        rig.shaker.enable()
+    rig.shaker.reset_fault()
+    rig.shaker.enable()
+
+
+def test_ack_timeout(connect):
+    sim, rig = connect()
+    rig.clock.advance(51)
+    sim.rig.inject(FaultRequest(kind="node_silent", node="shaker_module"))
+    rig.shaker.ack_timeout_s = 0.2
+    with pytest.raises(ShakerError, match="did not acknowledge enable within 0.2 s"):
+        rig.shaker.enable()
+
+
+def test_engage_setpoints_and_park(connect):
+    sim, rig = connect(setup="bdft")
+    rig.platform.engage(rig.clock)
+    assert rig.platform.state == "engaged" and rig.platform.armed
+    fs = 512
+    t = np.arange(6 * fs) / fs
+    accel = 0.5 * np.sin(2 * np.pi * 2.0 * t) * np.clip(t, 0, 1)
+    profile = heave_profile(accel, fs, rig.clock.k, rig.config.limits,
+                            v0_m_s=0.0)
+    sender = lambda a, b: rig.platform.send_setpoints(profile, a, b + 64)  # noqa: E731
+    rig.clock.add_hook(sender)
+    rig.clock.advance(5 * fs)
+    rig.clock.remove_hook(sender)
+    assert rig.platform.state == "engaged"
+    # telemetry follows the profile (the platform's 12 Hz servo with feed-forward)
+    k = rig.platform.telemetry_k - profile.k0
+    assert rig.platform.heave[0] == pytest.approx(profile.z_m[k], abs=2e-4)
+    rig.platform.park(rig.clock)
+    rig.clock.wait_until(lambda: rig.platform.state == "parked", 5.0)
+    assert rig.platform.state == "parked"
+
+
+def test_platform_refusals_and_faults(connect):
+    sim, rig = connect(setup="bdft")
+    sim.rig.set_estop(True)
+    rig.clock.advance(51)
+    with pytest.raises(PlatformError, match="denied engage: engage refused: e-stop pressed"):
+        rig.platform.engage(rig.clock)
+    with pytest.raises(PlatformError, match="denied clear fault"):
+        rig.platform.clear_fault(rig.clock)
+    sim.rig.set_estop(False)
+    sim.rig.inject(FaultRequest(kind="platform"))
+    rig.clock.advance(3 * 512)
+    assert rig.platform.state == "fault"
+    rig.platform.clear_fault(rig.clock)
+    rig.clock.advance(600)
+    assert rig.platform.state == "parked"
+
+
+def test_envelope_is_checked_before_sending():
+    limits = SafetyLimits()
+    with pytest.raises(PlatformError, match=r"acceleration \+7\.0000 m/s² at sample 105"):
+        heave_profile(np.r_[np.zeros(5), 7.0], 512, 100, limits)
+    with pytest.raises(PlatformError, match="heave .* exceeds the limit ±0.12 m"):
+        heave_profile(np.full(512 * 2, 0.1), 512, 0, limits)
+    p = heave_profile(np.full(205, 1.0), 512, 0, limits)  # 0.4 s at 1 m/s²
+    assert p.v_m_s[-1] == pytest.approx(204 / 512)
+    assert p.z_m[-1] == pytest.approx(0.5 * (204 / 512) ** 2)
+
+
+def test_link_loss_is_detected_in_rig_time(connect):
+    sim, rig = connect(setup="bdft")
+    rig.clock.advance(1024)
+    assert not rig.platform.link_lost()
+    sim.rig.inject(FaultRequest(kind="mavlink_cut"))
+    # the platform's last heartbeat went out at 1 s of rig time; lost 3 s after it
+    rig.clock.advance(int(1.5 * 512))
+    assert not rig.platform.link_lost()
+    rig.clock.advance(int(1.0 * 512))
+    assert rig.platform.link_lost()
+    with pytest.raises(PlatformError, match="did not acknowledge engage"):
+        rig.platform.engage(rig.clock)
