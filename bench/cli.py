@@ -139,9 +139,16 @@ def rig_check(
         embedded = EmbeddedSimRig(channel="bench-rig-check", mavlink_port=port,
                                   interface="bdft_inproc").__enter__()
         cfg = cfg.model_copy(update={"mavlink": f"udpout:127.0.0.1:{port}"})
+    from can import CanError
+
+    from drivers.clock import ClockStalled
+
     try:
         with RigConnection.open(cfg, simulated_time=sim or virtual_time) as rig:
             report = check_rig(rig, seconds, tare=tare)
+    except (ClockStalled, CanError, OSError) as exc:
+        console.print(f"[red]cannot read the rig at {cfg.can}:[/red] {exc}")
+        raise typer.Exit(1) from exc
     finally:
         if embedded is not None:
             embedded.close()

@@ -144,7 +144,7 @@ class VirtualClock(RigClock):
     def start(self) -> None:
         # the rig reports where it is with the CLOCK frame that closes a grant of nothing
         self.layer.send(icd.SIM_GRANT, icd.encode_grant(0))
-        if not self.layer.wait_clock(0, self.wall_timeout_s):
+        if not self.layer.wait_clock(0, min(self.wall_timeout_s, 3.0)):
             raise ClockStalled("no CLOCK frame from the simulated rig's hub")
         self.k = int(self.layer.k_now or 0)
 
