@@ -21,7 +21,9 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/frf.py
+	$(BIN)/python -m benchmarks.frf
+	$(BIN)/python -m benchmarks.sim_rig
+	$(BIN)/python -m benchmarks.drivers --check-s 60
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -5,7 +5,7 @@
   (b) WelchAccumulator fed 0.1 s blocks (as the live acquisition does)
   (c) H1/H2/Hv built from scipy.signal.csd (three vectorised calls: Gxx, Gyy, Gxy)
 Prints medians and the ratios (a)/(c) and (b)/(c); targets (a)/(c) <= 0.35 and a per-record
-accumulator cost <= 1 ms. Run: ``make bench`` or ``python benchmarks/frf.py``.
+accumulator cost <= 1 ms. Run: ``make bench`` or ``python -m benchmarks.frf``.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@
 3. Real time, standalone-style: frame counts over ``--realtime-s`` seconds against nominal
    (target within 0.5 %), and the CPU the rig thread's process used.
 
-Run: ``python benchmarks/sim_rig.py [--rig-s 60] [--realtime-s 30]``.
+Run: ``python -m benchmarks.sim_rig [--rig-s 60] [--realtime-s 30]``.
 """
 
 from __future__ import annotations
