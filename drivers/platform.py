@@ -154,11 +154,25 @@ class PlatformDriver:
             reason = self.events[-1] if self.events else "no reason given"
             raise PlatformError(f"platform {RESULTS.get(result, result)} {what}: {reason}")
 
+    def hold_neutral(self, k_from: int, k_to: int) -> None:
+        """A clock hook: neutral setpoints for ``[k_from, k_to)`` and a little beyond, so an
+        engaged platform with nothing else to do does not stall and park."""
+        lead = int(0.2 * self.fs_hz)
+        n = k_to + lead - k_from
+        zeros = np.zeros(n)
+        self.send_setpoints(HeaveProfile(k_from, zeros, zeros, zeros), k_from, k_to + lead)
+
     def engage(self, clock: RigClock, timeout_s: float = 5.0) -> None:
-        """Engage and wait until the platform reports engaged (≈ 2 s of rise)."""
+        """Engage and wait until the platform reports engaged (≈ 2 s of rise), holding it at
+        neutral; the caller's own setpoint stream must start with its next clock step."""
         self._command(clock, ML.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, "engage")
-        if not clock.wait_until(lambda: self.state == "engaged", timeout_s):
-            raise PlatformError(f"platform not engaged after {timeout_s} s (state {self.state})")
+        clock.add_hook(self.hold_neutral)
+        try:
+            if not clock.wait_until(lambda: self.state == "engaged", timeout_s):
+                raise PlatformError(
+                    f"platform not engaged after {timeout_s} s (state {self.state})")
+        finally:
+            clock.remove_hook(self.hold_neutral)
 
     def park(self, clock: RigClock) -> None:
         self._command(clock, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, "park")

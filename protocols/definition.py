@@ -1,0 +1,143 @@
+"""Declarative test definitions (``protocols/definitions/*.toml``) as validated models."""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+__all__ = ["TEST_NAMES", "TestDefinition", "load_definition"]
+
+TEST_NAMES = ("cd", "fdft", "b2fol", "bdft")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Setup(_Model):
+    hand_on_grip: bool
+    lever_locked: bool
+    shaker_attached: bool
+
+
+class Preconditions(_Model):
+    estop_released: bool = True
+    lever_locked: bool | None = None
+    shaker_attached: bool | None = None
+    grip_contact: bool | None = None
+
+
+class Step(_Model):
+    text: str = Field(min_length=3)
+
+
+class Excitation(_Model):
+    kind: Literal["shaker", "platform"]
+    band_hz: tuple[float, float] = (0.5, 7.5)
+    level_rms: float = Field(gt=0)
+    start_db: float = Field(-12.0, le=0)
+    ramp_frames: int = Field(2, ge=0, le=10)
+    crest_factor: float = Field(3.5, ge=1.5, le=10)
+
+
+class Control(_Model):
+    channel: Literal["stinger_force", "seat_accel"]
+    frame_s: float = Field(10.0, gt=0)
+    relaxation: float = Field(0.7, gt=0, le=1)
+    max_step_db: float = Field(6.0, gt=0)
+    tolerance_db: float = Field(1.0, gt=0)
+    warn_db: float = Field(3.0, gt=0)
+    abort_db: float = Field(6.0, gt=0)
+    rms_abort_db: float = Field(3.0, gt=0)
+    max_converge_frames: int = Field(12, ge=1)
+    initial_gain: float = Field(1.0, gt=0)
+
+
+class Acquisition(_Model):
+    averages: int = Field(60, ge=2)
+    record_s: float = Field(10.0, gt=0)
+    overlap: float = Field(0.0, ge=0, lt=1)
+    window: str = "hann"
+
+
+class FrfChannels(_Model):
+    input: str
+    output: str
+
+
+class Limits(_Model):
+    lever_angle_deg: float = Field(8.0, gt=0)
+    stinger_force_n: float | None = Field(None, gt=0)
+    seat_accel_m_s2: float | None = Field(None, gt=0)
+    drive_v: float | None = Field(None, gt=0)
+
+
+class TestMeta(_Model):
+    name: Literal["cd", "fdft", "b2fol", "bdft"]
+    title: str
+    frf_name: str
+
+
+class TestDefinition(_Model):
+    """One experimental test: set-up, checks, steps, excitation, control, acquisition."""
+
+    __test__ = False  # not a pytest class
+
+    test: TestMeta
+    setup: Setup
+    preconditions: Preconditions
+    steps: tuple[Step, ...]
+    excitation: Excitation
+    control: Control
+    acquisition: Acquisition
+    frf: FrfChannels
+    limits: Limits
+
+    @model_validator(mode="after")
+    def _consistent(self) -> TestDefinition:
+        if (self.excitation.kind == "shaker") != (self.control.channel == "stinger_force"):
+            raise ValueError("a shaker test controls stinger_force, a platform test seat_accel")
+        if self.excitation.kind == "shaker" and not self.setup.shaker_attached:
+            raise ValueError("a shaker test needs the stinger attached")
+        return self
+
+    @property
+    def name(self) -> str:
+        return self.test.name
+
+    def with_acquisition(self, **changes) -> TestDefinition:
+        acq = self.acquisition.model_copy(update={k: v for k, v in changes.items()
+                                                  if v is not None})
+        ctl = self.control.model_copy(update={"frame_s": acq.record_s})
+        return self.model_copy(update={"acquisition": Acquisition.model_validate(
+            acq.model_dump()), "control": ctl})
+
+    def with_level(self, level_rms: float | None) -> TestDefinition:
+        if level_rms is None:
+            return self
+        return self.model_copy(update={"excitation": self.excitation.model_copy(
+            update={"level_rms": level_rms})})
+
+
+def definition_text(name: str) -> str:
+    if name not in TEST_NAMES:
+        raise ValueError(f"unknown test {name!r}; one of {', '.join(TEST_NAMES)}")
+    return resources.files("protocols").joinpath("definitions", f"{name}.toml").read_text()
+
+
+def load_definition(name_or_path: str | Path) -> TestDefinition:
+    """A built-in test by name (cd, fdft, b2fol, bdft) or a definition file."""
+    source = str(name_or_path)
+    text = definition_text(source) if source in TEST_NAMES else Path(source).read_text()
+    try:
+        return TestDefinition.model_validate(tomllib.loads(text))
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{source}: not valid TOML: {exc}") from exc
+    except ValidationError as exc:
+        msgs = [f"{source}: {'.'.join(map(str, e['loc']))}: {e['msg']}"
+                for e in exc.errors(include_url=False)]
+        raise ValueError("\n".join(msgs)) from exc

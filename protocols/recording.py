@@ -1,0 +1,170 @@
+"""One MCAP file per run: every sample, the drive, telemetry, control, states and results.
+
+Every channel has a JSON Schema and JSON messages, so the standard ``mcap`` reader and
+Foxglove decode everything. Raw sample blocks keep their sample index ``k0``; ``/plot/*``
+topics carry one decimated scalar per block for plotting. Metadata records hold the subject,
+protocol, calibration and software version; the protocol and rig configuration go in as
+attachments. The writer closes its chunk and flushes the file at least every ``flush_s`` of
+wall time, so a killed process loses at most about that much; :func:`recover` rebuilds a
+truncated file from the records that survived.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from bench import __version__
+
+__all__ = ["RunRecorder", "recover", "TOPICS"]
+
+_NUMBER_ARRAY = {"type": "array", "items": {"type": "number"}}
+TOPICS: dict[str, dict[str, Any]] = {
+    "/raw/block": {"type": "object", "properties": {
+        "k0": {"type": "integer"}, "n": {"type": "integer"},
+        "channels": {"type": "object", "additionalProperties": _NUMBER_ARRAY}},
+        "required": ["k0", "n", "channels"]},
+    "/raw/gap": {"type": "object", "properties": {
+        "k0": {"type": "integer"}, "n": {"type": "integer"},
+        "missing": {"type": "array", "items": {"type": "string"}}}},
+    "/drive": {"type": "object", "properties": {
+        "k0": {"type": "integer"}, "kind": {"type": "string"}, "values": _NUMBER_ARRAY}},
+    "/platform": {"type": "object", "properties": {
+        "k": {"type": "integer"}, "state": {"type": ["string", "null"]},
+        "heave_m": {"type": "number"}, "heave_vel_m_s": {"type": "number"},
+        "accel_m_s2": {"type": "number"}}},
+    "/control": {"type": "object", "properties": {
+        "frame": {"type": "integer"}, "level_db": {"type": "number"},
+        "max_error_db": {"type": "number"}, "rms_error_db": {"type": "number"},
+        "drive_rms": {"type": "number"}, "converged": {"type": "boolean"},
+        "warn": {"type": "boolean"}, "abort": {"type": "boolean"}, "error_db": _NUMBER_ARRAY}},
+    "/state": {"type": "object", "properties": {
+        "k": {"type": "integer"}, "state": {"type": "string"}, "detail": {"type": "string"}}},
+    "/operator": {"type": "object", "properties": {
+        "k": {"type": "integer"}, "step": {"type": "string"}, "confirmed_by": {"type": "string"}}},
+    "/frf": {"type": "object", "properties": {"freq_hz": _NUMBER_ARRAY}},
+    "/plot/scalar": {"type": "object", "properties": {
+        "k": {"type": "integer"}, "name": {"type": "string"}, "value": {"type": "number"}}},
+}
+
+
+class RunRecorder:
+    """Writes one run's MCAP file (see the module docstring)."""
+
+    def __init__(self, path: str | Path, fs_hz: float, *, flush_s: float = 1.0) -> None:
+        self.path = Path(path)
+        self.fs_hz = fs_hz
+        self.flush_s = flush_s
+        self._file: BinaryIO = open(self.path, "wb")
+        self.writer = Writer(self._file, chunk_size=256 * 1024,
+                             compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library=f"bdft-bench/{__version__}")
+        self._channels: dict[str, int] = {}
+        for topic, schema in TOPICS.items():
+            sid = self.writer.register_schema(
+                name=topic.strip("/").replace("/", "."), encoding="jsonschema",
+                data=json.dumps(schema).encode())
+            self._channels[topic] = self.writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=sid)
+        self._seq = 0
+        self._last_flush = time.monotonic()
+        self.closed = False
+
+    def _t_ns(self, k: int) -> int:
+        return int(k * 1e9 / self.fs_hz)
+
+    def write(self, topic: str, k: int, message: dict[str, Any]) -> None:
+        self._seq += 1
+        t = self._t_ns(max(k, 0))
+        self.writer.add_message(self._channels[topic], log_time=t, publish_time=t,
+                                data=json.dumps(message, allow_nan=True).encode(),
+                                sequence=self._seq)
+        if time.monotonic() - self._last_flush >= self.flush_s:
+            self.flush()
+
+    def block(self, k0: int, data: dict[str, np.ndarray]) -> None:
+        n = next(iter(data.values())).size
+        self.write("/raw/block", k0, {"k0": k0, "n": n, "channels": {
+            name: np.round(v, 7).tolist() for name, v in data.items()}})
+        for name in ("theta_cd", "stinger_force", "seat_accel", "grip_torque",
+                     "drive_voltage"):
+            if name in data:
+                self.write("/plot/scalar", k0, {"k": k0, "name": name,
+                                                "value": float(np.mean(data[name]))})
+
+    def metadata(self, name: str, data: dict[str, Any]) -> None:
+        self.writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v)
+                                        for k, v in data.items()})
+
+    def attach(self, name: str, media_type: str, data: bytes) -> None:
+        now = time.time_ns()
+        self.writer.add_attachment(create_time=now, log_time=now, name=name,
+                                   media_type=media_type, data=data)
+
+    def flush(self) -> None:
+        self.writer.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        if not self.closed:
+            self.writer.finish()
+            self._file.close()
+            self.closed = True
+
+
+def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]:
+    """Rebuild a truncated MCAP file from the records that survived.
+
+    Returns the path written (``NAME.recovered.mcap`` unless given) and the number of
+    messages saved. Raises ``ValueError`` if the file is not an MCAP file at all.
+    """
+    src = Path(path)
+    dst = Path(out) if out else src.with_suffix(".recovered.mcap")
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    messages: list[Message] = []
+    extras: list[Metadata | Attachment] = []
+    with open(src, "rb") as f:
+        try:
+            for record in StreamReader(f, emit_chunks=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Message):
+                    messages.append(record)
+                elif isinstance(record, (Metadata, Attachment)):
+                    extras.append(record)
+        except (McapError, EOFError, ValueError, OSError, Exception) as exc:  # noqa: BLE001
+            if not schemas and not channels and not messages:
+                raise ValueError(f"{src}: not a readable MCAP file ({exc})") from exc
+    with open(dst, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile="", library=f"bdft-bench/{__version__} recover")
+        schema_map = {sid: w.register_schema(s.name, s.encoding, s.data)
+                      for sid, s in schemas.items()}
+        channel_map = {cid: w.register_channel(c.topic, c.message_encoding,
+                                               schema_map.get(c.schema_id, 0), c.metadata)
+                       for cid, c in channels.items() if c.schema_id in schema_map
+                       or c.schema_id == 0}
+        saved = 0
+        for m in messages:
+            if m.channel_id in channel_map:
+                w.add_message(channel_map[m.channel_id], m.log_time, m.data, m.publish_time,
+                              m.sequence)
+                saved += 1
+        for e in extras:
+            if isinstance(e, Metadata):
+                w.add_metadata(e.name, e.metadata)
+            else:
+                w.add_attachment(e.create_time, e.log_time, e.name, e.media_type, e.data)
+        w.finish()
+    return dst, saved
