@@ -185,5 +185,167 @@ def _print_report(report: dict) -> None:
     console.print(f"frame counters: {report['counters']}")
 
 
+def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes):
+    from bench.session import open_session
+    from sim_hw.model.params import Subject
+
+    try:
+        subject = Subject.parse_spec(pilot)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--pilot") from exc
+    if sim not in ("fast", "realtime"):
+        raise typer.BadParameter("--sim is fast or realtime", param_hint="--sim")
+    if realism not in ("on", "off"):
+        raise typer.BadParameter("--realism is on or off", param_hint="--realism")
+    external = can_url is not None or config is not None
+    return open_session(sim=None if external else sim, can_url=can_url, mavlink_url=mavlink,
+                        config_path=config, subject=subject, seed=seed,
+                        realism=realism == "on", yes=yes), subject
+
+
+def _definitions(tests, averages, record_s, overlap, level):
+    from protocols.definition import load_definition
+
+    return {t: load_definition(t).with_acquisition(averages=averages, record_s=record_s,
+                                                   overlap=overlap).with_level(level)
+            for t in tests}
+
+
+def _progress_printer():
+    def on_event(e: dict) -> None:
+        if e["type"] == "state":
+            console.print(f"  [bold]{e['state']}[/bold] {e.get('detail', '')}")
+        elif e["type"] == "control":
+            console.print(f"  control frame {e['frame']:>3}: level {e['level_db']:+5.1f} dB, "
+                          f"max line error {e['max_error_db']:5.2f} dB", highlight=False)
+        elif e["type"] == "progress" and e["averages"] and e["averages"] % 10 == 0:
+            coh = e.get("coherence")
+            console.print(f"  averages {e['averages']}/{e['of']}"
+                          + (f", median γ² {coh:.3f}" if coh is not None else ""),
+                          highlight=False)
+    return on_event
+
+
+_SIM = typer.Option("fast", "--sim", help="embedded simulated rig: fast (virtual time) or realtime")
+_CAN = typer.Option(None, "--can", help="external rig: CAN URL")
+_MAV = typer.Option(None, "--mavlink", help="external rig: MAVLink URL")
+_CFG = typer.Option(None, "--config", help="external rig: configuration TOML")
+_PILOT = typer.Option("", "--pilot", help="simulated pilot, e.g. sex=female,mass_kg=53,task=relaxed")
+_AVG = typer.Option(None, "--averages", min=2, help="Welch averages (default 60)")
+_REC = typer.Option(None, "--record-s", min=1.0, help="record length, s (default 10)")
+_OVL = typer.Option(None, "--overlap", min=0.0, max=0.9, help="segment overlap (default 0)")
+_LEVEL = typer.Option(None, "--level", min=0.0, help="excitation rms (N or m/s²)")
+_SEED = typer.Option(0, "--seed", help="random seed (excitation and simulated rig)")
+_REAL = typer.Option("off", "--realism", help="simulated pilot remnant/variability/friction")
+_YES = typer.Option(False, "--yes", help="external rig: confirm every operator step")
+_OUT = typer.Option("out", "--out", help="output folder")
+
+
+@app.command("run")
+def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
+             sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: str = _CFG,
+             pilot: str = _PILOT, averages: int = _AVG, record_s: float = _REC,
+             overlap: float = _OVL, level: float = _LEVEL, seed: int = _SEED,
+             realism: str = _REAL, yes: bool = _YES, out: str = _OUT) -> None:
+    """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json."""
+    import time
+
+    from protocols.definition import TEST_NAMES
+    from protocols.runner import TestRunner
+
+    if test not in TEST_NAMES:
+        raise typer.BadParameter(f"one of {', '.join(TEST_NAMES)}", param_hint="TEST")
+    definition = _definitions([test], averages, record_s, overlap, level)[test]
+    session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes)
+    run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{test}"
+    with session:
+        runner = TestRunner(session.rig, session.operator, out, seed=seed,
+                            on_event=_progress_printer())
+        result = runner.run(definition, subject.model_dump(), run_id)
+    console.print(f"{test}: {result.state} {result.reason}".rstrip())
+    console.print(f"recording: {result.recording}")
+    if result.frf_path:
+        console.print(f"FRF: {result.frf_path}")
+    if result.state != "done":
+        raise typer.Exit(1)
+
+
+@app.command("campaign")
+def campaign(sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: str = _CFG,
+             pilot: str = _PILOT, averages: int = _AVG, record_s: float = _REC,
+             overlap: float = _OVL, level: float = _LEVEL, seed: int = _SEED,
+             realism: str = _REAL, yes: bool = _YES, out: str = _OUT) -> None:
+    """Run CD, FDFT, B2FOL and BDFT, decompose H_BDFT, write decomposition.json and report.html."""
+    import time
+
+    from protocols.campaign import run_campaign
+    from protocols.definition import TEST_NAMES
+    from protocols.runner import TestRunner
+
+    definitions = _definitions(TEST_NAMES, averages, record_s, overlap, level)
+    session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes)
+    t0 = time.perf_counter()
+    with session:
+        runner = TestRunner(session.rig, session.operator, out, seed=seed,
+                            on_event=_progress_printer())
+        grid = np.round(np.arange(0.5, 7.5 + 1e-9, 1.0 / definitions["cd"].acquisition.record_s
+                                  ), 10)
+        result = run_campaign(runner, definitions, subject.model_dump(),
+                              run_prefix=time.strftime("%Y%m%d-%H%M%S"),
+                              on_test=lambda t: console.print(f"[bold cyan]{t.upper()}[/]"),
+                              exact=session.exact(grid))
+        rig_s = session.rig.clock.k / session.rig.clock.fs_hz
+    for t, r in result.runs.items():
+        console.print(f"{t}: {r.state} {r.reason}".rstrip())
+    if not result.complete:
+        raise typer.Exit(1)
+    table = Table(title="reconstructed against direct H_BDFT")
+    for col in ("band", "max |Δ| dB", "rms dB", "max |Δ| °", "rms °"):
+        table.add_column(col, justify="right")
+    for name, b in result.comparison.bands.items():
+        table.add_row(name, f"{b.max_abs_mag_db:.2f}", f"{b.rms_mag_db:.2f}",
+                      f"{b.max_abs_phase_deg:.1f}", f"{b.rms_phase_deg:.1f}")
+    console.print(table)
+    console.print(f"decomposition: {result.decomposition_path}\nreport: {result.report_path}")
+    console.print(f"{rig_s:.0f} s of rig time in {time.perf_counter() - t0:.1f} s wall")
+
+
+protocol_app = typer.Typer(help="Operator test protocols.", no_args_is_help=True)
+app.add_typer(protocol_app, name="protocol")
+
+
+@protocol_app.command("show")
+def protocol_show(test: str) -> None:
+    """Print the operator checklist of a test."""
+    from protocols.checklist import checklist_markdown
+
+    try:
+        console.print(checklist_markdown(test), markup=False, highlight=False)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="TEST") from exc
+
+
+@protocol_app.command("render")
+def protocol_render(out: str = typer.Option("checklists", "--out")) -> None:
+    """Write printable checklists (Markdown and HTML) of the four tests."""
+    from protocols.checklist import render_all
+
+    for path in render_all(out):
+        console.print(str(path))
+
+
+@app.command("recover")
+def recover_cmd(file: str, out: str = typer.Option(None, "--out")) -> None:
+    """Rebuild a truncated MCAP recording into a valid one."""
+    from protocols.recording import recover
+
+    try:
+        path, saved = recover(file, out)
+    except (ValueError, OSError) as exc:
+        console.print(f"[red]cannot recover {file}:[/red] {exc}")
+        raise typer.Exit(1) from exc
+    console.print(f"recovered {saved} messages into {path}")
+
+
 if __name__ == "__main__":
     app()

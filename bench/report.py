@@ -1,0 +1,112 @@
+"""The campaign report: Bode plots (magnitude, phase, coherence, 95 % bands) as PNG images
+in one self-contained HTML page, like the source paper's figures 4, 6, 8, 10 and 16."""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["bode_png", "write_report"]
+
+
+def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit: str) -> str:
+    """A magnitude/phase/coherence figure as a base64 PNG.
+
+    ``curves``: dicts with ``label``, ``h`` (complex), optional ``coherence``, ``lo``/``hi``
+    (gain band) and ``style``.
+    """
+    fig, (ax_m, ax_p, ax_c) = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True,
+                                           gridspec_kw={"height_ratios": [3, 2, 1.2]})
+    for c in curves:
+        style = c.get("style", "-")
+        mag = np.abs(c["h"])
+        (line,) = ax_m.semilogy(freq_hz, mag, style, label=c["label"], lw=1.4)
+        if "lo" in c:
+            ax_m.fill_between(freq_hz, np.maximum(c["lo"], 1e-12), c["hi"],
+                              color=line.get_color(), alpha=0.2, lw=0)
+        ax_p.plot(freq_hz, np.degrees(np.unwrap(np.angle(c["h"]))), style,
+                  color=line.get_color(), lw=1.4)
+        if "coherence" in c:
+            ax_c.plot(freq_hz, c["coherence"], style, color=line.get_color(), lw=1.2)
+    ax_m.set_title(title)
+    ax_m.set_ylabel(f"|H| [{unit}]")
+    ax_m.grid(True, which="both", alpha=0.3)
+    ax_m.legend(fontsize=8)
+    ax_p.set_ylabel("phase [°]")
+    ax_p.grid(True, alpha=0.3)
+    ax_c.set_ylabel("γ²")
+    ax_c.set_ylim(0, 1.05)
+    ax_c.set_xlabel("frequency [Hz]")
+    ax_c.grid(True, alpha=0.3)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+def _measured(label: str, frf) -> dict[str, Any]:
+    lo, hi = frf.gain_ci95
+    return {"label": label, "h": frf.hv, "coherence": frf.coherence, "lo": lo, "hi": hi}
+
+
+def write_report(result, subject: dict[str, Any], path: Path,
+                 exact: dict[str, np.ndarray] | None = None) -> Path:
+    """Write the HTML report of a complete campaign."""
+    runs, d, cmp = result.runs, result.decomposition, result.comparison
+    f = d.freq_hz
+    figures = []
+    specs = [("cd", "H_CD — lever, pilot off (θ / stinger torque)", "rad/(N m)", "h_cd"),
+             ("fdft", "H_FDFT — pilot holding the lever (θ / stinger torque)", "rad/(N m)",
+              "h_fdft"),
+             ("b2fol", "H_B2FOL — locked lever (grip torque / seat acceleration)",
+              "N m/(m/s²)", "h_b2fol")]
+    for test, title, unit, key in specs:
+        curves = [_measured(f"measured Hv ({runs[test].run_id})", runs[test].frf)]
+        if exact is not None:
+            curves.append({"label": "model, exact", "h": exact[key], "style": "k--"})
+        figures.append((title, bode_png(title, f, curves, unit)))
+    adm = [{"label": "H_ADM from CD and FDFT (eq. 4)", "h": d.h_adm}]
+    if exact is not None:
+        adm.append({"label": "model, exact", "h": exact["h_adm"], "style": "k--"})
+    figures.append(("H_ADM — pilot admittance", bode_png("H_ADM — pilot admittance", f, adm,
+                                                         "rad/(N m)")))
+    bdft = [_measured("direct (BDFT test)", runs["bdft"].frf),
+            {"label": "reconstructed (eq. 2)", "h": d.h_bdft, "style": "-."}]
+    if exact is not None:
+        bdft.append({"label": "model, exact", "h": exact["h_bdft"], "style": "k--"})
+    figures.append(("H_BDFT — direct and reconstructed",
+                    bode_png("H_BDFT — direct and reconstructed", f, bdft, "rad/(m/s²)")))
+    rows = "".join(
+        f"<tr><td>{html.escape(name)}</td><td>{b.max_abs_mag_db:.2f}</td>"
+        f"<td>{b.rms_mag_db:.2f}</td><td>{b.max_abs_phase_deg:.1f}</td>"
+        f"<td>{b.rms_phase_deg:.1f}</td><td>{b.n_flagged}/{b.n_lines}</td></tr>"
+        for name, b in cmp.bands.items())
+    subj = ", ".join(f"{html.escape(str(k))}={html.escape(str(v))}" for k, v in subject.items())
+    runs_html = "".join(f"<li>{t.upper()}: {html.escape(r.run_id)} — {r.state}, "
+                        f"{r.frf.n_averages} averages</li>" for t, r in runs.items())
+    imgs = "".join(f'<h2>{html.escape(t)}</h2><img alt="{html.escape(t)}" '
+                   f'src="data:image/png;base64,{png}">' for t, png in figures)
+    path.write_text(f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>BDFT campaign report</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:.2em .6em}}</style>
+</head><body>
+<h1>Biodynamic feedthrough campaign</h1>
+<p>Subject: {subj}</p><ul>{runs_html}</ul>
+<h2>Reconstructed against direct H_BDFT</h2>
+<table><tr><th>band</th><th>max |Δ| dB</th><th>rms dB</th><th>max |Δ| °</th><th>rms °</th>
+<th>low-coherence lines</th></tr>{rows}</table>
+{imgs}
+</body></html>
+""", encoding="utf-8")
+    return path

@@ -1,0 +1,90 @@
+"""Where a run happens: the embedded simulated rig (virtual or real time) or an external rig.
+
+The one place in the service that starts a simulated rig; everything downstream gets a
+:class:`~drivers.rig.RigConnection`, an operator and, on the simulated rig, the model's exact
+FRFs for the report.
+"""
+
+from __future__ import annotations
+
+import itertools
+import socket
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from drivers.config import RigConfig, load_rig_config
+from drivers.rig import RigConnection
+from protocols.operator import AutoConfirmOperator, Operator, SimulatedOperator, TerminalOperator
+from sim_hw.model.exact import exact_frfs
+from sim_hw.model.params import RealismParams, RigPhysics, Subject
+from sim_hw.rig import SimRigConfig
+from sim_hw.runner import EmbeddedSimRig
+
+__all__ = ["REALISM_ON", "Session", "open_session"]
+
+#: ``--realism on``: remnant, per-test variability and lever friction (seeded).
+REALISM_ON = RealismParams(remnant_torque_nm=0.02, variability=0.15, coulomb_friction_nm=0.02)
+_channels = itertools.count()
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Session:
+    rig: RigConnection
+    operator: Operator
+    subject: Subject
+    sim: EmbeddedSimRig | None = None
+    physics: RigPhysics | None = None
+
+    def exact(self, freq_hz: np.ndarray) -> dict[str, np.ndarray] | None:
+        """The simulated rig's exact FRFs (None on a real rig)."""
+        return exact_frfs(freq_hz, self.physics) if self.physics is not None else None
+
+    def close(self) -> None:
+        self.rig.close()
+        if self.sim is not None:
+            self.sim.close()
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
+                 can_url: str | None = None, mavlink_url: str | None = None,
+                 config_path: str | None = None, subject: Subject = Subject(),
+                 seed: int = 0, realism: bool = False, yes: bool = False,
+                 ask=None) -> Session:
+    """Open the embedded simulated rig (``sim``) or connect to an external one."""
+    cfg = load_rig_config(config_path) if config_path else RigConfig()
+    if sim is None:
+        if can_url:
+            cfg = RigConfig.model_validate({**cfg.model_dump(), "can": can_url,
+                                            "mavlink": mavlink_url or cfg.mavlink})
+        rig = RigConnection.open(cfg, simulated_time=False)
+        operator: Operator = AutoConfirmOperator() if yes else TerminalOperator(ask)
+        return Session(rig, operator, subject)
+    physics = RigPhysics(subject=subject, realism=REALISM_ON if realism else RealismParams())
+    channel = f"bench-sim-{next(_channels)}"
+    port = _free_udp_port()
+    embedded = EmbeddedSimRig(SimRigConfig(physics=physics, seed=seed), channel=channel,
+                              mavlink_port=port, interface="bdft_inproc",
+                              mode="virtual" if sim == "fast" else "realtime")
+    embedded.__enter__()
+    try:
+        cfg = cfg.model_copy(update={"can": f"inproc://{channel}",
+                                     "mavlink": f"udpout:127.0.0.1:{port}"})
+        rig = RigConnection.open(cfg, simulated_time=sim == "fast")
+    except BaseException:
+        embedded.close()
+        raise
+    return Session(rig, SimulatedOperator(embedded.rig), subject, embedded, physics)
