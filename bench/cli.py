@@ -212,13 +212,17 @@ def _definitions(tests, averages, record_s, overlap, level):
 
 
 def _progress_printer():
+    shown = {"averages": -1}
+
     def on_event(e: dict) -> None:
         if e["type"] == "state":
             console.print(f"  [bold]{e['state']}[/bold] {e.get('detail', '')}")
         elif e["type"] == "control":
             console.print(f"  control frame {e['frame']:>3}: level {e['level_db']:+5.1f} dB, "
                           f"max line error {e['max_error_db']:5.2f} dB", highlight=False)
-        elif e["type"] == "progress" and e["averages"] and e["averages"] % 10 == 0:
+        elif (e["type"] == "progress" and e["averages"] % 10 == 0
+              and e["averages"] != shown["averages"]):
+            shown["averages"] = e["averages"]
             coh = e.get("coherence")
             console.print(f"  averages {e['averages']}/{e['of']}"
                           + (f", median γ² {coh:.3f}" if coh is not None else ""),

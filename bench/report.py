@@ -27,16 +27,17 @@ def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit
     fig, (ax_m, ax_p, ax_c) = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True,
                                            gridspec_kw={"height_ratios": [3, 2, 1.2]})
     for c in curves:
-        style = c.get("style", "-")
+        style = c.get("style", "-")  # a format without a colour: the colour is shared
         mag = np.abs(c["h"])
-        (line,) = ax_m.semilogy(freq_hz, mag, style, label=c["label"], lw=1.4)
+        (line,) = ax_m.semilogy(freq_hz, mag, style, label=c["label"], lw=1.4,
+                                **({"color": c["color"]} if "color" in c else {}))
+        color = line.get_color()
         if "lo" in c:
             ax_m.fill_between(freq_hz, np.maximum(c["lo"], 1e-12), c["hi"],
                               color=line.get_color(), alpha=0.2, lw=0)
-        ax_p.plot(freq_hz, np.degrees(np.unwrap(np.angle(c["h"]))), style,
-                  color=line.get_color(), lw=1.4)
+        ax_p.plot(freq_hz, np.degrees(np.unwrap(np.angle(c["h"]))), style, color=color, lw=1.4)
         if "coherence" in c:
-            ax_c.plot(freq_hz, c["coherence"], style, color=line.get_color(), lw=1.2)
+            ax_c.plot(freq_hz, c["coherence"], style, color=color, lw=1.2)
     ax_m.set_title(title)
     ax_m.set_ylabel(f"|H| [{unit}]")
     ax_m.grid(True, which="both", alpha=0.3)
@@ -73,17 +74,17 @@ def write_report(result, subject: dict[str, Any], path: Path,
     for test, title, unit, key in specs:
         curves = [_measured(f"measured Hv ({runs[test].run_id})", runs[test].frf)]
         if exact is not None:
-            curves.append({"label": "model, exact", "h": exact[key], "style": "k--"})
+            curves.append({"label": "model, exact", "h": exact[key], "style": "--", "color": "k"})
         figures.append((title, bode_png(title, f, curves, unit)))
     adm = [{"label": "H_ADM from CD and FDFT (eq. 4)", "h": d.h_adm}]
     if exact is not None:
-        adm.append({"label": "model, exact", "h": exact["h_adm"], "style": "k--"})
+        adm.append({"label": "model, exact", "h": exact["h_adm"], "style": "--", "color": "k"})
     figures.append(("H_ADM — pilot admittance", bode_png("H_ADM — pilot admittance", f, adm,
                                                          "rad/(N m)")))
     bdft = [_measured("direct (BDFT test)", runs["bdft"].frf),
             {"label": "reconstructed (eq. 2)", "h": d.h_bdft, "style": "-."}]
     if exact is not None:
-        bdft.append({"label": "model, exact", "h": exact["h_bdft"], "style": "k--"})
+        bdft.append({"label": "model, exact", "h": exact["h_bdft"], "style": "--", "color": "k"})
     figures.append(("H_BDFT — direct and reconstructed",
                     bode_png("H_BDFT — direct and reconstructed", f, bdft, "rad/(m/s²)")))
     rows = "".join(

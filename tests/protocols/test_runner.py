@@ -1,0 +1,170 @@
+"""Each test on the simulated rig, every abort path, and the recording read back."""
+
+from __future__ import annotations
+
+import json
+import random
+import threading
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from bench.session import open_session
+from protocols.definition import load_definition
+from protocols.recording import recover
+from protocols.runner import TestRunner
+from sim_hw.model.exact import exact_frf
+from sim_hw.rig import FaultRequest
+
+SHORT = dict(averages=6, record_s=10.0)
+
+
+@pytest.fixture
+def session():
+    s = open_session(sim="fast", seed=3)
+    yield s
+    s.close()
+
+
+def run(session, tmp_path, test, *, on_event=None, abort_event=None, definition=None, **short):
+    d = definition or load_definition(test).with_acquisition(**(short or SHORT))
+    runner = TestRunner(session.rig, session.operator, tmp_path, seed=1,
+                        on_event=on_event, abort_event=abort_event)
+    return runner.run(d, {"code": "S01"}, f"t-{test}")
+
+
+@pytest.mark.parametrize("test", ["cd", "fdft", "b2fol", "bdft"])
+def test_each_test_reproduces_the_exact_frf(session, tmp_path, test):
+    result = run(session, tmp_path, test)
+    assert result.state == "done", result.reason
+    frf = result.frf
+    truth = exact_frf(test, frf.freq_hz, session.physics)
+    assert frf.n_averages == 6
+    assert np.mean(np.abs(frf.hv - truth) <= frf.ci95_radius()) >= 0.9
+    doc = json.loads(result.frf_path.read_text())
+    assert doc["run"]["test"] == test and doc["run"]["outcome"] == "done"
+    assert doc["input"]["name"] == load_definition(test).frf.input
+    # control held inside ±1.5 dB during acquisition
+    held = [c for c in result.control if c["converged"] or c["max_error_db"] < 1.5]
+    assert result.control[-1]["max_error_db"] <= 1.5 and held
+
+
+def _abort_after_first_average(action):
+    """An on_event hook that performs ``action(k)`` once acquisition has started."""
+    fired = {"k": None}
+
+    def on_event(e):
+        if fired["k"] is None and e["type"] == "progress" and e["averages"] >= 1:
+            fired["k"] = e.get("k", 0)
+            action()
+    return on_event, fired
+
+
+def _drive_off_sample(path, k_after):
+    """First sample ≥ k_after from which the monitored drive voltage stays at 0 V."""
+    ks, v = [], []
+    with open(path, "rb") as f:
+        for _, ch, m in make_reader(f).iter_messages(topics=["/raw/block"]):
+            d = json.loads(m.data)
+            if "drive_voltage" in d["channels"]:
+                ks.append(d["k0"] + np.arange(d["n"]))
+                v.append(np.array(d["channels"]["drive_voltage"]))
+    k, v = np.concatenate(ks), np.concatenate(v)
+    on = np.flatnonzero((k >= k_after) & (np.abs(v) > 0))
+    return int(k[on[-1]] + 1) if on.size else k_after
+
+
+@pytest.mark.parametrize("fault, reason", [
+    ("operator", "operator abort"),
+    ("estop", "e-stop pressed"),
+    ("node", "node lost: encoder"),
+    ("amplifier", "shaker module fault"),
+])
+def test_shaker_test_aborts(session, tmp_path, fault, reason):
+    abort_event = threading.Event()
+    sim = session.sim.rig
+    actions = {
+        "operator": abort_event.set,
+        "estop": lambda: sim.set_estop(True),
+        "node": lambda: sim.inject(FaultRequest(kind="node_silent", node="encoder")),
+        "amplifier": lambda: sim.inject(FaultRequest(kind="amplifier")),
+    }
+    on_event, fired = _abort_after_first_average(actions[fault])
+    result = run(session, tmp_path, "cd", on_event=on_event, abort_event=abort_event)
+    assert result.state == "aborted" and reason in result.reason
+    assert result.frf is None and result.frf_path is None
+    # the excitation is off within 300 ms of rig time of the abort
+    assert result.k_excitation_off - result.k_abort <= 0.3 * 512
+    off = _drive_off_sample(result.recording, result.k_abort - 512)
+    assert off - result.k_abort <= 0.3 * 512
+    with open(result.recording, "rb") as f:  # closed properly: the summary reads
+        reader = make_reader(f)
+        assert reader.get_summary().statistics.message_count > 100
+        outcome = {m.name: m.metadata for m in reader.iter_metadata()}["outcome"]
+    assert outcome["state"] == "aborted" and reason in outcome["reason"]
+
+
+def test_limit_exceeded_aborts(session, tmp_path):
+    d = load_definition("cd").with_acquisition(**SHORT)
+    d = d.model_copy(update={"limits": d.limits.model_copy(update={"lever_angle_deg": 0.05})})
+    result = run(session, tmp_path, "cd", definition=d)
+    assert result.state == "aborted" and "limit exceeded: theta_cd" in result.reason
+
+
+@pytest.mark.parametrize("fault, reason", [("platform", "platform"),
+                                           ("mavlink_cut", "platform")])
+def test_platform_test_aborts(session, tmp_path, fault, reason):
+    sim = session.sim.rig
+    on_event, _ = _abort_after_first_average(lambda: sim.inject(FaultRequest(kind=fault)))
+    result = run(session, tmp_path, "bdft", on_event=on_event)
+    assert result.state == "aborted" and reason in result.reason.lower()
+
+
+def test_failed_precondition_stops_before_excitation(session, tmp_path):
+    class StubbornOperator:
+        name = "stubborn"
+
+        def perform(self, step, setup):
+            return True  # says yes, does nothing: the SAFETY frame disagrees
+
+    runner = TestRunner(session.rig, StubbornOperator(), tmp_path)
+    result = runner.run(load_definition("b2fol").with_acquisition(**SHORT), {}, "t-pre")
+    assert result.state == "failed"
+    assert "precondition failed: lever_locked" in result.reason
+
+
+def test_recording_reads_back_and_recovers_after_truncation(session, tmp_path):
+    result = run(session, tmp_path, "fdft")
+    assert result.state == "done"
+    with open(result.recording, "rb") as f:
+        reader = make_reader(f)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        assert {"/raw/block", "/drive", "/control", "/state", "/operator", "/frf"} <= topics
+        schemas = {s.encoding for s in reader.get_summary().schemas.values()}
+        assert schemas == {"jsonschema"}
+        k_next, n_msgs = None, 0
+        for _, ch, m in reader.iter_messages(topics=["/raw/block"]):
+            d = json.loads(m.data)
+            assert k_next is None or d["k0"] == k_next  # every sample, in order
+            k_next = d["k0"] + d["n"]
+            n_msgs += 1
+        meta = {m.name for m in reader.iter_metadata()}
+        assert {"run", "subject", "protocol", "calibration", "outcome"} <= meta
+        attachments = {a.name for a in reader.iter_attachments()}
+        assert attachments == {"fdft.toml", "rig.json"}
+        frf = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/frf"])]
+        assert frf[0]["n_averages"] == 6
+    data = result.recording.read_bytes()
+    cut = random.Random(7).randrange(len(data) // 3, len(data) - 100)
+    truncated = tmp_path / "cut.mcap"
+    truncated.write_bytes(data[:cut])
+    fixed, saved = recover(truncated)
+    assert saved > 50
+    with open(fixed, "rb") as f:
+        n = sum(1 for _ in make_reader(f).iter_messages())
+    assert n == saved
+    bad = tmp_path / "junk.mcap"
+    bad.write_bytes(b"not an mcap file at all")
+    with pytest.raises(ValueError, match="not a readable MCAP"):
+        recover(bad)
