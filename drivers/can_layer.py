@@ -1,7 +1,8 @@
 """The host's CAN layer: one reader thread, ICD decoding, sample-index unwrapping, supervision.
 
 A :class:`can.Notifier` runs the bus's reader thread and hands every frame to
-:class:`CanLayer`. Control frames (CLOCK, SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded at
+:class:`CanLayer` (on a bus that delivers batches, ``recv_many``, the layer's own reader thread
+takes whole batches instead). Control frames (CLOCK, SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded at
 once; sensor data frames are only filed, with the rig time they arrived at, and decoded in bulk
 by numpy when a consumer takes them (:meth:`CanLayer.take`): that keeps the per-frame cost to a
 dictionary lookup and two list appends.
@@ -96,7 +97,26 @@ class CanLayer(can.Listener):
             icd.SHK_BUF: self._on_buffer,
             **{aid: self._on_status for aid in _STATUS_NODE},
         }
-        self.notifier = can.Notifier(bus, [self], timeout=0.05)
+        self._stop = threading.Event()
+        if hasattr(bus, "recv_many"):  # a batching bus: read whole batches in our own thread
+            self.notifier = None
+            self._reader = threading.Thread(target=self._read_batches, daemon=True,
+                                            name="can-reader")
+            self._reader.start()
+        else:
+            self.notifier = can.Notifier(bus, [self], timeout=0.05)
+
+    def _read_batches(self) -> None:
+        recv_many, handle = self.bus.recv_many, self.on_message_received
+        while not self._stop.is_set():
+            try:
+                batch = recv_many(0.05)
+            except can.CanError:
+                if self._stop.is_set():
+                    return
+                raise
+            for msg in batch:
+                handle(msg)
 
     # -- reader thread -----------------------------------------------------------------------
 
@@ -216,4 +236,8 @@ class CanLayer(can.Listener):
         self.bus.send(can.Message(arbitration_id=aid, data=data, is_extended_id=False))
 
     def close(self) -> None:
-        self.notifier.stop()
+        self._stop.set()
+        if self.notifier is not None:
+            self.notifier.stop()
+        else:
+            self._reader.join(timeout=2.0)

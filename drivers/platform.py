@@ -157,7 +157,7 @@ class PlatformDriver:
     def hold_neutral(self, k_from: int, k_to: int) -> None:
         """A clock hook: neutral setpoints for ``[k_from, k_to)`` and a little beyond, so an
         engaged platform with nothing else to do does not stall and park."""
-        lead = int(0.2 * self.fs_hz)
+        lead = int(0.2 * self.fs_hz)  # beyond the next step: the stall rule is 100 ms
         n = k_to + lead - k_from
         zeros = np.zeros(n)
         self.send_setpoints(HeaveProfile(k_from, zeros, zeros, zeros), k_from, k_to + lead)
