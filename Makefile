@@ -1,5 +1,5 @@
 # Two entry points, both self-contained on a fresh machine with Python >= 3.11 and pip:
-#   make demo   set up .venv and run the main job
+#   make demo   set up .venv and run the main job: a full campaign on the simulated rig
 #   make test   set up .venv and run the whole test suite
 PYTHON ?= python3
 VENV   ?= .venv
@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/bench demo
+	$(BIN)/bench campaign --out out
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
@@ -24,6 +24,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.frf
 	$(BIN)/python -m benchmarks.sim_rig
 	$(BIN)/python -m benchmarks.drivers --check-s 60
+	$(BIN)/python -m benchmarks.campaign
 
 clean:
 	rm -rf $(VENV) build *.egg-info
