@@ -351,5 +351,50 @@ def recover_cmd(file: str, out: str = typer.Option(None, "--out")) -> None:
     console.print(f"recovered {saved} messages into {path}")
 
 
+@app.command("serve")
+def serve(
+    sim: str = typer.Option("fast", "--sim", help="embedded simulated rig: fast or realtime"),
+    config: str = typer.Option(None, "--config", help="rig configuration TOML (external rig)"),
+    service_config: str = typer.Option(None, "--service-config", help="service TOML"),
+    host: str = typer.Option("127.0.0.1", "--host"),
+    port: int = typer.Option(8000, "--port", min=0, max=65535),
+    data: str = typer.Option("data", "--data", help="data directory (recordings, catalog)"),
+    tokens: str = typer.Option("tokens.json", "--tokens", help="tokens file"),
+    database_url: str = typer.Option(None, "--database-url", help="SQLAlchemy URL"),
+) -> None:
+    """Serve the REST API (uvicorn) on loopback unless told otherwise."""
+    from pathlib import Path
+
+    import uvicorn
+
+    from bench.service.api import create_app
+    from bench.service.config import ServiceConfig, load_service_config
+
+    base = load_service_config(service_config) if service_config else ServiceConfig()
+    cfg = base.model_copy(update={
+        "host": host, "port": port, "data_dir": Path(data), "tokens_file": Path(tokens),
+        "database_url": database_url or base.database_url,
+        "sim": None if config else sim, "rig_config": Path(config) if config else None})
+    uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="warning")
+
+
+token_app = typer.Typer(help="API tokens.", no_args_is_help=True)
+app.add_typer(token_app, name="token")
+
+
+@token_app.command("add")
+def token_add(role: str = typer.Option(..., "--role", help="viewer, operator or admin"),
+              tokens: str = typer.Option("tokens.json", "--tokens")) -> None:
+    """Create a token; it is printed once (alone on the last line) and stored hashed."""
+    from bench.service.auth import TokenStore
+
+    try:
+        token = TokenStore(tokens).add(role)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--role") from exc
+    print(f"new {role} token (stored hashed in {tokens}; it cannot be shown again):")
+    print(token)
+
+
 if __name__ == "__main__":
     app()

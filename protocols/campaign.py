@@ -18,7 +18,7 @@ from bench.analysis.lever import LeverParams
 from protocols.definition import TEST_NAMES, TestDefinition
 from protocols.runner import RunResult, TestRunner
 
-__all__ = ["CampaignResult", "decomposition_document", "run_campaign"]
+__all__ = ["CampaignResult", "decompose_runs", "decomposition_document", "run_campaign"]
 
 _BAND_KEYS = {"0.5-4 Hz": "0.5-4", "4-7.5 Hz": "4-7.5", "0.5-7.5 Hz": "0.5-7.5"}
 
@@ -59,6 +59,14 @@ def decomposition_document(result: CampaignResult) -> dict[str, Any]:
     }
 
 
+def decompose_runs(result: CampaignResult, lever: LeverParams = LeverParams()) -> None:
+    """Fill ``result.decomposition`` and ``result.comparison`` from its four done runs."""
+    frf = {t: result.runs[t].frf for t in TEST_NAMES}
+    result.decomposition = decompose(frf["cd"], frf["fdft"], frf["b2fol"], lever.h_cdft)
+    result.comparison = compare(frf["bdft"], result.decomposition.h_bdft,
+                                frf["bdft"].freq_hz, frf["bdft"].coherence)
+
+
 def run_campaign(runner: TestRunner, definitions: dict[str, TestDefinition],
                  subject: dict[str, Any], *, lever: LeverParams = LeverParams(),
                  run_prefix: str = "run", on_test: Callable[[str], None] | None = None,
@@ -73,11 +81,7 @@ def run_campaign(runner: TestRunner, definitions: dict[str, TestDefinition],
         result.runs[test] = run
         if run.state != "done":
             return result
-    frf = {t: result.runs[t].frf for t in TEST_NAMES}
-    result.decomposition = decompose(frf["cd"], frf["fdft"], frf["b2fol"], lever.h_cdft)
-    grid = frf["bdft"].freq_hz
-    result.comparison = compare(frf["bdft"], result.decomposition.h_bdft, grid,
-                                frf["bdft"].coherence)
+    decompose_runs(result, lever)
     result.decomposition_path = out / "decomposition.json"
     result.decomposition_path.write_text(json.dumps(decomposition_document(result)))
     from bench.report import write_report

@@ -1,0 +1,1 @@
+"""The bench as a service: REST API, catalog, authentication, run manager, live status."""

@@ -1,0 +1,119 @@
+"""The catalog: subjects, runs, states, reasons, result summaries and file paths (SQLAlchemy)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from typing import Any
+
+from sqlalchemy import (JSON, DateTime, Float, ForeignKey, Integer, String, Text, create_engine,
+                        select)
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+
+__all__ = ["Catalog", "RunRow", "SubjectRow"]
+
+
+def _now() -> dt.datetime:
+    return dt.datetime.now(dt.timezone.utc)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class SubjectRow(Base):
+    __tablename__ = "subjects"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    code: Mapped[str] = mapped_column(String(32), unique=True)
+    sex: Mapped[str] = mapped_column(String(8))
+    age_years: Mapped[float] = mapped_column(Float)
+    mass_kg: Mapped[float] = mapped_column(Float)
+    height_m: Mapped[float] = mapped_column(Float)
+    notes: Mapped[str] = mapped_column(Text, default="")
+    created: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "code": self.code, "sex": self.sex, "age_years": self.age_years,
+                "mass_kg": self.mass_kg, "height_m": self.height_m, "notes": self.notes,
+                "created": self.created.isoformat()}
+
+
+class RunRow(Base):
+    __tablename__ = "runs"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    test: Mapped[str] = mapped_column(String(8))
+    subject_id: Mapped[int] = mapped_column(ForeignKey("subjects.id"))
+    state: Mapped[str] = mapped_column(String(16), default="queued")
+    reason: Mapped[str] = mapped_column(Text, default="")
+    params: Mapped[dict] = mapped_column(JSON, default=dict)
+    progress: Mapped[dict] = mapped_column(JSON, default=dict)
+    summary: Mapped[dict] = mapped_column(JSON, default=dict)
+    recording: Mapped[str | None] = mapped_column(Text, nullable=True)
+    frf_path: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    finished: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "test": self.test, "subject_id": self.subject_id,
+                "state": self.state, "reason": self.reason, "params": self.params,
+                "progress": self.progress, "summary": self.summary,
+                "recording": self.recording is not None,
+                "created": self.created.isoformat(),
+                "finished": self.finished.isoformat() if self.finished else None}
+
+
+class Catalog:
+    def __init__(self, url: str) -> None:
+        kw = {"connect_args": {"check_same_thread": False}} if url.startswith("sqlite") else {}
+        self.engine = create_engine(url, **kw)
+        Base.metadata.create_all(self.engine)
+        self._session = sessionmaker(self.engine, expire_on_commit=False)
+
+    def session(self) -> Session:
+        return self._session()
+
+    def add_subject(self, **fields) -> SubjectRow:
+        with self.session() as s:
+            row = SubjectRow(**fields)
+            s.add(row)
+            s.commit()
+            return row
+
+    def subject(self, subject_id: int) -> SubjectRow | None:
+        with self.session() as s:
+            return s.get(SubjectRow, subject_id)
+
+    def subject_by_code(self, code: str) -> SubjectRow | None:
+        with self.session() as s:
+            return s.scalars(select(SubjectRow).where(SubjectRow.code == code)).first()
+
+    def subjects(self) -> list[SubjectRow]:
+        with self.session() as s:
+            return list(s.scalars(select(SubjectRow).order_by(SubjectRow.id)))
+
+    def add_run(self, test: str, subject_id: int, params: dict) -> RunRow:
+        with self.session() as s:
+            row = RunRow(test=test, subject_id=subject_id, params=params, state="queued")
+            s.add(row)
+            s.commit()
+            return row
+
+    def run(self, run_id: int) -> RunRow | None:
+        with self.session() as s:
+            return s.get(RunRow, run_id)
+
+    def runs(self, subject_id: int | None = None) -> list[RunRow]:
+        with self.session() as s:
+            q = select(RunRow).order_by(RunRow.id)
+            if subject_id is not None:
+                q = q.where(RunRow.subject_id == subject_id)
+            return list(s.scalars(q))
+
+    def update_run(self, run_id: int, **fields) -> None:
+        with self.session() as s:
+            row = s.get(RunRow, run_id)
+            if row is None:
+                return
+            for k, v in fields.items():
+                setattr(row, k, json.loads(json.dumps(v)) if isinstance(v, dict) else v)
+            s.commit()

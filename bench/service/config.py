@@ -1,0 +1,40 @@
+"""Service configuration (TOML → pydantic)."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+__all__ = ["ServiceConfig", "load_service_config"]
+
+
+class ServiceConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    data_dir: Path = Path("data")
+    tokens_file: Path = Path("tokens.json")
+    database_url: str | None = Field(None, description="SQLAlchemy URL; default SQLite in data_dir")
+    sim: Literal["fast", "realtime"] | None = "fast"
+    rig_config: Path | None = Field(None, description="rig TOML; set to use an external rig")
+    seed: int = 0
+
+    @property
+    def db_url(self) -> str:
+        return self.database_url or f"sqlite:///{(self.data_dir / 'catalog.sqlite').resolve()}"
+
+
+def load_service_config(path: str | Path) -> ServiceConfig:
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        return ServiceConfig.model_validate(data.get("service", data))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{p}: {exc}") from exc
+    except ValidationError as exc:
+        raise ValueError("\n".join(f"{p}: {'.'.join(map(str, e['loc']))}: {e['msg']}"
+                                   for e in exc.errors(include_url=False))) from exc

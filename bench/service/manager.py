@@ -1,0 +1,294 @@
+"""The run manager: one worker runs one test at a time on the service's rig session.
+
+It turns API requests into runs of the protocol layer, keeps the catalog up to date, fans the
+runner's events out to live-status subscribers, and on start-up marks runs that a crash left
+``queued`` or ``running`` as ``interrupted``, recovering their recordings.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import queue
+import threading
+from pathlib import Path
+from typing import Any
+
+from mcap.reader import make_reader
+
+from bench.analysis.frf import FRF
+from bench.service.catalog import Catalog, RunRow
+from bench.service.config import ServiceConfig
+from bench.session import Session, open_session
+from protocols.campaign import CampaignResult, decompose_runs, decomposition_document
+from protocols.definition import TEST_NAMES, load_definition
+from protocols.recording import recover
+from protocols.runner import RIG_LOCK, RunResult, TestRunner
+from sim_hw.model.params import Subject
+
+__all__ = ["Busy", "EventHub", "PreconditionFailed", "RunManager"]
+
+
+class Busy(Exception):
+    pass
+
+
+class PreconditionFailed(Exception):
+    pass
+
+
+class EventHub:
+    """Fan-out of events to any number of subscribers (bounded queues; slow ones drop)."""
+
+    def __init__(self) -> None:
+        self._subs: list[queue.Queue] = []
+        self._lock = threading.Lock()
+
+    def subscribe(self) -> queue.Queue:
+        q: queue.Queue = queue.Queue(maxsize=1000)
+        with self._lock:
+            self._subs.append(q)
+        return q
+
+    def unsubscribe(self, q: queue.Queue) -> None:
+        with self._lock:
+            if q in self._subs:
+                self._subs.remove(q)
+
+    def publish(self, event: dict[str, Any]) -> None:
+        with self._lock:
+            subs = list(self._subs)
+        for q in subs:
+            try:
+                q.put_nowait(event)
+            except queue.Full:
+                pass
+
+
+class _ApiOperator:
+    """Steps confirmed through ``POST /runs/{id}/confirm`` (real rig)."""
+
+    name = "operator via the API"
+
+    def __init__(self, timeout_s: float = 600.0) -> None:
+        self.pending: str | None = None
+        self._confirmed = threading.Event()
+        self.timeout_s = timeout_s
+
+    def perform(self, step: str, setup) -> bool:
+        self.pending = step
+        self._confirmed.clear()
+        ok = self._confirmed.wait(self.timeout_s)
+        self.pending = None
+        return ok
+
+    def confirm(self) -> bool:
+        if self.pending is None:
+            return False
+        self._confirmed.set()
+        return True
+
+
+class RunManager:
+    def __init__(self, config: ServiceConfig, catalog: Catalog) -> None:
+        self.config = config
+        self.catalog = catalog
+        self.hub = EventHub()
+        self.session: Session | None = None
+        self._current: dict[str, Any] | None = None
+        self._lock = threading.Lock()
+        self.recovered: list[int] = []
+
+    # -- life cycle --------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self.config.data_dir.mkdir(parents=True, exist_ok=True)
+        self._mark_interrupted()
+        if self.config.rig_config is not None:
+            self.session = open_session(sim=None, config_path=str(self.config.rig_config))
+        else:
+            self.session = open_session(sim=self.config.sim, seed=self.config.seed)
+
+    def stop(self) -> None:
+        cur = self._current
+        if cur is not None:
+            cur["abort"].set()
+            cur["thread"].join(timeout=10.0)
+        if self.session is not None:
+            self.session.close()
+
+    def _mark_interrupted(self) -> None:
+        for row in self.catalog.runs():
+            if row.state not in ("queued", "running"):
+                continue
+            recording = row.recording
+            if recording and Path(recording).exists() and not _readable(Path(recording)):
+                fixed, saved = recover(recording)
+                recording = str(fixed)
+                reason = f"interrupted: service stopped mid-run; {saved} messages recovered"
+            else:
+                reason = "interrupted: service stopped mid-run"
+            self.catalog.update_run(row.id, state="interrupted", reason=reason,
+                                    recording=recording, finished=_now())
+            self.recovered.append(row.id)
+
+    # -- runs --------------------------------------------------------------------------------
+
+    @property
+    def busy(self) -> bool:
+        cur = self._current
+        return cur is not None and cur["thread"].is_alive()
+
+    def submit(self, test: str, subject_id: int, params: dict[str, Any]) -> RunRow:
+        subject = self.catalog.subject(subject_id)
+        if subject is None:
+            raise KeyError(f"no subject {subject_id}")
+        with self._lock:
+            if self.busy or RIG_LOCK.locked():
+                raise Busy("the rig is busy with another run")
+            safety = self.session.rig.layer.safety
+            if safety is not None and safety.estop:
+                raise PreconditionFailed("precondition failed: e-stop released")
+            definition = load_definition(test).with_acquisition(
+                averages=params.get("averages"), record_s=params.get("record_s"),
+                overlap=params.get("overlap")).with_level(params.get("level"))
+            row = self.catalog.add_run(test, subject_id, params)
+            run_key = f"run-{row.id}-{test}"
+            self.catalog.update_run(row.id, recording=str(self.config.data_dir
+                                                          / f"{run_key}.mcap"))
+            abort = threading.Event()
+            operator = (self.session.operator if self.session.sim is not None
+                        else _ApiOperator())
+            thread = threading.Thread(
+                target=self._work, args=(row.id, run_key, definition, subject.to_dict(),
+                                         operator, abort), daemon=True, name=f"run-{row.id}")
+            self._current = {"id": row.id, "abort": abort, "thread": thread,
+                             "operator": operator}
+            thread.start()
+        return self.catalog.run(row.id)
+
+    def _work(self, run_id: int, run_key: str, definition, subject: dict, operator,
+              abort: threading.Event) -> None:
+        self.catalog.update_run(run_id, state="running")
+        self.hub.publish({"type": "run", "id": run_id, "state": "running"})
+        progress: dict[str, Any] = {}
+
+        def on_event(e: dict) -> None:
+            progress.update({k: v for k, v in e.items() if k != "type"})
+            if e["type"] in ("state", "progress") or e["type"] == "control":
+                self.catalog.update_run(run_id, progress=dict(progress))
+            self.hub.publish({"run_id": run_id, **e})
+
+        runner = TestRunner(self.session.rig, operator, self.config.data_dir,
+                            seed=self.config.seed + run_id, on_event=on_event,
+                            abort_event=abort)
+        try:
+            result = runner.run(definition, subject, run_key)
+        except Exception as exc:  # noqa: BLE001 - the run fails, the service stays up
+            self.catalog.update_run(run_id, state="failed", reason=f"internal error: {exc}",
+                                    finished=_now())
+            self.hub.publish({"type": "run", "id": run_id, "state": "failed"})
+            return
+        summary = {}
+        if result.frf is not None:
+            summary = {"n_averages": result.frf.n_averages,
+                       "median_coherence": float(sorted(result.frf.coherence)[
+                           len(result.frf.coherence) // 2])}
+        self.catalog.update_run(
+            run_id, state=result.state, reason=result.reason, summary=summary,
+            recording=str(result.recording) if result.recording else None,
+            frf_path=str(result.frf_path) if result.frf_path else None, finished=_now())
+        self.hub.publish({"type": "run", "id": run_id, "state": result.state,
+                          "reason": result.reason})
+
+    def abort(self, run_id: int) -> bool:
+        cur = self._current
+        if cur is None or cur["id"] != run_id or not cur["thread"].is_alive():
+            return False
+        cur["abort"].set()
+        return True
+
+    def estop(self) -> int | None:
+        """Abort whatever runs, at once; returns the run aborted (if any)."""
+        cur = self._current
+        if cur is not None and cur["thread"].is_alive():
+            cur["abort"].set()
+            return int(cur["id"])
+        return None
+
+    def confirm(self, run_id: int) -> bool:
+        cur = self._current
+        if cur is None or cur["id"] != run_id:
+            return False
+        op = cur["operator"]
+        return op.confirm() if isinstance(op, _ApiOperator) else True
+
+    def wait(self, timeout_s: float | None = None) -> None:
+        cur = self._current
+        if cur is not None:
+            cur["thread"].join(timeout_s)
+
+    # -- rig and results ---------------------------------------------------------------------
+
+    def rig_status(self) -> dict[str, Any]:
+        rig = self.session.rig
+        s = rig.layer.safety
+        p = rig.platform
+        return {
+            "transport": {"can": rig.config.can, "mavlink": rig.config.mavlink,
+                          "simulated": self.session.sim is not None},
+            "k_now": rig.layer.k_now,
+            "nodes": {n: {"state": h.state, "error": h.error}
+                      for n, h in rig.layer.nodes().items()},
+            "safety": ({"estop": s.estop, "lever_locked": s.lever_locked,
+                        "shaker_attached": s.shaker_attached, "grip_contact": s.grip_contact}
+                       if s else None),
+            "platform": {"state": p.state if p else None},
+            "busy": self.busy,
+            "current_run": self._current["id"] if self.busy else None,
+        }
+
+    def latest_frfs(self, subject_id: int) -> dict[str, FRF]:
+        out: dict[str, FRF] = {}
+        for row in self.catalog.runs(subject_id):
+            if row.state == "done" and row.frf_path and Path(row.frf_path).exists():
+                out[row.test] = FRF.from_json(Path(row.frf_path).read_text())
+        return out
+
+    def decomposition(self, subject_id: int) -> CampaignResult | None:
+        frfs = self.latest_frfs(subject_id)
+        if set(frfs) != set(TEST_NAMES):
+            return None
+        result = CampaignResult(runs={t: RunResult(f"{t}", t, "done", frf=f)
+                                      for t, f in frfs.items()})
+        decompose_runs(result)
+        return result
+
+    def decomposition_document(self, subject_id: int) -> dict | None:
+        result = self.decomposition(subject_id)
+        return decomposition_document(result) if result else None
+
+    def subject_model(self, subject_id: int) -> Subject | None:
+        row = self.catalog.subject(subject_id)
+        if row is None:
+            return None
+        return Subject(sex=row.sex, age_years=row.age_years, mass_kg=row.mass_kg,
+                       height_m=row.height_m)
+
+
+def _readable(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return make_reader(f).get_summary() is not None
+    except Exception:  # noqa: BLE001 - any failure to read the summary means "recover it"
+        return False
+
+
+def _now() -> dt.datetime:
+    return dt.datetime.now(dt.timezone.utc)
+
+
+def frf_document(row: RunRow) -> dict[str, Any] | None:
+    if not row.frf_path or not Path(row.frf_path).exists():
+        return None
+    return json.loads(Path(row.frf_path).read_text())

@@ -1,0 +1,113 @@
+"""The REST API through a real uvicorn server on 127.0.0.1, with httpx."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+from mcap.reader import make_reader
+
+SUBJECT = {"code": "S01", "sex": "female", "age_years": 26, "mass_kg": 53, "height_m": 1.72,
+           "notes": ""}
+SHORT = {"averages": 3, "record_s": 10.0}
+
+
+def wait_state(client, run_id, states, timeout_s=120):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        run = client.get(f"/runs/{run_id}").json()
+        if run["state"] in states:
+            return run
+        time.sleep(0.2)
+    raise AssertionError(f"run {run_id} still {run['state']}")
+
+
+def test_health_and_auth(live):
+    with live.client(None) as anon:
+        assert anon.get("/health").json()["status"] == "ok"
+        r = anon.get("/rig")
+        assert r.status_code == 401 and "bearer token" in r.json()["detail"]
+        r = anon.get("/rig", headers={"Authorization": "Bearer wrong"})
+        assert r.status_code == 401 and r.json()["detail"] == "unknown token"
+    with live.client("viewer") as viewer:
+        rig = viewer.get("/rig").json()
+        assert rig["transport"]["simulated"] and rig["busy"] is False
+        assert set(rig["nodes"]) >= {"encoder", "hub", "safety"}
+        r = viewer.post("/subjects", json=SUBJECT)
+        assert r.status_code == 403 and "viewer" in r.json()["detail"]
+        assert viewer.post("/estop").status_code == 202  # any valid token may stop the rig
+    with live.client("operator") as op:
+        r = op.post("/subjects", json=SUBJECT)
+        assert r.status_code == 201 and r.json()["code"] == "S01" and r.json()["id"] == 1
+        assert op.post("/subjects", json=SUBJECT).status_code == 409
+        bad = op.post("/subjects", json={**SUBJECT, "code": "S02", "mass_kg": 5})
+        assert bad.status_code == 422 and "mass_kg" in json.dumps(bad.json())
+        assert op.get("/subjects/99").status_code == 404
+        assert op.post("/runs", json={"test": "cd", "subject_id": 99}).status_code == 404
+        assert op.post("/runs", json={"test": "xyz", "subject_id": 1}).status_code == 422
+    spec = live.client("viewer").get("/openapi.json").json()
+    assert "/runs/{run_id}/frf" in spec["paths"]
+
+
+def test_full_run_busy_live_stream_and_results(live):
+    op = live.client("operator")
+    sid = op.post("/subjects", json=SUBJECT).json()["id"]
+    r = op.post("/runs", json={"test": "cd", "subject_id": sid, **SHORT})
+    assert r.status_code == 202
+    run_id = r.json()["id"]
+    busy = op.post("/runs", json={"test": "fdft", "subject_id": sid, **SHORT})
+    assert busy.status_code == 409 and "busy" in busy.json()["detail"]
+    # live status: server-sent events with rig state and run progress
+    seen = []
+    with live.client("viewer").stream("GET", "/events", params={"limit": 40}) as stream:
+        for line in stream.iter_lines():
+            if line.startswith("data: "):
+                seen.append(json.loads(line[6:]))
+    assert any(e["type"] == "rig" for e in seen)
+    assert any(e.get("run_id") == run_id for e in seen)
+    run = wait_state(op, run_id, {"done", "aborted", "failed"})
+    assert run["state"] == "done", run["reason"]
+    assert run["summary"]["n_averages"] == 3
+    frf = op.get(f"/runs/{run_id}/frf").json()
+    assert len(frf["freq_hz"]) == 71 and frf["run"]["test"] == "cd"
+    rec = op.get(f"/runs/{run_id}/recording")
+    assert rec.status_code == 200
+    path = live.tmp / "got.mcap"
+    path.write_bytes(rec.content)
+    with open(path, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count > 100
+    assert op.get(f"/subjects/{sid}/decomposition").status_code == 404  # only one test done
+
+
+def test_abort_and_estop(live):
+    op = live.client("operator")
+    sid = op.post("/subjects", json=SUBJECT).json()["id"]
+    run_id = op.post("/runs", json={"test": "cd", "subject_id": sid, "averages": 30}).json()["id"]
+    wait_state(op, run_id, {"running"})
+    time.sleep(1.0)
+    assert op.post(f"/runs/{run_id}/abort").status_code == 202
+    run = wait_state(op, run_id, {"aborted", "failed", "done"})
+    assert run["state"] in ("aborted", "failed") and "operator abort" in run["reason"]
+    assert op.post(f"/runs/{run_id}/abort").status_code == 409
+    run_id = op.post("/runs", json={"test": "fdft", "subject_id": sid, "averages": 30}).json()["id"]
+    wait_state(op, run_id, {"running"})
+    time.sleep(1.0)
+    estop = live.client("viewer").post("/estop")
+    assert estop.status_code == 202 and estop.json()["aborted_run"] == run_id
+    run = wait_state(op, run_id, {"aborted", "failed", "done"})
+    assert run["state"] in ("aborted", "failed")
+
+
+def test_decomposition_and_report_after_four_tests(live):
+    op = live.client("operator")
+    sid = op.post("/subjects", json=SUBJECT).json()["id"]
+    for test in ("cd", "fdft", "b2fol", "bdft"):
+        run_id = op.post("/runs", json={"test": test, "subject_id": sid, **SHORT}).json()["id"]
+        assert wait_state(op, run_id, {"done", "aborted", "failed"})["state"] == "done"
+    doc = op.get(f"/subjects/{sid}/decomposition").json()
+    assert set(doc["errors"]) == {"0.5-4", "4-7.5", "0.5-7.5"}
+    adm = np.array(doc["h_adm"]["re"])
+    assert adm[0] < 0
+    html = op.get(f"/subjects/{sid}/report")
+    assert html.status_code == 200 and html.text.count("data:image/png") == 5
