@@ -170,6 +170,11 @@ class RealClock(RigClock):
             raise ClockStalled("no CLOCK frame from the hub within 2 s")
         self.k = int(self.layer.k_now or 0)
 
+    def advance(self, n_samples: int) -> int:
+        # rig time passed by itself while nobody asked: count from where the rig is now
+        self.k = max(self.k, int(self.layer.k_now or 0))
+        return super().advance(n_samples)
+
     def _step_to(self, k: int) -> None:
         wait = (k - (self.layer.k_now or 0)) / self.fs_hz + self.slack_s
         if not self.layer.wait_clock(k, max(wait, self.slack_s)):

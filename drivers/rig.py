@@ -49,6 +49,8 @@ class RigConnection:
                 clock.add_hook(health.tick)
             else:
                 clock = RealClock(layer, config.fs_hz, step_s)
+                # the loop that advances the clock is the service's: while it steps, it is alive
+                clock.add_hook(lambda k_from, k_to: health.feed())
                 heartbeats = HeartbeatThread(health).start()
             clock.start()
             shaker = ShakerDriver(layer, config.limits,

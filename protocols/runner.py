@@ -238,6 +238,9 @@ class TestRunner:
         controller = RandomController(fs, synth.freq_hz, d.excitation, d.control, rms_limit)
         synth.set_psd(controller.drive_psd)
 
+        # a few heartbeats first: the module accepts enable only from a live host
+        rig.health.feed()
+        clock.advance(clock.seconds(0.3))
         if is_shaker:
             rig.shaker.enable()
         else:
