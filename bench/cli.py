@@ -117,41 +117,30 @@ def rig_check(
     from drivers.config import RigConfig, RigConfigError, load_rig_config
     from drivers.rig import RigConnection
 
-    try:
-        cfg = load_rig_config(config) if config else RigConfig()
-        if sim:
-            cfg = cfg.model_copy(update={"can": "inproc://bench-rig-check"})
-        elif can_url:
-            cfg = RigConfig.model_validate({**cfg.model_dump(), "can": can_url,
-                                            "mavlink": mavlink})
-    except (RigConfigError, ValueError) as exc:
-        console.print(f"[red]bad configuration:[/red] {exc}")
-        raise typer.Exit(2) from exc
-    embedded = None
-    if sim:
-        import socket
-
-        from sim_hw.runner import EmbeddedSimRig
-
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        embedded = EmbeddedSimRig(channel="bench-rig-check", mavlink_port=port,
-                                  interface="bdft_inproc").__enter__()
-        cfg = cfg.model_copy(update={"mavlink": f"udpout:127.0.0.1:{port}"})
     from can import CanError
 
     from drivers.clock import ClockStalled
 
     try:
-        with RigConnection.open(cfg, simulated_time=sim or virtual_time) as rig:
-            report = check_rig(rig, seconds, tare=tare)
+        cfg = load_rig_config(config) if config else RigConfig()
+        if can_url:
+            cfg = RigConfig.model_validate({**cfg.model_dump(), "can": can_url,
+                                            "mavlink": mavlink})
+    except (RigConfigError, ValueError) as exc:
+        console.print(f"[red]bad configuration:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    try:
+        if sim:
+            from bench.session import open_session
+
+            with open_session(sim="fast") as session:
+                report = check_rig(session.rig, seconds, tare=tare)
+        else:
+            with RigConnection.open(cfg, simulated_time=virtual_time) as rig:
+                report = check_rig(rig, seconds, tare=tare)
     except (ClockStalled, CanError, OSError) as exc:
         console.print(f"[red]cannot read the rig at {cfg.can}:[/red] {exc}")
         raise typer.Exit(1) from exc
-    finally:
-        if embedded is not None:
-            embedded.close()
     bad = [n for n, h in report["nodes"].items() if h["state"] in ("missing", "lost", "fault")]
     if as_json:
         print(json.dumps(report, indent=2, default=str))

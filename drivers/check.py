@@ -17,6 +17,8 @@ def _read(rig: RigConnection, seconds: float) -> tuple[list[Block], list[Gap], i
     clock, streams = rig.clock, rig.streams
     blocks: list[Block] = []
     gaps: list[Gap] = []
+    clock.advance(0)  # a real-time clock catches up with the rig's present
+    streams.poll()  # whatever arrived before the window is not part of it
     k_start = clock.k
     end = k_start + clock.seconds(seconds)
     while clock.k < end:

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
-from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -143,7 +142,7 @@ def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]
                     messages.append(record)
                 elif isinstance(record, (Metadata, Attachment)):
                     extras.append(record)
-        except (McapError, EOFError, ValueError, OSError, Exception) as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - a torn record raises whatever its parser hits
             if not schemas and not channels and not messages:
                 raise ValueError(f"{src}: not a readable MCAP file ({exc})") from exc
     with open(dst, "wb") as f:
