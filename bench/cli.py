@@ -201,21 +201,33 @@ def _definitions(tests, averages, record_s, overlap, level):
 
 
 def _progress_printer():
-    shown = {"averages": -1}
+    """Run events on the console: states and control frames as lines, averages as a bar."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    bar: dict = {"progress": None, "task": None}
+
+    def close_bar() -> None:
+        if bar["progress"] is not None:
+            bar["progress"].stop()
+            bar["progress"] = None
 
     def on_event(e: dict) -> None:
         if e["type"] == "state":
+            close_bar()
             console.print(f"  [bold]{e['state']}[/bold] {e.get('detail', '')}")
-        elif e["type"] == "control":
+        elif e["type"] == "control" and bar["progress"] is None:
             console.print(f"  control frame {e['frame']:>3}: level {e['level_db']:+5.1f} dB, "
                           f"max line error {e['max_error_db']:5.2f} dB", highlight=False)
-        elif (e["type"] == "progress" and e["averages"] % 10 == 0
-              and e["averages"] != shown["averages"]):
-            shown["averages"] = e["averages"]
+        elif e["type"] == "progress":
+            if bar["progress"] is None:
+                bar["progress"] = Progress(TextColumn("  averages"), BarColumn(),
+                                           MofNCompleteColumn(), TextColumn("{task.fields[coh]}"),
+                                           console=console, transient=False)
+                bar["task"] = bar["progress"].add_task("acquire", total=e["of"], coh="")
+                bar["progress"].start()
             coh = e.get("coherence")
-            console.print(f"  averages {e['averages']}/{e['of']}"
-                          + (f", median γ² {coh:.3f}" if coh is not None else ""),
-                          highlight=False)
+            bar["progress"].update(bar["task"], completed=e["averages"],
+                                   coh=f"median γ² {coh:.3f}" if coh is not None else "")
     return on_event
 
 

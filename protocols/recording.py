@@ -38,8 +38,8 @@ TOPICS: dict[str, dict[str, Any]] = {
         "k0": {"type": "integer"}, "kind": {"type": "string"}, "values": _NUMBER_ARRAY}},
     "/platform": {"type": "object", "properties": {
         "k": {"type": "integer"}, "state": {"type": ["string", "null"]},
-        "heave_m": {"type": "number"}, "heave_vel_m_s": {"type": "number"},
-        "accel_m_s2": {"type": "number"}}},
+        "heave_m": {"type": ["number", "null"]}, "heave_vel_m_s": {"type": ["number", "null"]},
+        "accel_m_s2": {"type": ["number", "null"]}}},
     "/control": {"type": "object", "properties": {
         "frame": {"type": "integer"}, "level_db": {"type": "number"},
         "max_error_db": {"type": "number"}, "rms_error_db": {"type": "number"},

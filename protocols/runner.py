@@ -23,6 +23,7 @@ from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import expm
 
 from bench import __version__
 from bench.analysis.frf import FRF, Channel, WelchAccumulator
@@ -79,7 +80,6 @@ class _Washout:
         w, zeta = 2 * np.pi * _WASHOUT_HZ, 0.7
         self.a = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
         self.dt = 1.0 / fs_hz
-        from scipy.linalg import expm
         big = np.zeros((3, 3))
         big[:2, :2], big[1, 2] = self.a, 1.0
         e = expm(big * self.dt)
@@ -295,6 +295,11 @@ class TestRunner:
         while True:
             rig.health.feed()
             clock.advance(clock.step_n)
+            if not is_shaker:
+                z, vz, az = rig.platform.heave
+                self._rec.write("/platform", clock.k, {
+                    "k": clock.k, "state": rig.platform.state, "heave_m": _num(z),
+                    "heave_vel_m_s": _num(vz), "accel_m_s2": _num(az)})
             self._check_aborts(d)
             for item in rig.streams.poll():
                 if isinstance(item, Gap):
@@ -446,6 +451,10 @@ class TestRunner:
         rec.metadata("outcome", {"state": result.state, "reason": result.reason})
         self._state(result.state, result.reason)
         rec.close()
+
+
+def _num(x: float) -> float | None:
+    return None if x is None or not np.isfinite(x) else float(x)
 
 
 def _check_envelope(p: HeaveProfile, limits) -> None:

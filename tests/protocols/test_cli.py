@@ -1,0 +1,35 @@
+"""The protocol-layer commands: checklists, a short run, recovery."""
+
+from __future__ import annotations
+
+import json
+
+from typer.testing import CliRunner
+
+from bench.cli import app
+
+
+def test_protocol_show_and_render(tmp_path):
+    r = CliRunner().invoke(app, ["protocol", "show", "b2fol"])
+    assert r.exit_code == 0
+    assert "Lock pin engaged" in r.output and "Lever lock pin engaged: yes" in r.output
+    assert CliRunner().invoke(app, ["protocol", "show", "nope"]).exit_code != 0
+    r = CliRunner().invoke(app, ["protocol", "render", "--out", str(tmp_path)])
+    assert r.exit_code == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        f"{t}.{ext}" for t in ("cd", "fdft", "b2fol", "bdft") for ext in ("md", "html"))
+    assert "&#9744;" in (tmp_path / "cd.html").read_text()
+
+
+def test_run_then_recover_a_truncated_copy(tmp_path):
+    r = CliRunner().invoke(app, ["run", "b2fol", "--averages", "3", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    frf_file = next(tmp_path.glob("*-b2fol.frf.json"))
+    doc = json.loads(frf_file.read_text())
+    assert doc["run"]["outcome"] == "done" and doc["output"]["name"] == "grip_torque"
+    mcap = next(tmp_path.glob("*-b2fol.mcap"))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    r = CliRunner().invoke(app, ["recover", str(cut)])
+    assert r.exit_code == 0 and "recovered" in r.output and "messages" in r.output
+    assert CliRunner().invoke(app, ["run", "xyz"]).exit_code != 0
