@@ -26,7 +26,21 @@ def _read(rig: RigConnection, seconds: float) -> tuple[list[Block], list[Gap], i
         clock.advance(min(clock.step_n, end - clock.k))
         for item in streams.poll():
             (blocks if isinstance(item, Block) else gaps).append(item)
-    return blocks, gaps, clock.k - k_start
+    # the window's last frames may still be on their way: read a little past its end, then
+    # keep exactly [k_start, end) (data frames also run ahead of the 10 Hz CLOCK)
+    rig.health.feed()
+    clock.advance(clock.seconds(0.3))
+    for item in streams.poll():
+        (blocks if isinstance(item, Block) else gaps).append(item)
+    k_end = end
+    inside = []
+    for b in blocks:
+        lo, hi = max(k_start - b.k0, 0), min(k_end - b.k0, b.n)
+        if hi > lo:
+            inside.append(Block(b.k0 + lo, {k: v[lo:hi] for k, v in b.data.items()},
+                                None if b.grip_raw is None else b.grip_raw[:, lo:hi]))
+    gaps = [g for g in gaps if g.k0 < k_end and g.k0 + g.n > k_start]
+    return inside, gaps, k_end - k_start
 
 
 def check_rig(rig: RigConnection, seconds: float, *, tare: bool = False) -> dict[str, Any]:
