@@ -181,9 +181,10 @@ class PlatformDriver:
         self._command(clock, ML.MAV_CMD_USER_1, 0.0, "clear fault")
 
     def send_setpoints(self, profile: HeaveProfile, k_from: int, k_to: int,
-                       every: int = 4) -> None:
+                       every: int = 5) -> None:
         """Setpoints of ``profile`` for samples in ``[k_from, k_to)`` on a grid of ``every``
-        samples (4 → 128 Hz at 512 Hz), each stamped with the rig time it applies at."""
+        samples (5 → 102.4 Hz at 512 Hz, just above the ICD's 100 Hz: each MAVLink message
+        costs ≈ 0.1 ms to encode and decode), each stamped with the rig time it applies at."""
         first = k_from + (-(k_from - profile.k0)) % every
         for k in range(first, k_to, every):
             i = k - profile.k0

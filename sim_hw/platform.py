@@ -89,8 +89,7 @@ class PlatformSim:
         self.state = PlatformState.PARKED
         self._move: _Move | None = None
         self._hold_z = params.parked_heave_m
-        self._sp_k = np.zeros(0)
-        self._sp = np.zeros((3, 0))  # z, vz, az (heave up)
+        self._sp: list[tuple[float, float, float, float]] = []  # (k, z, vz, az), sorted
         self._engaged_k = 0.0
         self.last_host_hb_k: int | None = None
         self.link_cut = False
@@ -175,9 +174,9 @@ class PlatformSim:
         if k_at > k + self.p.buffer_ahead_s * self.fs_hz:
             self._text(mavlink.MAV_SEVERITY_WARNING, "setpoint beyond buffer dropped")
             return
-        keep = self._sp_k < k_at  # a setpoint replaces any at or after its time
-        self._sp_k = np.append(self._sp_k[keep], k_at)
-        self._sp = np.column_stack([self._sp[:, keep], [z, vz, az]])
+        while self._sp and self._sp[-1][0] >= k_at:  # it replaces any at or after its time
+            self._sp.pop()
+        self._sp.append((k_at, z, vz, az))
 
     # -- events from the rig -----------------------------------------------------------------
 
@@ -186,7 +185,7 @@ class PlatformSim:
         dist = abs(self.p.parked_heave_m - z0)
         dur_s = max(math.pi * math.sqrt(dist / (2.0 * self.p.washout_accel_m_s2)), 0.05)
         self._move = _Move(k, dur_s * self.fs_hz, z0, self.p.parked_heave_m)
-        self._sp_k, self._sp = np.zeros(0), np.zeros((3, 0))
+        self._sp = []
         self.state = state
         sev = mavlink.MAV_SEVERITY_CRITICAL if state == PlatformState.FAULT else (
             mavlink.MAV_SEVERITY_NOTICE)
@@ -205,7 +204,7 @@ class PlatformSim:
         if self._move is not None and not self._move.done(k):
             events.append(self._move.k0 + self._move.n)
         if self.state == PlatformState.ENGAGED:
-            last = max(self._engaged_k, self._sp_k[-1] if self._sp_k.size else 0.0)
+            last = max(self._engaged_k, self._sp[-1][0] if self._sp else 0.0)
             events.append(last + self._stall_n)
             if self.last_host_hb_k is not None:
                 events.append(self.last_host_hb_k + self._hb_timeout_n)
@@ -223,7 +222,7 @@ class PlatformSim:
             self._hold_z = self.p.parked_heave_m
             self._move = None
         elif self.state == PlatformState.ENGAGED:
-            last = max(self._engaged_k, self._sp_k[-1] if self._sp_k.size else 0.0)
+            last = max(self._engaged_k, self._sp[-1][0] if self._sp else 0.0)
             if k > last + self._stall_n:
                 self._park(k, PlatformState.PARKING, "setpoint stream stalled: parking")
             elif self.last_host_hb_k is not None and k - self.last_host_hb_k >= self._hb_timeout_n:
@@ -234,17 +233,18 @@ class PlatformSim:
         k = k0 + np.arange(n, dtype=float)
         if self._move is not None:
             return np.vstack(self._move.at(k, self.fs_hz))
-        if self.state == PlatformState.ENGAGED and self._sp_k.size:
-            ref = np.vstack([np.interp(k, self._sp_k, row) for row in self._sp])
-            before = k < self._sp_k[0]
+        if self.state == PlatformState.ENGAGED and self._sp:
+            old = 0  # keep one second of history for interpolation
+            while old + 1 < len(self._sp) and self._sp[old + 1][0] < k0 - self.fs_hz:
+                old += 1
+            del self._sp[:old]
+            table = np.array(self._sp).T
+            sp_k = table[0]
+            ref = np.vstack([np.interp(k, sp_k, row) for row in table[1:]])
+            before = k < sp_k[0]
             ref[0, before], ref[1:, before] = self._hold_z, 0.0
-            after = k > self._sp_k[-1]
+            after = k > sp_k[-1]
             ref[1:, after] = 0.0
-            old = self._sp_k < k0 - self.fs_hz  # keep one second of history for interpolation
-            if np.any(old):
-                keep = ~old
-                keep[np.flatnonzero(old)[-1]] = True
-                self._sp_k, self._sp = self._sp_k[keep], self._sp[:, keep]
             return ref
         return np.vstack([np.full(n, self._hold_z), np.zeros(n), np.zeros(n)])
 
