@@ -47,6 +47,7 @@ NODE_FRAMES: dict[str, tuple[int, ...]] = {
 #: index of the last sample a data frame carries, relative to its k16
 _LAST_OFFSET = {icd.ENC_DATA: 2, icd.FORCE_DATA: 2, icd.ACC_DATA: 2, icd.FT6_A: 0,
                 icd.FT6_B: 0, icd.SHK_MON: 0}
+_HOST_IDS = frozenset((icd.HOST_HB, icd.SHK_CMD, icd.SHK_DRIVE, icd.SIM_GRANT))
 _TRIPLET = np.dtype([("k", "<u2"), ("v", "<i2", (3,))])
 _STATUS_NODE = {icd.STATUS_BASE + n: name for name, n in icd.NODE_IDS.items()}
 _FRAME_NODE = {aid: name for name, ids in NODE_FRAMES.items() for aid in ids}
@@ -107,7 +108,7 @@ class CanLayer(can.Listener):
             self.notifier = can.Notifier(bus, [self], timeout=0.05)
 
     def _read_batches(self) -> None:
-        recv_many, handle = self.bus.recv_many, self.on_message_received
+        recv_many, handle = self.bus.recv_many, self._ingest
         while not self._stop.is_set():
             try:
                 batch = recv_many(0.05)
@@ -115,42 +116,48 @@ class CanLayer(can.Listener):
                 if self._stop.is_set():
                     return
                 raise
-            for msg in batch:
-                handle(msg)
+            if batch:
+                handle(batch)
 
     # -- reader thread -----------------------------------------------------------------------
 
     def on_message_received(self, msg: can.Message) -> None:
-        aid = msg.arbitration_id
-        data = msg.data
+        self._ingest((msg,))
+
+    def _ingest(self, batch) -> None:
+        """File or decode a batch of frames under one acquisition of the lock."""
+        data_store, krefs, handlers = self._data, self._kref, self._handlers
+        counters = self.counters
         with self._lock:
-            self.counters["frames"] += 1
-            if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
-                self.counters["malformed"] += 1
-                return
-            store = self._data.get(aid)
-            if store is not None:
-                if len(data) != 8:
-                    self.counters["malformed"] += 1
-                elif self.k_now is None:
-                    self.counters["unsynced"] += 1
+            counters["frames"] += len(batch)
+            for msg in batch:
+                aid = msg.arbitration_id
+                data = msg.data
+                if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+                    counters["malformed"] += 1
+                    continue
+                store = data_store.get(aid)
+                if store is not None:
+                    if len(data) != 8:
+                        counters["malformed"] += 1
+                    elif self.k_now is None:
+                        counters["unsynced"] += 1
+                    else:
+                        store.append(bytes(data))
+                        kref = self.k_now
+                        krefs[aid].append(kref)
+                        k16 = data[0] | (data[1] << 8)
+                        k = kref + ((k16 - kref + 0x8000) & 0xFFFF) - 0x8000
+                        self.last_seen_k[_FRAME_NODE[aid]] = k + _LAST_OFFSET[aid]
+                    continue
+                handler = handlers.get(aid)
+                if handler is None:
+                    if aid not in _HOST_IDS:
+                        counters["unknown"] += 1
+                elif len(data) != 8:
+                    counters["malformed"] += 1
                 else:
-                    store.append(bytes(data))
-                    kref = self.k_now
-                    self._kref[aid].append(kref)
-                    k16 = data[0] | (data[1] << 8)
-                    k = kref + ((k16 - kref + 0x8000) & 0xFFFF) - 0x8000
-                    self.last_seen_k[_FRAME_NODE[aid]] = k + _LAST_OFFSET[aid]
-                return
-            handler = self._handlers.get(aid)
-            if handler is None:
-                if aid not in (icd.HOST_HB, icd.SHK_CMD, icd.SHK_DRIVE, icd.SIM_GRANT):
-                    self.counters["unknown"] += 1
-                return
-            if len(data) != 8:
-                self.counters["malformed"] += 1
-                return
-            handler(aid, bytes(data))
+                    handler(aid, bytes(data))
 
     def on_error(self, exc: Exception) -> None:
         with self._lock:
