@@ -22,15 +22,16 @@ from sim_hw.model.params import RealismParams, RigPhysics, Subject
 from sim_hw.rig import SimRigConfig
 from sim_hw.runner import EmbeddedSimRig
 
-__all__ = ["REALISM_ON", "Session", "open_session"]
+__all__ = ["REALISM_ON", "Session", "free_loopback_port", "open_session"]
 
 #: ``--realism on``: remnant, per-test variability and lever friction (seeded).
 REALISM_ON = RealismParams(remnant_torque_nm=0.02, variability=0.15, coulomb_friction_nm=0.02)
 _channels = itertools.count()
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+def free_loopback_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port free on 127.0.0.1 right now (UDP by default)."""
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 
@@ -75,7 +76,7 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
         return Session(rig, operator, subject)
     physics = RigPhysics(subject=subject, realism=REALISM_ON if realism else RealismParams())
     channel = f"bench-sim-{next(_channels)}"
-    port = _free_udp_port()
+    port = free_loopback_port()
     embedded = EmbeddedSimRig(SimRigConfig(physics=physics, seed=seed), channel=channel,
                               mavlink_port=port, interface="bdft_inproc",
                               mode="virtual" if sim == "fast" else "realtime")

@@ -21,12 +21,7 @@ import uvicorn
 from bench.service.api import create_app
 from bench.service.auth import TokenStore
 from bench.service.config import ServiceConfig
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from bench.session import free_loopback_port
 
 
 def _load(client: httpx.Client, paths: list[str], seconds: float, rate_hz: float = 50.0
@@ -55,7 +50,7 @@ def _pct(values: list[float], q: float) -> float:
 def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bdft-api-bench-"))
     token = TokenStore(tmp / "tokens.json").add("operator")
-    cfg = ServiceConfig(port=_port(), data_dir=tmp / "data", tokens_file=tmp / "tokens.json",
+    cfg = ServiceConfig(port=free_loopback_port(socket.SOCK_STREAM), data_dir=tmp / "data", tokens_file=tmp / "tokens.json",
                         sim="realtime")
     app = create_app(cfg)
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=cfg.port,

@@ -28,6 +28,7 @@ import time
 import can
 import numpy as np
 
+from bench.session import free_loopback_port
 from drivers.calibration import Calibration
 from drivers.can_layer import CanLayer
 from drivers.streams import Block, SensorStreams
@@ -37,14 +38,10 @@ from sim_hw.rig import SimRig, SimRigConfig
 FS = 512
 
 
-class _NoMavlink:
-    def __getattr__(self, name):
-        return lambda *a, **k: None
-
 
 def rig_frames(rig_s: float) -> list[list[can.Message]]:
     """The simulated rig's frames for ``rig_s`` seconds, in 0.1 s batches."""
-    rig = SimRig(SimRigConfig(), _NoMavlink(), PhysicalSetup.for_test("fdft"))
+    rig = SimRig(SimRigConfig(), None, PhysicalSetup.for_test("fdft"))
     batches = []
     for _ in range(int(rig_s * 10)):
         rig.advance(51)
@@ -108,11 +105,8 @@ def decode_only(batches: list[list[can.Message]]) -> tuple[float, float]:
 
 
 def rig_check_realtime(seconds: float) -> dict:
-    ports = []
-    for kind in (socket.SOCK_STREAM, socket.SOCK_STREAM, socket.SOCK_DGRAM):
-        with socket.socket(socket.AF_INET, kind) as s:
-            s.bind(("127.0.0.1", 0))
-            ports.append(s.getsockname()[1])
+    ports = [free_loopback_port(k) for k in (socket.SOCK_STREAM, socket.SOCK_STREAM,
+                                             socket.SOCK_DGRAM)]
     can_port, ctl_port, mav_port = ports
     proc = subprocess.Popen([sys.executable, "-m", "bench.cli", "sim-rig", "--realtime",
                              "--can-port", str(can_port), "--mavlink-port", str(mav_port),

@@ -20,6 +20,7 @@ import time
 import can
 import numpy as np
 
+from bench.session import free_loopback_port
 from sim_hw.model import INPUTS, DiscretePlant, PhysicalSetup, RigPhysics, build_model
 from sim_hw.rig import SimRigConfig
 from sim_hw.runner import EmbeddedSimRig
@@ -28,19 +29,12 @@ FS = 512
 TRIPLET = struct.Struct("<Hhhh")
 
 
-def free_udp_port() -> int:
-    import socket
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def virtual_time(rig_s: float, span: int = 51, interface: str = "virtual") -> tuple[float, int]:
     """Rig seconds per wall second and frames decoded, host granting ``span`` samples."""
     n = int(rig_s * FS)
     drive = 0.1 * np.random.default_rng(0).standard_normal(n + 4 * span)
     mv = np.rint(drive * 1000).astype(int)
-    with EmbeddedSimRig(SimRigConfig(), channel="bench-rig", mavlink_port=free_udp_port(),
+    with EmbeddedSimRig(SimRigConfig(), channel="bench-rig", mavlink_port=free_loopback_port(),
                         setup=PhysicalSetup.for_test("fdft"), interface=interface) as sim:
         bus = can.Bus(interface=interface, channel="bench-rig")
         send = bus.send
@@ -94,7 +88,7 @@ def physics_only(rig_s: float, block: int = 51) -> float:
 
 
 def real_time(seconds: float) -> tuple[dict[int, int], float, float]:
-    with EmbeddedSimRig(SimRigConfig(), channel="bench-rt", mavlink_port=free_udp_port(),
+    with EmbeddedSimRig(SimRigConfig(), channel="bench-rt", mavlink_port=free_loopback_port(),
                         mode="realtime") as sim:
         bus = can.Bus(interface="virtual", channel="bench-rt")
         counts: dict[int, int] = {}

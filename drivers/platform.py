@@ -25,7 +25,7 @@ from drivers.can_layer import CanLayer  # noqa: E402
 from drivers.clock import RigClock  # noqa: E402
 from drivers.config import SafetyLimits  # noqa: E402
 
-__all__ = ["HeaveProfile", "PlatformDriver", "PlatformError", "heave_profile"]
+__all__ = ["HeaveProfile", "PlatformDriver", "PlatformError", "check_envelope", "heave_profile"]
 
 ML = mavutil.mavlink
 STATES = {0: "off", 1: "parked", 2: "engaging", 3: "engaged", 4: "parking", 5: "fault"}
@@ -65,15 +65,22 @@ def heave_profile(accel_m_s2: ArrayLike, fs_hz: float, k0: int, limits: SafetyLi
     v = v0_m_s + np.concatenate([[0.0], np.cumsum(dv)])
     dz = v[:-1] * dt + (2.0 * a[:-1] + a[1:]) * dt**2 / 6.0
     z = z0_m + np.concatenate([[0.0], np.cumsum(dz)])
-    for name, arr, lim, unit in (("heave", z, limits.heave_m, "m"),
-                                 ("velocity", v, limits.heave_vel_m_s, "m/s"),
-                                 ("acceleration", a, limits.heave_accel_m_s2, "m/s²")):
+    profile = HeaveProfile(k0, z, v, a)
+    check_envelope(profile, limits)
+    return profile
+
+
+def check_envelope(profile: HeaveProfile, limits: SafetyLimits) -> None:
+    """Raise :class:`PlatformError` naming the first sample outside the service's envelope."""
+    for name, arr, lim, unit in (("heave", profile.z_m, limits.heave_m, "m"),
+                                 ("velocity", profile.v_m_s, limits.heave_vel_m_s, "m/s"),
+                                 ("acceleration", profile.a_m_s2, limits.heave_accel_m_s2,
+                                  "m/s²")):
         bad = np.flatnonzero(np.abs(arr) > lim)
         if bad.size:
             i = int(bad[0])
             raise PlatformError(f"heave profile {name} {arr[i]:+.4f} {unit} at sample "
-                                f"{k0 + i} exceeds the limit ±{lim} {unit}; nothing sent")
-    return HeaveProfile(k0, z, v, a)
+                                f"{profile.k0 + i} exceeds the limit ±{lim} {unit}; nothing sent")
 
 
 class PlatformDriver:

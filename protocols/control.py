@@ -58,13 +58,13 @@ class RandomController:
                                     band_hz=(float(freq_hz[0]), float(freq_hz[-1])))
         if self.acc.freq_hz.size != freq_hz.size:
             raise ValueError("control frame grid and synthesiser grid differ")
+        self.df = float(freq_hz[1] - freq_hz[0]) if freq_hz.size > 1 else 1.0
         self.drive_psd = self._limited(self.target_psd * 10 ** (self.level_db / 10)
                                        / control.initial_gain**2)
         self.frames = 0
-        self.df = float(freq_hz[1] - freq_hz[0]) if freq_hz.size > 1 else 1.0
 
     def _limited(self, psd: NDArray[np.float64]) -> NDArray[np.float64]:
-        rms = np.sqrt(np.sum(psd) * (self.freq_hz[1] - self.freq_hz[0]))
+        rms = np.sqrt(np.sum(psd) * self.df)
         if rms > self.drive_rms_limit:
             psd = psd * (self.drive_rms_limit / rms) ** 2
         return psd

@@ -27,7 +27,7 @@ from scipy.linalg import expm
 
 from bench import __version__
 from bench.analysis.frf import FRF, Channel, WelchAccumulator
-from drivers.platform import HeaveProfile, PlatformError
+from drivers.platform import HeaveProfile, PlatformError, check_envelope
 from drivers.rig import RigConnection
 from drivers.shaker import ShakerError
 from drivers.streams import CHANNELS, Block, Gap
@@ -269,7 +269,7 @@ class TestRunner:
             else:
                 z, v, a = washout.run(samples)
                 p = HeaveProfile(self._drive_written, z, v, a)
-                _check_envelope(p, limits)
+                check_envelope(p, limits)
                 samples = a
                 rig.platform.send_setpoints(p, self._drive_written, upto)
             self._rec.write("/drive", self._drive_written, {
@@ -455,11 +455,3 @@ class TestRunner:
 
 def _num(x: float) -> float | None:
     return None if x is None or not np.isfinite(x) else float(x)
-
-
-def _check_envelope(p: HeaveProfile, limits) -> None:
-    for name, arr, lim in (("heave", p.z_m, limits.heave_m),
-                           ("velocity", p.v_m_s, limits.heave_vel_m_s),
-                           ("acceleration", p.a_m_s2, limits.heave_accel_m_s2)):
-        if arr.size and np.max(np.abs(arr)) > lim:
-            raise Abort(f"heave command {name} outside the service envelope (±{lim})")

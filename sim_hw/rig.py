@@ -34,7 +34,7 @@ from sim_hw.model.plant import DiscretePlant
 from sim_hw.platform import PlatformControllerParams, PlatformSim
 from sim_hw.shaker_module import ShakerModule, ShakerModuleParams
 
-__all__ = ["FaultRequest", "RigFaults", "SimRig", "SimRigConfig"]
+__all__ = ["FaultRequest", "NullMavlink", "RigFaults", "SimRig", "SimRigConfig"]
 
 _OUT = {name: i for i, name in enumerate(OUTPUTS)}
 _IN = {name: i for i, name in enumerate(INPUTS)}
@@ -54,6 +54,13 @@ class SimRigConfig(BaseModel):
     platform: PlatformControllerParams = PlatformControllerParams()
     grip_tare_counts: tuple[int, int, int, int, int, int] = (120, -85, 310, 14, -42, 23)
     seed: int = 0
+
+
+class NullMavlink:
+    """A MAVLink encoder that sends nothing: a rig stepped without a platform link."""
+
+    def __getattr__(self, name: str):
+        return lambda *args, **kwargs: None
 
 
 class FaultRequest(BaseModel):
@@ -96,7 +103,8 @@ def _ticks(k0: int, n: int, rate_hz: float, fs_hz: float) -> NDArray[np.int64]:
 class SimRig:
     """Simulated rig state on the sample clock (see the module docstring)."""
 
-    def __init__(self, config: SimRigConfig, platform_mav, setup: PhysicalSetup | None = None):
+    def __init__(self, config: SimRigConfig, platform_mav=None,
+                 setup: PhysicalSetup | None = None):
         self.config = config
         self.fs_hz = float(config.fs_hz)
         self.cal = config.calibration
@@ -107,7 +115,7 @@ class SimRig:
         self.estop = False
         self.faults = RigFaults()
         self.shaker = ShakerModule(self.fs_hz, config.shaker_module)
-        self.platform = PlatformSim(self.fs_hz, platform_mav, config.platform)
+        self.platform = PlatformSim(self.fs_hz, platform_mav or NullMavlink(), config.platform)
         self.pilot = config.physics.pilot
         self.plant = DiscretePlant(self._model(), self.fs_hz)
         self.plant.x[self.plant.model.states.index("heave")] = config.platform.parked_heave_m

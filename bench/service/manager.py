@@ -14,6 +14,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from mcap.reader import make_reader
 
 from bench.analysis.frf import FRF
@@ -192,8 +193,7 @@ class RunManager:
         summary = {}
         if result.frf is not None:
             summary = {"n_averages": result.frf.n_averages,
-                       "median_coherence": float(sorted(result.frf.coherence)[
-                           len(result.frf.coherence) // 2])}
+                       "median_coherence": float(np.median(result.frf.coherence))}
         self.catalog.update_run(
             run_id, state=result.state, reason=result.reason, summary=summary,
             recording=str(result.recording) if result.recording else None,

@@ -10,14 +10,10 @@ from sim_hw.platform import PlatformState
 from sim_hw.rig import FaultRequest, SimRig, SimRigConfig
 
 
-class _NoMavlink:
-    def __getattr__(self, name):
-        return lambda *args, **kwargs: None
-
 
 def rig_with(setup: str, seed: int = 0, **realism) -> SimRig:
     config = SimRigConfig(physics=RigPhysics(realism=RealismParams(**realism)), seed=seed)
-    return SimRig(config, _NoMavlink(), PhysicalSetup.for_test(setup))
+    return SimRig(config, None, PhysicalSetup.for_test(setup))
 
 
 def grip_torque_series(rig: SimRig, seconds: float) -> np.ndarray:
