@@ -17,7 +17,7 @@ from protocols.runner import TestRunner
 from sim_hw.model.exact import exact_frf
 from sim_hw.rig import FaultRequest
 
-SHORT = dict(averages=6, record_s=10.0)
+SHORT = dict(averages=8, record_s=10.0)
 
 
 @pytest.fixture
@@ -40,14 +40,14 @@ def test_each_test_reproduces_the_exact_frf(session, tmp_path, test):
     assert result.state == "done", result.reason
     frf = result.frf
     truth = exact_frf(test, frf.freq_hz, session.physics)
-    assert frf.n_averages == 6
+    assert frf.n_averages == 8
     assert np.mean(np.abs(frf.hv - truth) <= frf.ci95_radius()) >= 0.9
     doc = json.loads(result.frf_path.read_text())
     assert doc["run"]["test"] == test and doc["run"]["outcome"] == "done"
     assert doc["input"]["name"] == load_definition(test).frf.input
-    # control held inside ±1.5 dB during acquisition
-    held = [c for c in result.control if c["converged"] or c["max_error_db"] < 1.5]
-    assert result.control[-1]["max_error_db"] <= 1.5 and held
+    # control held inside ±1.5 dB on every line, every frame from convergence on
+    first = next(i for i, c in enumerate(result.control) if c["converged"])
+    assert all(c["max_error_db"] <= 1.5 for c in result.control[first:])
 
 
 def _abort_after_first_average(action):
@@ -154,7 +154,7 @@ def test_recording_reads_back_and_recovers_after_truncation(session, tmp_path):
         attachments = {a.name for a in reader.iter_attachments()}
         assert attachments == {"fdft.toml", "rig.json"}
         frf = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/frf"])]
-        assert frf[0]["n_averages"] == 6
+        assert frf[0]["n_averages"] == 8
     data = result.recording.read_bytes()
     cut = random.Random(7).randrange(len(data) // 3, len(data) - 100)
     truncated = tmp_path / "cut.mcap"
