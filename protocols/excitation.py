@@ -1,13 +1,8 @@
 """Band-limited random excitation, synthesised continuously.
 
 Frames of random-phase multisine (lines on the frame's frequency grid, amplitudes from the
-wanted PSD) are joined by short crossfades (``crossfade`` of the frame, sine in, cosine out):
-the squared weights sum to one, so the stream is stationary with the wanted PSD and has no
-discontinuity, and because most of each frame is unwindowed the PSD stays sharp line by line
-(a full sine window smears it over neighbouring lines, which a controller then misjudges
-next to a sharp anti-resonance). The crossfades still spread a little energy below the band;
-a high-pass at 0.6 × the band's lower edge removes it, so a heave command integrated to
-position does not drift. The
+wanted PSD) are windowed with a sine window and overlap-added at 50 %: the squared windows
+sum to one, so the stream is stationary with the wanted PSD and has no discontinuity. The
 crest factor of each frame is limited by clipping in time and restoring the band's amplitudes
 in frequency, a few times over.
 """
@@ -16,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 __all__ = ["RandomSynth"]
 
@@ -25,33 +19,23 @@ class RandomSynth:
     """A continuous drive stream whose PSD follows :meth:`set_psd` frame by frame."""
 
     def __init__(self, fs_hz: float, frame_s: float, band_hz: tuple[float, float],
-                 crest_factor: float, rng: np.random.Generator, crest_iterations: int = 4,
-                 crossfade: float = 0.125):
+                 crest_factor: float, rng: np.random.Generator, crest_iterations: int = 4):
         self.fs_hz = fs_hz
         self.n = int(round(frame_s * fs_hz))
         if self.n % 2:
             raise ValueError("the frame must hold an even number of samples")
-        fade = max(2, int(round(crossfade * self.n)))
-        self.hop = self.n - fade
+        self.hop = self.n // 2
         self.df = fs_hz / self.n
         f = np.fft.rfftfreq(self.n, 1.0 / fs_hz)
         self.lines = np.flatnonzero((f >= band_hz[0] - 1e-9) & (f <= band_hz[1] + 1e-9))
         self.freq_hz = f[self.lines]
-        # sin(π/2·s) with s = t − sin(2πt)/2π: the squared in/out weights still sum to one,
-        # and the ramp starts and ends with zero slope, so the spectrum leaks little
-        t = (np.arange(fade) + 0.5) / fade
-        ramp = np.sin(0.5 * np.pi * (t - np.sin(2 * np.pi * t) / (2 * np.pi)))
-        self.window = np.concatenate([ramp, np.ones(self.n - 2 * fade), ramp[::-1]])
-        self._fade = fade
+        self.window = np.sin(np.pi * (np.arange(self.n) + 0.5) / self.n)
         self.crest = crest_factor
         self.crest_iterations = crest_iterations
         self.rng = rng
         self.psd = np.zeros(self.lines.size)
-        self._tail = np.zeros(fade)
+        self._tail = np.zeros(self.hop)
         self._out = np.zeros(0)
-        self._hp = signal.butter(4, 0.6 * band_hz[0], btype="highpass", fs=fs_hz,
-                                 output="sos")
-        self._hp_zi = np.zeros((self._hp.shape[0], 2))
 
     def set_psd(self, psd: NDArray[np.float64]) -> None:
         """One-sided PSD (unit²/Hz) per line of :attr:`freq_hz` for the frames to come."""
@@ -81,11 +65,8 @@ class RandomSynth:
         """The next ``n`` samples of the stream."""
         while self._out.size < n:
             frame = self._frame()
-            fade = self._fade
-            out = frame[: self.hop].copy()
-            out[:fade] += self._tail
+            out = self._tail + frame[: self.hop]
             self._tail = frame[self.hop:].copy()
-            out, self._hp_zi = signal.sosfilt(self._hp, out, zi=self._hp_zi)
             self._out = np.concatenate([self._out, out])
         head, self._out = self._out[:n], self._out[n:]
         return head
