@@ -57,35 +57,25 @@ class PlatformControllerParams(BaseModel):
 
 @dataclass(frozen=True)
 class _Move:
-    """Cubic Hermite move from ``(z0, v0)`` to ``(z1, 0)``, from sample ``k0`` over ``n``."""
+    """Raised-cosine move from ``z0`` to ``z1`` starting at sample ``k0`` over ``n`` samples."""
 
     k0: float
     n: float
     z0: float
     z1: float
-    v0: float = 0.0
 
     def at(self, k: NDArray[np.float64], fs_hz: float) -> tuple[NDArray, NDArray, NDArray]:
-        dur = self.n / fs_hz
         t = np.clip((k - self.k0) / self.n, 0.0, 1.0)
         inside = (k >= self.k0) & (k <= self.k0 + self.n)
-        d, m0 = self.z1 - self.z0, self.v0 * dur
-        z = self.z0 + m0 * (t**3 - 2 * t**2 + t) + d * (3 * t**2 - 2 * t**3)
-        v = (m0 * (3 * t**2 - 4 * t + 1) + d * (6 * t - 6 * t**2)) / dur
-        a = (m0 * (6 * t - 4) + d * (6 - 12 * t)) / dur**2
-        return z, np.where(inside, v, 0.0), np.where(inside, a, 0.0)
+        dur = self.n / fs_hz
+        d = self.z1 - self.z0
+        z = self.z0 + d * 0.5 * (1.0 - np.cos(np.pi * t))
+        v = np.where(inside, d * 0.5 * np.pi / dur * np.sin(np.pi * t), 0.0)
+        a = np.where(inside, d * 0.5 * (np.pi / dur) ** 2 * np.cos(np.pi * t), 0.0)
+        return z, v, a
 
     def done(self, k: float) -> bool:
         return k >= self.k0 + self.n
-
-    @staticmethod
-    def duration_s(z0: float, v0: float, z1: float, accel_max: float) -> float:
-        """Shortest duration (0.05 s steps) whose peak acceleration stays within ``accel_max``
-        (a cubic's extreme acceleration is at one of its ends)."""
-        d, dur = z1 - z0, 0.05
-        while max(abs(6 * d - 4 * v0 * dur), abs(6 * d - 2 * v0 * dur)) / dur**2 > accel_max:
-            dur += 0.05
-        return dur
 
 
 class PlatformSim:
@@ -191,10 +181,10 @@ class PlatformSim:
     # -- events from the rig -----------------------------------------------------------------
 
     def _park(self, k: int, state: PlatformState, reason: str) -> None:
-        z0, v0, _ = self._measured
-        z1 = self.p.parked_heave_m
-        dur_s = _Move.duration_s(z0, v0, z1, self.p.washout_accel_m_s2)
-        self._move = _Move(k, dur_s * self.fs_hz, z0, z1, v0)
+        z0 = self._measured[0]
+        dist = abs(self.p.parked_heave_m - z0)
+        dur_s = max(math.pi * math.sqrt(dist / (2.0 * self.p.washout_accel_m_s2)), 0.05)
+        self._move = _Move(k, dur_s * self.fs_hz, z0, self.p.parked_heave_m)
         self._sp = []
         self.state = state
         sev = mavlink.MAV_SEVERITY_CRITICAL if state == PlatformState.FAULT else (
