@@ -29,7 +29,7 @@ import can
 import numpy as np
 
 from bench.session import free_loopback_port
-from drivers.calibration import Calibration
+from icd.calibration import Calibration
 from drivers.can_layer import CanLayer
 from drivers.streams import Block, SensorStreams
 from sim_hw.model.linear import PhysicalSetup

@@ -19,19 +19,19 @@ STATUS frame's ``k_now``); its STATUS state and error code are kept as reported.
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass
 
 import can
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers import icd
+import icd
 
 __all__ = ["DATA_IDS", "NODE_FRAMES", "CanLayer", "NodeHealth"]
 
 #: Sensor data frames decoded in bulk; each payload is k16 + three int16.
-DATA_IDS: tuple[int, ...] = (icd.ENC_DATA, icd.FORCE_DATA, icd.ACC_DATA, icd.FT6_A, icd.FT6_B,
-                             icd.SHK_MON)
+DATA_IDS = icd.DATA_IDS
 
 #: Which frames show that a node is alive.
 NODE_FRAMES: dict[str, tuple[int, ...]] = {
@@ -47,8 +47,6 @@ NODE_FRAMES: dict[str, tuple[int, ...]] = {
 #: index of the last sample a data frame carries, relative to its k16
 _LAST_OFFSET = {icd.ENC_DATA: 2, icd.FORCE_DATA: 2, icd.ACC_DATA: 2, icd.FT6_A: 0,
                 icd.FT6_B: 0, icd.SHK_MON: 0}
-_HOST_IDS = frozenset((icd.HOST_HB, icd.SHK_CMD, icd.SHK_DRIVE, icd.SIM_GRANT))
-_TRIPLET = np.dtype([("k", "<u2"), ("v", "<i2", (3,))])
 _STATUS_NODE = {icd.STATUS_BASE + n: name for name, n in icd.NODE_IDS.items()}
 _FRAME_NODE = {aid: name for name, ids in NODE_FRAMES.items() for aid in ids}
 _FRAME_NODE.update(_STATUS_NODE)
@@ -84,6 +82,7 @@ class CanLayer(can.Listener):
         self._data: dict[int, list[bytes]] = {aid: [] for aid in DATA_IDS}
         self._kref: dict[int, list[int]] = {aid: [] for aid in DATA_IDS}
         self.k_now: int | None = None
+        self.k_now_wall_s: float | None = None  # time.monotonic() when k_now last changed
         self.hub_state: int | None = None
         self.safety: icd.Safety | None = None
         self.shaker_buffer: icd.ShakerBuffer | None = None
@@ -127,7 +126,7 @@ class CanLayer(can.Listener):
     def _ingest(self, batch) -> None:
         """File or decode a batch of frames under one acquisition of the lock."""
         data_store, krefs, handlers = self._data, self._kref, self._handlers
-        counters = self.counters
+        counters, unwrap = self.counters, icd.unwrap_k16
         with self._lock:
             counters["frames"] += len(batch)
             for msg in batch:
@@ -146,13 +145,12 @@ class CanLayer(can.Listener):
                         store.append(bytes(data))
                         kref = self.k_now
                         krefs[aid].append(kref)
-                        k16 = data[0] | (data[1] << 8)
-                        k = kref + ((k16 - kref + 0x8000) & 0xFFFF) - 0x8000
+                        k = unwrap(data[0] | (data[1] << 8), kref)
                         self.last_seen_k[_FRAME_NODE[aid]] = k + _LAST_OFFSET[aid]
                     continue
                 handler = handlers.get(aid)
                 if handler is None:
-                    if aid not in _HOST_IDS:
+                    if aid not in icd.HOST_IDS:
                         counters["unknown"] += 1
                 elif len(data) != 8:
                     counters["malformed"] += 1
@@ -166,6 +164,7 @@ class CanLayer(can.Listener):
     def _on_clock(self, aid: int, data: bytes) -> None:
         c = icd.Clock.decode(data)
         self.k_now, self.hub_state = c.k_now, c.hub_state
+        self.k_now_wall_s = time.monotonic()
         self.last_seen_k["hub"] = c.k_now
         self._clock_changed.notify_all()
 
@@ -201,11 +200,8 @@ class CanLayer(can.Listener):
             self._data[aid], self._kref[aid] = [], []
         if not payloads:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int16)
-        rec = np.frombuffer(b"".join(payloads), dtype=_TRIPLET)
-        kref = np.asarray(krefs, dtype=np.int64)
-        k16 = rec["k"].astype(np.int64)
-        k = kref + ((k16 - kref + 0x8000) & 0xFFFF) - 0x8000
-        return k, rec["v"]
+        rec = np.frombuffer(b"".join(payloads), dtype=icd.TRIPLET_DTYPE)
+        return icd.unwrap_k16_array(rec["k"], np.asarray(krefs, dtype=np.int64)), rec["v"]
 
     def wait_clock(self, k_target: int, timeout_s: float) -> bool:
         """Block until a CLOCK frame reports ``k_now ≥ k_target`` (wall-clock timeout)."""

@@ -19,7 +19,7 @@ import time
 from abc import ABC, abstractmethod
 from typing import Callable
 
-from drivers import icd
+import icd
 from drivers.can_layer import CanLayer
 
 __all__ = ["ClockStalled", "HealthSource", "HeartbeatThread", "RealClock", "RigClock",

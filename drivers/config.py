@@ -13,7 +13,7 @@ from urllib.parse import urlparse
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from drivers.calibration import Calibration
+from icd.calibration import Calibration
 
 __all__ = ["RigConfig", "RigConfigError", "SafetyLimits", "load_rig_config"]
 
@@ -40,6 +40,17 @@ class SafetyLimits(BaseModel):
     platform_link_lost_s: float = Field(3.0, gt=0, le=10.0)
 
 
+class SetpointStreamConfig(BaseModel):
+    """How the host streams platform setpoints (rig-icd.md §6: the watchdog counts arrivals)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    every_samples: int = Field(5, ge=1, le=64, description="setpoint grid in rig samples "
+                               "(5 → 102.4 Hz at 512 Hz; the ICD asks ≥ 100 Hz)")
+    send_ahead_s: float = Field(0.25, gt=0, le=0.9, description="real time: a setpoint leaves "
+                                "this long before the rig time it applies at")
+
+
 class RigConfig(BaseModel):
     """Everything the drivers need to talk to one rig."""
 
@@ -51,6 +62,7 @@ class RigConfig(BaseModel):
     calibration: Calibration = Calibration()
     limits: SafetyLimits = SafetyLimits()
     ack_timeout_s: float = Field(0.5, gt=0, le=10.0)
+    setpoints: SetpointStreamConfig = SetpointStreamConfig()
 
     @field_validator("can")
     @classmethod

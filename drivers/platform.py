@@ -7,15 +7,23 @@ in virtual time the platform only reads its messages when time is granted.
 
 Heave-acceleration profiles become setpoints ``(z, z', z'')`` by exact integration of the
 piecewise-linear acceleration, checked against the service's envelope before anything is sent.
+
+Setpoints go out through a :class:`SetpointStream`. The platform's watchdog counts *arrivals*
+(rig-icd.md §6), so on a real-time rig a sender thread of its own spreads them evenly in wall
+time, each leaving ``send_ahead_s`` before the rig time it applies at, from the engage command
+until the platform is parked; protocol code only queues them, ahead, on its clock steps. In
+virtual time a message arrives at the next grant, so queued setpoints are sent at once.
 """
 
 from __future__ import annotations
 
-import os
 import threading
+import time
+from bisect import bisect_left
 from dataclasses import dataclass
+from typing import Callable
 
-os.environ.setdefault("MAVLINK20", "1")
+from icd import mavlink as mav_icd  # selects MAVLink 2 before pymavlink.mavutil loads
 
 import numpy as np  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
@@ -23,13 +31,12 @@ from pymavlink import mavutil  # noqa: E402
 
 from drivers.can_layer import CanLayer  # noqa: E402
 from drivers.clock import RigClock  # noqa: E402
-from drivers.config import SafetyLimits  # noqa: E402
+from drivers.config import SafetyLimits, SetpointStreamConfig  # noqa: E402
 
-__all__ = ["HeaveProfile", "PlatformDriver", "PlatformError", "check_envelope", "heave_profile"]
+__all__ = ["HeaveProfile", "PlatformDriver", "PlatformError", "SetpointStream",
+           "check_envelope", "heave_profile"]
 
 ML = mavutil.mavlink
-STATES = {0: "off", 1: "parked", 2: "engaging", 3: "engaged", 4: "parking", 5: "fault"}
-HEAVE_TYPE_MASK = 0x0C00
 RESULTS = {ML.MAV_RESULT_ACCEPTED: "accepted", ML.MAV_RESULT_DENIED: "denied",
            ML.MAV_RESULT_TEMPORARILY_REJECTED: "temporarily rejected",
            ML.MAV_RESULT_UNSUPPORTED: "unsupported", ML.MAV_RESULT_FAILED: "failed"}
@@ -83,12 +90,120 @@ def check_envelope(profile: HeaveProfile, limits: SafetyLimits) -> None:
                                 f"{profile.k0 + i} exceeds the limit ±{lim} {unit}; nothing sent")
 
 
+Setpoint = tuple[int, float, float, float]  # (k, z up, vz up, az up)
+
+
+class SetpointStream:
+    """Setpoints by rig sample, sent at once (virtual time) or paced in wall time (real time).
+
+    :meth:`schedule` files setpoints; one for sample ``k`` replaces every queued one at or after
+    ``k`` (the platform does the same with what it has buffered). Paced, a thread ticks once
+    per grid step of wall time and sends what is due by the rig-time estimate (the last CLOCK's
+    ``k_now`` carried forward by the wall clock); a tick with nothing due repeats the last
+    setpoint sent, unchanged, so the arrivals never pause while the stream is on.
+    """
+
+    def __init__(self, send: Callable[[Setpoint], None], layer: CanLayer, fs_hz: float,
+                 config: SetpointStreamConfig, *, paced: bool) -> None:
+        self._send = send
+        self.layer = layer
+        self.fs_hz = fs_hz
+        self.every = config.every_samples
+        self.ahead_n = config.send_ahead_s * fs_hz
+        self.paced = paced
+        self._lock = threading.Lock()
+        self._queue: list[Setpoint] = []
+        self._last: Setpoint | None = None
+        self._on = threading.Event()
+        self._stop = threading.Event()
+        self.sent_wall_s: list[float] = []  # paced: wall time of every message sent
+        self._thread: threading.Thread | None = None
+        if paced:
+            self._thread = threading.Thread(target=self._run, daemon=True,
+                                            name="platform-setpoints")
+            self._thread.start()
+
+    def grid(self, k_from: int, k_to: int, k_origin: int) -> range:
+        """Samples of the setpoint grid (aligned on ``k_origin``) in ``[k_from, k_to)``."""
+        return range(k_from + (-(k_from - k_origin)) % self.every, k_to, self.every)
+
+    def schedule(self, setpoints: list[Setpoint]) -> None:
+        if not setpoints:
+            return
+        if not self.paced:
+            for sp in setpoints:
+                self._send(sp)
+            return
+        with self._lock:
+            del self._queue[bisect_left(self._queue, (setpoints[0][0],)):]
+            self._queue.extend(setpoints)
+
+    def start(self) -> None:
+        """Stream from now on (the engage command)."""
+        self._on.set()
+
+    def stop(self) -> None:
+        """Stop streaming and forget what is queued (the platform is parked)."""
+        self._on.clear()
+        with self._lock:
+            self._queue.clear()
+            self._last = None
+
+    def close(self) -> None:
+        self.stop()
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def _rig_k(self) -> float | None:
+        k, wall = self.layer.k_now, self.layer.k_now_wall_s
+        if k is None or wall is None:
+            return None
+        return k + min(time.monotonic() - wall, 0.5) * self.fs_hz
+
+    def _due(self) -> list[Setpoint]:
+        k = self._rig_k()
+        with self._lock:
+            if k is None or not self._queue:
+                return []
+            n = bisect_left(self._queue, (int(k + self.ahead_n) + 1,))
+            due, self._queue[:n] = self._queue[:n], []
+            return due
+
+    def _run(self) -> None:
+        period = self.every / self.fs_hz
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < -period:  # fell behind (a stalled process): restart the grid from now
+                next_t = time.monotonic()
+            elif delay > 0:
+                self._stop.wait(delay)
+            if not self._on.is_set():
+                continue
+            due = self._due()
+            if not due and self._last is not None:
+                due = [self._last]
+            for sp in due:
+                self._send(sp)
+            if due:
+                self._last = due[-1]
+                self.sent_wall_s.append(time.monotonic())
+
+
 class PlatformDriver:
     """MAVLink link to the motion platform (see the module docstring)."""
 
-    def __init__(self, url: str, layer: CanLayer, limits: SafetyLimits, fs_hz: float) -> None:
-        self.conn = mavutil.mavlink_connection(url, source_system=255, source_component=190,
+    def __init__(self, url: str, layer: CanLayer, limits: SafetyLimits, fs_hz: float, *,
+                 paced: bool = False,
+                 setpoints: SetpointStreamConfig = SetpointStreamConfig()) -> None:
+        self.conn = mavutil.mavlink_connection(url, source_system=mav_icd.HOST_SYSTEM,
+                                               source_component=mav_icd.HOST_COMPONENT,
                                                dialect="common")
+        self._send_lock = threading.Lock()  # one encoder, several sending threads
+        self.stream = SetpointStream(self._send_setpoint, layer, float(fs_hz), setpoints,
+                                     paced=paced)
         self.layer = layer
         self.limits = limits
         self.fs_hz = float(fs_hz)
@@ -119,8 +234,8 @@ class PlatformDriver:
                 continue
             kind = msg.get_type()
             with self._lock:
-                if kind == "HEARTBEAT" and msg.get_srcSystem() == 1:
-                    self.state = STATES.get(msg.custom_mode, f"code {msg.custom_mode}")
+                if kind == "HEARTBEAT" and msg.get_srcSystem() == mav_icd.PLATFORM_SYSTEM:
+                    self.state = mav_icd.platform_state_name(msg.custom_mode)
                     self.armed = bool(msg.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED)
                     self.last_heartbeat_k = self.layer.k_now
                 elif kind == "COMMAND_ACK":
@@ -129,14 +244,23 @@ class PlatformDriver:
                     self.events.append(msg.text)
                 elif kind == "LOCAL_POSITION_NED":
                     self.heave = (-msg.z, -msg.vz, self.heave[2])
-                    self.telemetry_k = int(round(msg.time_boot_ms * self.fs_hz / 1000.0))
+                    self.telemetry_k = mav_icd.k_from_ms(msg.time_boot_ms, self.fs_hz)
                 elif kind == "HIGHRES_IMU":
                     self.heave = (self.heave[0], self.heave[1], -msg.zacc)
 
     # -- link --------------------------------------------------------------------------------
 
     def heartbeat(self) -> None:
-        self.conn.mav.heartbeat_send(ML.MAV_TYPE_GCS, ML.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        with self._send_lock:
+            self.conn.mav.heartbeat_send(ML.MAV_TYPE_GCS, ML.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def _send_setpoint(self, sp: Setpoint) -> None:
+        k, z, vz, az = sp
+        with self._send_lock:
+            self.conn.mav.set_position_target_local_ned_send(
+                mav_icd.ms_from_k(k, self.fs_hz), mav_icd.PLATFORM_SYSTEM,
+                mav_icd.PLATFORM_COMPONENT, mav_icd.HEAVE_FRAME, mav_icd.HEAVE_TYPE_MASK,
+                0.0, 0.0, -z, 0.0, 0.0, -vz, 0.0, 0.0, -az, 0.0, 0.0)
 
     def link_lost(self) -> bool:
         """No platform HEARTBEAT for ``platform_link_lost_s`` of rig time."""
@@ -153,7 +277,9 @@ class PlatformDriver:
                  timeout_s: float = 1.0) -> None:
         with self._lock:
             self._acks.pop(command, None)
-        self.conn.mav.command_long_send(1, 1, command, 0, param1, 0, 0, 0, 0, 0, 0)
+        with self._send_lock:
+            self.conn.mav.command_long_send(mav_icd.PLATFORM_SYSTEM, mav_icd.PLATFORM_COMPONENT,
+                                            command, 0, param1, 0, 0, 0, 0, 0, 0)
         if not clock.wait_until(lambda: command in self._acks, timeout_s):
             raise PlatformError(f"platform did not acknowledge {what} within {timeout_s} s")
         result = self._acks[command]
@@ -170,39 +296,43 @@ class PlatformDriver:
         self.send_setpoints(HeaveProfile(k_from, zeros, zeros, zeros), k_from, k_to + lead)
 
     def engage(self, clock: RigClock, timeout_s: float = 5.0) -> None:
-        """Engage and wait until the platform reports engaged (≈ 2 s of rise), holding it at
-        neutral; the caller's own setpoint stream must start with its next clock step."""
-        self._command(clock, ML.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, "engage")
+        """Engage and wait until the platform reports engaged (≈ 2 s of rise), streaming
+        neutral setpoints from the command on; the caller's own setpoints must be queued from
+        its next clock step."""
         clock.add_hook(self.hold_neutral)
+        self.stream.start()
         try:
+            self._command(clock, mav_icd.CMD_ENGAGE, 1.0, "engage")
             if not clock.wait_until(lambda: self.state == "engaged", timeout_s):
                 raise PlatformError(
                     f"platform not engaged after {timeout_s} s (state {self.state})")
+        except BaseException:
+            self.stream.stop()  # unattended, an engaging platform parks itself on the stall
+            raise
         finally:
             clock.remove_hook(self.hold_neutral)
 
     def park(self, clock: RigClock) -> None:
-        self._command(clock, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, "park")
+        try:
+            self._command(clock, mav_icd.CMD_ENGAGE, 0.0, "park")
+        finally:
+            self.stream.stop()
 
     def clear_fault(self, clock: RigClock) -> None:
-        self._command(clock, ML.MAV_CMD_USER_1, 0.0, "clear fault")
+        self._command(clock, mav_icd.CMD_CLEAR_FAULT, 0.0, "clear fault")
 
-    def send_setpoints(self, profile: HeaveProfile, k_from: int, k_to: int,
-                       every: int = 5) -> None:
-        """Setpoints of ``profile`` for samples in ``[k_from, k_to)`` on a grid of ``every``
-        samples (5 → 102.4 Hz at 512 Hz, just above the ICD's 100 Hz: each MAVLink message
-        costs ≈ 0.1 ms to encode and decode), each stamped with the rig time it applies at."""
-        first = k_from + (-(k_from - profile.k0)) % every
-        for k in range(first, k_to, every):
-            i = k - profile.k0
-            if not 0 <= i < profile.z_m.size:
-                continue
-            self.conn.mav.set_position_target_local_ned_send(
-                int(round(1000.0 * k / self.fs_hz)), 1, 1, ML.MAV_FRAME_LOCAL_NED,
-                HEAVE_TYPE_MASK, 0.0, 0.0, -float(profile.z_m[i]), 0.0, 0.0,
-                -float(profile.v_m_s[i]), 0.0, 0.0, -float(profile.a_m_s2[i]), 0.0, 0.0)
+    def send_setpoints(self, profile: HeaveProfile, k_from: int, k_to: int) -> None:
+        """Queue the setpoints of ``profile`` for samples in ``[k_from, k_to)`` on the stream's
+        grid (aligned on the profile's first sample), each stamped with the rig time it applies
+        at; the stream sends them (see :class:`SetpointStream`)."""
+        n = profile.z_m.size
+        self.stream.schedule([
+            (k, float(profile.z_m[i]), float(profile.v_m_s[i]), float(profile.a_m_s2[i]))
+            for k in self.stream.grid(k_from, k_to, profile.k0) if 0 <= (i := k - profile.k0) < n
+        ])
 
     def close(self) -> None:
+        self.stream.close()
         self._stop.set()
         self._thread.join(timeout=2.0)
         self.conn.close()

@@ -39,7 +39,8 @@ class RigConnection:
         platform = None
         try:
             if with_platform:
-                platform = PlatformDriver(config.mavlink, layer, config.limits, config.fs_hz)
+                platform = PlatformDriver(config.mavlink, layer, config.limits, config.fs_hz,
+                                          paced=not simulated_time, setpoints=config.setpoints)
             health = HealthSource(layer, platform.heartbeat if platform else None,
                                   config.fs_hz, stall_s=None if simulated_time else 0.25)
             clock: RigClock

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from drivers import icd
+import icd
 from drivers.can_layer import CanLayer
 from drivers.config import SafetyLimits
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers import icd
-from drivers.calibration import Calibration
+import icd
+from icd.calibration import Calibration
 from drivers.can_layer import CanLayer
 
 __all__ = ["CHANNELS", "STREAMS", "Block", "Gap", "SensorStreams"]

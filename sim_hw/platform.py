@@ -4,39 +4,40 @@ A state machine (off, parked, engaging, engaged, parking, fault) and a reference
 the heave reference the platform's position servo follows, sample by sample. It never touches
 a socket: incoming messages are handed to :meth:`PlatformSim.handle`, outgoing ones go through
 a pymavlink ``MAVLink`` encoder given at construction. Time is the hub's sample clock;
-``time_boot_ms = 1000·k/fs``.
+``time_boot_ms`` follows :func:`icd.mavlink.ms_from_k`.
 
-Stall rule: while engaged, the platform parks when the rig time passes the last scheduled
-setpoint (or the moment it engaged, if none came) by more than ``setpoint_stall_s``.
+Stall rule (rig-icd.md §6): the watchdog counts *arrivals*. While engaged, the platform parks
+when more than ``setpoint_stall_s`` passes between two received setpoints (or since it
+reported engaged, if none came since), whatever rig times their ``time_boot_ms`` carry.
+Setpoints that arrive while engaging are buffered. Each setpoint's arrival time (rig samples,
+fractional in real time) is kept in :attr:`PlatformSim.arrivals_k` for diagnostics.
 """
 
 from __future__ import annotations
 
 import math
-import os
+from collections import deque
 from dataclasses import dataclass
-from enum import IntEnum
 
-os.environ.setdefault("MAVLINK20", "1")
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
 
-import numpy as np  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
-from pydantic import BaseModel, ConfigDict, Field  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from icd.mavlink import (CMD_CLEAR_FAULT, CMD_ENGAGE, HEAVE_FRAME, HEAVE_TYPE_MASK,
+                         SETPOINT_STALL_S, PlatformState, k_from_ms, mavlink, ms_from_k,
+                         us_from_k)
 
-__all__ = ["PlatformControllerParams", "PlatformSim", "PlatformState", "HEAVE_SETPOINT_TYPE_MASK"]
-
-#: use position, velocity and acceleration; ignore yaw and yaw rate (ICD §6)
-HEAVE_SETPOINT_TYPE_MASK = 0x0C00
+__all__ = ["PlatformControllerParams", "PlatformSim", "PlatformState", "arrival_gaps_s"]
 
 
-class PlatformState(IntEnum):
-    OFF = 0
-    PARKED = 1
-    ENGAGING = 2
-    ENGAGED = 3
-    PARKING = 4
-    FAULT = 5
+def arrival_gaps_s(arrivals_k: NDArray[np.float64], fs_hz: float) -> dict[str, float | int]:
+    """Statistics of the gaps between consecutive arrivals: count, largest and p99 (ms)."""
+    k = np.asarray(arrivals_k, dtype=float)
+    if k.size < 2:
+        return {"arrivals": int(k.size), "max_gap_ms": float("nan"), "p99_gap_ms": float("nan")}
+    gaps_ms = np.diff(k) * 1000.0 / fs_hz
+    return {"arrivals": int(k.size), "max_gap_ms": float(gaps_ms.max()),
+            "p99_gap_ms": float(np.percentile(gaps_ms, 99))}
 
 
 class PlatformControllerParams(BaseModel):
@@ -48,7 +49,7 @@ class PlatformControllerParams(BaseModel):
     velocity_limit_m_s: float = Field(0.6, gt=0)
     accel_limit_m_s2: float = Field(7.8, gt=0)
     washout_accel_m_s2: float = Field(1.0, gt=0)
-    setpoint_stall_s: float = Field(0.1, gt=0)
+    setpoint_stall_s: float = Field(SETPOINT_STALL_S, gt=0)
     host_heartbeat_timeout_s: float = Field(3.0, gt=0)
     buffer_ahead_s: float = Field(1.0, gt=0)
     telemetry_hz: float = Field(50.0, gt=0)
@@ -91,6 +92,8 @@ class PlatformSim:
         self._hold_z = params.parked_heave_m
         self._sp: list[tuple[float, float, float, float]] = []  # (k, z, vz, az), sorted
         self._engaged_k = 0.0
+        self._arrival_k = 0.0  # last setpoint arrival (rig samples)
+        self.arrivals_k: deque[float] = deque(maxlen=1_000_000)
         self.last_host_hb_k: int | None = None
         self.link_cut = False
         self.statustexts: list[str] = []
@@ -109,8 +112,11 @@ class PlatformSim:
         if not self.link_cut:
             self.mav.command_ack_send(command, result)
 
-    def handle(self, msg: mavlink.MAVLink_message, k: int, *, estop: bool) -> None:
-        """Act on one message from the host received at rig sample ``k``."""
+    def handle(self, msg: mavlink.MAVLink_message, k: int, *, estop: bool,
+               arrival_k: float | None = None) -> None:
+        """Act on one message from the host received at rig sample ``k``; ``arrival_k`` is
+        when it arrived on the platform's clock (default ``k``; in real time the wall clock's
+        sample, which may run ahead of the simulated one)."""
         if self.link_cut:
             return
         kind = msg.get_type()
@@ -119,11 +125,15 @@ class PlatformSim:
         elif kind == "COMMAND_LONG":
             self._command(msg, k, estop=estop)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            arrived = float(k if arrival_k is None else arrival_k)
+            self.arrivals_k.append(arrived)
+            if self.state in (PlatformState.ENGAGING, PlatformState.ENGAGED):
+                self._arrival_k = arrived
             self._setpoint(msg, k)
 
     def _command(self, msg: mavlink.MAVLink_command_long_message, k: int, *, estop: bool) -> None:
         cmd = msg.command
-        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+        if cmd == CMD_ENGAGE:
             if msg.param1 >= 0.5:
                 if estop:
                     self._ack(cmd, mavlink.MAV_RESULT_DENIED)
@@ -142,7 +152,7 @@ class PlatformSim:
                 if self.state in (PlatformState.ENGAGING, PlatformState.ENGAGED):
                     self._park(k, PlatformState.PARKING, "park commanded")
                 self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
-        elif cmd == mavlink.MAV_CMD_USER_1:
+        elif cmd == CMD_CLEAR_FAULT:
             if self.state == PlatformState.FAULT and (self._move is None or self._move.done(k)):
                 self.state = PlatformState.PARKED
                 self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
@@ -153,7 +163,7 @@ class PlatformSim:
             self._ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED)
 
     def _setpoint(self, msg: mavlink.MAVLink_set_position_target_local_ned_message, k: int) -> None:
-        if self.state != PlatformState.ENGAGED:
+        if self.state not in (PlatformState.ENGAGING, PlatformState.ENGAGED):
             return
         z, vz, az = -msg.z, -msg.vz, -msg.afz
         bad = []
@@ -163,14 +173,12 @@ class PlatformSim:
             bad.append(f"velocity {vz:+.3f} m/s")
         if abs(az) > self.p.accel_limit_m_s2:
             bad.append(f"accel {az:+.2f} m/s2")
-        if msg.type_mask != HEAVE_SETPOINT_TYPE_MASK or msg.coordinate_frame != (
-            mavlink.MAV_FRAME_LOCAL_NED
-        ):
+        if msg.type_mask != HEAVE_TYPE_MASK or msg.coordinate_frame != HEAVE_FRAME:
             bad.append("frame or type_mask")
         if bad:
             self._park(k, PlatformState.FAULT, "setpoint refused: " + ", ".join(bad))
             return
-        k_at = msg.time_boot_ms * self.fs_hz / 1000.0
+        k_at = float(k_from_ms(msg.time_boot_ms, self.fs_hz))
         if k_at > k + self.p.buffer_ahead_s * self.fs_hz:
             self._text(mavlink.MAV_SEVERITY_WARNING, "setpoint beyond buffer dropped")
             return
@@ -204,8 +212,7 @@ class PlatformSim:
         if self._move is not None and not self._move.done(k):
             events.append(self._move.k0 + self._move.n)
         if self.state == PlatformState.ENGAGED:
-            last = max(self._engaged_k, self._sp[-1][0] if self._sp else 0.0)
-            events.append(last + self._stall_n)
+            events.append(max(self._engaged_k, self._arrival_k) + self._stall_n)
             if self.last_host_hb_k is not None:
                 events.append(self.last_host_hb_k + self._hb_timeout_n)
         return max(k, int(math.ceil(min(events)))) if events else None
@@ -222,9 +229,11 @@ class PlatformSim:
             self._hold_z = self.p.parked_heave_m
             self._move = None
         elif self.state == PlatformState.ENGAGED:
-            last = max(self._engaged_k, self._sp[-1][0] if self._sp else 0.0)
+            last = max(self._engaged_k, self._arrival_k)
             if k > last + self._stall_n:
-                self._park(k, PlatformState.PARKING, "setpoint stream stalled: parking")
+                gap_ms = (k - last) * 1000.0 / self.fs_hz
+                self._park(k, PlatformState.PARKING,
+                           f"setpoint stall: none for {gap_ms:.0f} ms, parking")
             elif self.last_host_hb_k is not None and k - self.last_host_hb_k >= self._hb_timeout_n:
                 self._park(k, PlatformState.PARKING, "host heartbeat lost: parking")
 
@@ -268,7 +277,7 @@ class PlatformSim:
     def telemetry(self, k: int, heave_m: float, vel_m_s: float, accel_m_s2: float) -> None:
         if self.link_cut:
             return
-        ms = int(1000 * k // self.fs_hz)
-        self.mav.local_position_ned_send(ms, 0.0, 0.0, -heave_m, 0.0, 0.0, -vel_m_s)
-        self.mav.highres_imu_send(int(1_000_000 * k // self.fs_hz), 0.0, 0.0, -accel_m_s2,
+        self.mav.local_position_ned_send(ms_from_k(k, self.fs_hz), 0.0, 0.0, -heave_m, 0.0, 0.0,
+                                         -vel_m_s)
+        self.mav.highres_imu_send(us_from_k(k, self.fs_hz), 0.0, 0.0, -accel_m_s2,
                                   0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0b100)

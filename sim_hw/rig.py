@@ -26,8 +26,8 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 from scipy import signal
 
-from drivers import icd
-from drivers.calibration import Calibration
+import icd
+from icd.calibration import Calibration
 from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
 from sim_hw.model.params import RigPhysics
 from sim_hw.model.plant import DiscretePlant
@@ -39,7 +39,6 @@ __all__ = ["FaultRequest", "NullMavlink", "RigFaults", "SimRig", "SimRigConfig"]
 _OUT = {name: i for i, name in enumerate(OUTPUTS)}
 _IN = {name: i for i, name in enumerate(INPUTS)}
 _MAX_CHUNK = 512
-_TRIPLET_DTYPE = np.dtype([("k", "<u2"), ("v0", "<i2"), ("v1", "<i2"), ("v2", "<i2")])
 
 
 class SimRigConfig(BaseModel):
@@ -83,14 +82,6 @@ class RigFaults:
     silent: set[str] = field(default_factory=set)
     node_errors: dict[str, int] = field(default_factory=dict)
     garbage_per_s: float = 0.0
-
-
-def _triplet_payloads(k: NDArray[np.int64], values: NDArray[np.int64]) -> NDArray[np.uint8]:
-    """(n, 8) payloads of ``k16`` and three int16 values per row; ``values`` is (n, 3)."""
-    rec = np.empty(k.size, dtype=_TRIPLET_DTYPE)
-    rec["k"] = k & 0xFFFF
-    rec["v0"], rec["v1"], rec["v2"] = values[:, 0], values[:, 1], values[:, 2]
-    return rec.view(np.uint8).reshape(k.size, 8)
 
 
 def _ticks(k0: int, n: int, rate_hz: float, fs_hz: float) -> NDArray[np.int64]:
@@ -221,8 +212,8 @@ class SimRig:
             if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
                 self.counters["malformed"] += 1
                 return None
-            if aid not in (icd.HOST_HB, icd.SHK_CMD, icd.SHK_DRIVE, icd.SIM_GRANT):
-                if aid not in _RIG_IDS:
+            if aid not in icd.HOST_IDS:
+                if aid not in icd.RIG_IDS:
                     self.counters["unknown"] += 1
                 return None
             if len(data) != 8:
@@ -246,9 +237,11 @@ class SimRig:
                 return icd.decode_grant(data)
             return None
 
-    def handle_mavlink(self, msg) -> None:
+    def handle_mavlink(self, msg, arrival_k: float | None = None) -> None:
+        """Act on one MAVLink message read now; ``arrival_k``: when it arrived (see
+        :meth:`~sim_hw.platform.PlatformSim.handle`)."""
         with self.lock:
-            self.platform.handle(msg, self.k, estop=self.estop)
+            self.platform.handle(msg, self.k, estop=self.estop, arrival_k=arrival_k)
 
     # -- output ------------------------------------------------------------------------------
 
@@ -360,16 +353,16 @@ class SimRig:
                                               (icd.FORCE_DATA, "stinger_load_cell"),
                                               (icd.ACC_DATA, "seat_accelerometer"))):
                 if node not in silent:
-                    self._emit_rows(k_first + 2, 1, aid, _triplet_payloads(k_first, grp[:, :, ch]))
+                    self._emit_rows(k_first + 2, 1, aid, icd.encode_triplets(k_first, grp[:, :, ch]))
         self._pending_triplets = trip[3 * n_full:]
         self._pending_k0 = start + 3 * n_full
 
         if "grip_load_cell" not in silent:
-            self._emit_rows(ks, 2, icd.FT6_A, _triplet_payloads(ks, grip[:3].T))
-            self._emit_rows(ks, 3, icd.FT6_B, _triplet_payloads(ks, grip[3:].T))
+            self._emit_rows(ks, 2, icd.FT6_A, icd.encode_triplets(ks, grip[:3].T))
+            self._emit_rows(ks, 3, icd.FT6_B, icd.encode_triplets(ks, grip[3:].T))
         if "shaker_module" not in silent:
             mon = np.column_stack([drive_mon, current, np.zeros(n, dtype=np.int64)])
-            self._emit_rows(ks, 4, icd.SHK_MON, _triplet_payloads(ks, mon))
+            self._emit_rows(ks, 4, icd.SHK_MON, icd.encode_triplets(ks, mon))
         self._periodic(k0, n, y)
 
     def _emit_rows(self, ks: NDArray[np.int64], order: int, aid: int, rows: NDArray) -> None:
@@ -427,9 +420,3 @@ class SimRig:
                 length = int(self.rng.integers(0, 8))
                 self._emit(k, 9, aid, bytes(self.rng.integers(0, 256, length, dtype=np.uint8)))
 
-
-_RIG_IDS = frozenset(
-    [icd.CLOCK, icd.SAFETY, icd.ENC_DATA, icd.FORCE_DATA, icd.ACC_DATA, icd.FT6_A, icd.FT6_B,
-     icd.SHK_MON, icd.SHK_ACK, icd.SHK_BUF]
-    + [icd.STATUS_BASE + n for n in icd.NODE_IDS.values()]
-)

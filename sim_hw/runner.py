@@ -17,12 +17,11 @@ period.
 from __future__ import annotations
 
 import logging
-import os
 import threading
 import time
-from typing import Literal, Protocol
+from typing import Callable, Literal, Protocol
 
-os.environ.setdefault("MAVLINK20", "1")
+from icd import mavlink as mav_icd  # selects MAVLink 2 before pymavlink.mavutil loads
 
 import can  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
@@ -66,8 +65,8 @@ class BusLink:
 def open_platform_link(port: int, host: str = "127.0.0.1"):
     """The platform's MAVLink endpoint: ``udpin`` on loopback, system 1, component 1."""
     return mavutil.mavlink_connection(
-        f"udpin:{host}:{port}", source_system=1, source_component=1, dialect="common"
-    )
+        f"udpin:{host}:{port}", source_system=mav_icd.PLATFORM_SYSTEM,
+        source_component=mav_icd.PLATFORM_COMPONENT, dialect="common")
 
 
 class SimRigRunner:
@@ -94,13 +93,13 @@ class SimRigRunner:
     def alive(self) -> bool:
         return self._thread.is_alive()
 
-    def _drain_mavlink(self) -> None:
+    def _drain_mavlink(self, arrival_k: Callable[[], float] | None = None) -> None:
         while True:
             msg = self.mav.recv_match(blocking=False)
             if msg is None:
                 return
             if msg.get_type() != "BAD_DATA":
-                self.rig.handle_mavlink(msg)
+                self.rig.handle_mavlink(msg, None if arrival_k is None else arrival_k())
 
     def _flush(self) -> None:
         self.can.send_many(self.rig.take_frames())
@@ -134,11 +133,16 @@ class SimRigRunner:
     def _run_realtime(self) -> None:
         t0 = time.monotonic()
         k_start = self.rig.k
+        fs = self.rig.fs_hz
+
+        def wall_k() -> float:  # the platform's own clock: arrivals are stamped on it
+            return k_start + (time.monotonic() - t0) * fs
+
         while not self._stop.is_set():
             while (msg := self.can.recv(timeout=0.0)) is not None:
                 self.rig.handle_can(msg)
-            self._drain_mavlink()
-            target = k_start + int((time.monotonic() - t0) * self.rig.fs_hz)
+            self._drain_mavlink(wall_k)
+            target = k_start + int((time.monotonic() - t0) * fs)
             if target > self.rig.k:
                 self.rig.advance(target - self.rig.k)
             self._flush()

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from drivers.icd import AckResult, Interlock, ModuleState, ShakerCommand
+from icd import AckResult, Interlock, ModuleState, ShakerCommand
 
 __all__ = ["ShakerModule", "ShakerModuleParams", "PlayResult"]
 

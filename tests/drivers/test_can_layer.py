@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from drivers.calibration import Calibration
+from icd.calibration import Calibration
 from drivers.config import RigConfig
 from drivers.streams import Block, Gap
 from sim_hw.model.linear import OUTPUTS

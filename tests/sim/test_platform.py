@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from icd.mavlink import k_from_ms, ms_from_k
+from sim_hw.platform import arrival_gaps_s
 from sim_hw.rig import FaultRequest
 from tests.sim.host import FS
 
@@ -63,8 +65,11 @@ def test_engage_rises_to_neutral_and_streams_telemetry(make_sim):
     # 50 Hz telemetry in rig time: 3.1 s of rig time
     n_pos, n_imu = len(host.mav_of("LOCAL_POSITION_NED")), len(host.mav_of("HIGHRES_IMU"))
     assert n_pos == n_imu and abs(n_pos - 50 * host.k / FS) <= 1
-    t_ms = [m.time_boot_ms for m in host.mav_of("LOCAL_POSITION_NED")]
-    assert np.allclose(np.diff(t_ms), 20, atol=1)
+    # stamped with the sample each report was taken at (ticks 10 or 11 samples apart)
+    k = [k_from_ms(m.time_boot_ms, FS) for m in host.mav_of("LOCAL_POSITION_NED")]
+    assert set(np.diff(k).tolist()) == {10, 11}
+    assert [ms_from_k(x, FS) for x in k] == [m.time_boot_ms for m in host.mav_of(
+        "LOCAL_POSITION_NED")]
 
 
 def test_heave_follows_scheduled_setpoints(make_sim):
@@ -108,8 +113,24 @@ def test_setpoint_stall_parks(make_sim):
     host.start_setpoints(*neutral_setpoints(4 * FS))  # the stream ends at 4 s
     engage(host)
     host.grant(host.k + 4 * FS)
-    assert any("stalled" in t for t in texts(host))
+    assert any("setpoint stall" in t for t in texts(host))
     assert states(host)[-1] == 1
+
+
+def test_setpoints_arriving_in_bursts_every_150_ms_park(make_sim):
+    """ICD §6: the watchdog counts arrivals. Bursts stamped ahead (so the buffer never runs
+    dry) but arriving 150 ms apart park an engaged platform; 51-sample grants do not."""
+    sim, host = make_sim(mavlink=True)
+    host.start_setpoints(*neutral_setpoints(30 * FS))
+    engage(host)
+    host.grant(host.k + 2 * FS)  # one setpoint batch per 51 samples (99.6 ms)
+    assert states(host)[-1] == 3
+    steady = arrival_gaps_s(np.array(sim.rig.platform.arrivals_k), FS)
+    assert steady["max_gap_ms"] == pytest.approx(51 * 1000 / FS)
+    host.grant(host.k + 2 * FS, span=77)  # 77 samples = 150.4 ms between batches
+    stall = [t for t in texts(host) if "setpoint stall" in t]
+    assert stall and "none for 102 ms" in stall[0], texts(host)
+    assert states(host)[-1] in (4, 1)
 
 
 def test_heartbeat_loss_parks_after_3_s(make_sim):

@@ -1,9 +1,11 @@
-"""Codec of the rig interface control document's CAN frames (rig-icd.md §3).
+"""CAN frames of the rig interface control document (rig-icd.md §3): identifiers, layouts, codec.
 
 The one place that knows frame identifiers and byte layouts; the drivers (host side) and the
 simulated rig (rig side) both use it, so they cannot drift apart. Little-endian, classic 8-byte
 frames, 11-bit identifiers. Raw values only: calibration to engineering units belongs to the
-configuration, never to the codec.
+configuration, never to the codec. Per-frame dataclasses for control frames; a numpy codec
+(:data:`TRIPLET_DTYPE`, :func:`encode_triplets`, :func:`unwrap_k16_array`) for the data frames
+that come by the thousand.
 """
 
 from __future__ import annotations
@@ -12,13 +14,16 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 
+import numpy as np
+from numpy.typing import NDArray
+
 __all__ = [
     "ACC_DATA", "CLOCK", "ENC_DATA", "FORCE_DATA", "FT6_A", "FT6_B", "HOST_HB", "NODE_IDS",
     "SAFETY", "SHK_ACK", "SHK_BUF", "SHK_CMD", "SHK_DRIVE", "SHK_MON", "SIM_GRANT",
-    "STATUS_BASE", "AckResult", "Clock", "HostHeartbeat", "HostState", "HubState", "Interlock",
+    "INT16_MAX", "INT16_MIN", "STATUS_BASE", "TRIPLET_DTYPE", "DATA_IDS", "HOST_IDS", "RIG_IDS", "AckResult", "Clock", "HostHeartbeat", "HostState", "HubState", "Interlock",
     "ModuleState", "NodeError", "NodeState", "Safety", "ShakerAck", "ShakerBuffer", "ShakerCmd",
     "ShakerCommand", "Status", "decode_grant", "decode_triplet", "encode_grant",
-    "encode_triplet", "unwrap_k16",
+    "encode_triplet", "encode_triplets", "unwrap_k16", "unwrap_k16_array",
 ]
 
 CLOCK = 0x080
@@ -47,6 +52,18 @@ NODE_IDS: dict[str, int] = {
     "hub": 6,
     "safety": 7,
 }
+
+#: Frames the host sends (everything else on the bus comes from the rig).
+HOST_IDS: frozenset[int] = frozenset((HOST_HB, SHK_CMD, SHK_DRIVE, SIM_GRANT))
+#: Sensor data frames: k16 then three int16 each.
+DATA_IDS: tuple[int, ...] = (ENC_DATA, FORCE_DATA, ACC_DATA, FT6_A, FT6_B, SHK_MON)
+#: Frames the rig sends.
+RIG_IDS: frozenset[int] = frozenset(
+    (CLOCK, SAFETY, *DATA_IDS, SHK_ACK, SHK_BUF, *(STATUS_BASE + n for n in NODE_IDS.values())))
+
+#: One data frame's payload as a numpy record: ``k16`` and three int16 (FT6, SHK_MON and
+#: SHK_DRIVE use the same layout for one sample's three channels).
+TRIPLET_DTYPE = np.dtype([("k", "<u2"), ("v", "<i2", (3,))])
 
 _CLOCK = struct.Struct("<IHBx")
 _SAFETY = struct.Struct("<BBBBI")
@@ -239,10 +256,20 @@ def decode_triplet(data: bytes) -> tuple[int, int, int, int]:
 
 
 def unwrap_k16(k16: int, k_ref: int) -> int:
-    """The full sample index whose low 16 bits are ``k16``, nearest to ``k_ref``."""
-    k = (k_ref & ~0xFFFF) | (k16 & 0xFFFF)
-    if k - k_ref > 0x8000:
-        k -= 0x10000
-    elif k_ref - k > 0x8000:
-        k += 0x10000
-    return k
+    """The full sample index whose low 16 bits are ``k16``, nearest to ``k_ref`` (ties, half a
+    wrap away, go to the earlier index)."""
+    return k_ref + ((k16 - k_ref + 0x8000) & 0xFFFF) - 0x8000
+
+
+def encode_triplets(k: NDArray[np.int64], values: NDArray[np.int64]) -> NDArray[np.uint8]:
+    """(n, 8) payloads of ``k mod 65536`` and three int16 values per row; ``values`` is (n, 3)."""
+    rec = np.empty(k.size, dtype=TRIPLET_DTYPE)
+    rec["k"] = k & 0xFFFF
+    rec["v"] = values
+    return rec.view(np.uint8).reshape(k.size, 8)
+
+
+def unwrap_k16_array(k16: NDArray[np.integer], k_ref: NDArray[np.int64] | int) -> NDArray[np.int64]:
+    """Vectorised :func:`unwrap_k16`: the full indices nearest to ``k_ref`` with low bits ``k16``."""
+    ref = np.asarray(k_ref, dtype=np.int64)
+    return ref + ((np.asarray(k16, dtype=np.int64) - ref + 0x8000) & 0xFFFF) - 0x8000

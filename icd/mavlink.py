@@ -1,0 +1,71 @@
+"""MAVLink conventions of the motion platform (rig-icd.md §6), shared by host and rig.
+
+Identities, the platform's states (its HEARTBEAT ``custom_mode``), the heave setpoint's frame
+and type mask, the commands used, and the one rule that turns rig samples into MAVLink time
+stamps and back: nearest millisecond (or microsecond) out, nearest sample in. Importing this
+module selects MAVLink 2 for pymavlink, as the ICD requires.
+"""
+
+from __future__ import annotations
+
+import os
+from enum import IntEnum
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+__all__ = ["CMD_CLEAR_FAULT", "CMD_ENGAGE", "HEAVE_FRAME", "HEAVE_TYPE_MASK", "HOST_COMPONENT",
+           "HOST_SYSTEM", "PLATFORM_COMPONENT", "PLATFORM_SYSTEM", "SETPOINT_STALL_S",
+           "PlatformState", "k_from_ms", "ms_from_k", "mavlink", "platform_state_name",
+           "us_from_k"]
+
+PLATFORM_SYSTEM, PLATFORM_COMPONENT = 1, 1
+HOST_SYSTEM, HOST_COMPONENT = 255, 190
+
+#: SET_POSITION_TARGET_LOCAL_NED: use position, velocity and acceleration; ignore yaw, yaw rate
+HEAVE_TYPE_MASK = 0x0C00
+HEAVE_FRAME = mavlink.MAV_FRAME_LOCAL_NED
+
+#: COMMAND_LONG param1 = 1 engages, 0 parks
+CMD_ENGAGE = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+#: COMMAND_LONG from fault back to parked
+CMD_CLEAR_FAULT = mavlink.MAV_CMD_USER_1
+
+#: While engaged, a larger gap between two setpoint *arrivals* parks the platform.
+SETPOINT_STALL_S = 0.1
+
+
+class PlatformState(IntEnum):
+    """The platform's state, sent as its HEARTBEAT's ``custom_mode``."""
+
+    OFF = 0
+    PARKED = 1
+    ENGAGING = 2
+    ENGAGED = 3
+    PARKING = 4
+    FAULT = 5
+
+
+def platform_state_name(custom_mode: int) -> str:
+    """Lower-case state name of a HEARTBEAT ``custom_mode`` (``"code N"`` if unknown)."""
+    try:
+        return PlatformState(custom_mode).name.lower()
+    except ValueError:
+        return f"code {custom_mode}"
+
+
+def ms_from_k(k: int, fs_hz: float) -> int:
+    """``time_boot_ms`` of rig sample ``k``: the nearest millisecond of ``1000·k/fs``."""
+    return int(round(1000.0 * k / fs_hz))
+
+
+def us_from_k(k: int, fs_hz: float) -> int:
+    """``time_usec`` of rig sample ``k``: the nearest microsecond."""
+    return int(round(1_000_000.0 * k / fs_hz))
+
+
+def k_from_ms(ms: int, fs_hz: float) -> int:
+    """The rig sample a ``time_boot_ms`` stands for: the nearest sample (exact inverse of
+    :func:`ms_from_k` whenever ``fs ≤ 1000 Hz``)."""
+    return int(round(ms * fs_hz / 1000.0))

@@ -1,0 +1,30 @@
+"""The platform's setpoint stream in real time: arrivals evenly spread (rig-icd.md §6)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bench.session import open_session
+from protocols.definition import load_definition
+from protocols.runner import TestRunner
+from sim_hw.platform import arrival_gaps_s
+
+
+def test_realtime_bdft_is_never_parked_and_setpoints_arrive_evenly(tmp_path):
+    """A real-time BDFT run (≈ 1 min) on a platform whose watchdog counts arrivals: it
+    completes, and the gaps between arrivals stay ≤ 50 ms (largest) and ≤ 25 ms (p99)."""
+    with open_session(sim="realtime", seed=2) as s:
+        d = load_definition("bdft").with_acquisition(averages=4, record_s=5.0)
+        result = TestRunner(s.rig, s.operator, tmp_path, seed=1).run(d, {"code": "S01"}, "rt")
+        platform = s.sim.rig.platform
+        arrivals = np.array(platform.arrivals_k)
+        texts = list(platform.statustexts)
+    assert result.state == "done", (result.reason, texts)
+    assert not any("stall" in t for t in texts), texts
+    gaps = arrival_gaps_s(arrivals, 512.0)
+    print(f"\nsetpoint arrivals {gaps['arrivals']}: largest gap {gaps['max_gap_ms']:.1f} ms, "
+          f"p99 {gaps['p99_gap_ms']:.1f} ms")
+    span_s = (arrivals[-1] - arrivals[0]) / 512.0
+    assert gaps["arrivals"] >= 100 * span_s  # ≥ 100 Hz over the whole stream
+    assert gaps["max_gap_ms"] <= 50.0
+    assert gaps["p99_gap_ms"] <= 25.0
