@@ -152,6 +152,57 @@ def rig_check(
         raise typer.Exit(1)
 
 
+@rig_app.command("dump")
+def rig_dump(
+    can_url: str = typer.Option(..., "--can", help="CAN URL, e.g. socketcand://127.0.0.1:29536/can0"),
+    mavlink: str = typer.Option(None, "--mavlink", help="MAVLink URL, e.g. udpout:127.0.0.1:14560"),
+    seconds: float = typer.Option(2.0, min=0.05, max=3600.0, help="wall seconds to listen"),
+    ids: str = typer.Option("", "--ids", help="CAN frames to show: names or ids, e.g. CLOCK,0x100"),
+    config: str = typer.Option(None, "--config", help="rig configuration TOML (calibration)"),
+) -> None:
+    """Print every CAN frame (and MAVLink message) decoded per the ICD, for S seconds."""
+    from can import CanError
+
+    from drivers.config import RigConfig, RigConfigError, load_rig_config
+    from drivers.dump import dump, parse_ids
+    from drivers.transport import open_can
+
+    try:
+        cfg = load_rig_config(config) if config else RigConfig()
+        wanted = parse_ids(ids) if ids else None
+    except (RigConfigError, ValueError) as exc:
+        console.print(f"[red]bad option:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    try:
+        bus = open_can(can_url)
+    except (CanError, OSError, ValueError) as exc:
+        console.print(f"[red]cannot open the CAN bus {can_url}:[/red] {exc}")
+        raise typer.Exit(1) from exc
+    mav = None
+    try:
+        if mavlink:
+            from drivers.platform import open_host_link
+
+            mav = open_host_link(mavlink)
+        summary = dump(bus, seconds, print, mav=mav, ids=wanted, cal=cfg.calibration)
+    finally:
+        bus.shutdown()
+        if mav is not None:
+            mav.close()
+    n_can = sum(summary.can_frames.values())
+    console.print(f"{n_can} CAN frames, {sum(summary.mavlink_messages.values())} MAVLink "
+                  f"messages in {seconds:g} s")
+    if n_can == 0:
+        console.print(f"[red]no CAN frame arrived on {can_url} in {seconds:g} s:[/red] is the "
+                      "rig powered and the bus up (ip link show can0), or is a simulated rig "
+                      "in virtual time waiting for SIM_GRANT?")
+        raise typer.Exit(1)
+    if mavlink and not summary.mavlink_messages:
+        console.print(f"[red]no MAVLink message from {mavlink} in {seconds:g} s:[/red] is the "
+                      "platform controller on and its address right?")
+        raise typer.Exit(1)
+
+
 def _print_report(report: dict) -> None:
     table = Table(title=f"channels over {report['rig_seconds']:.1f} s of rig time")
     for col in ("channel", "unit", "rate Hz", "lost", "mean", "std", "min", "max"):
@@ -354,28 +405,31 @@ def recover_cmd(file: str, out: str = typer.Option(None, "--out")) -> None:
 
 @app.command("serve")
 def serve(
-    sim: str = typer.Option("fast", "--sim", help="embedded simulated rig: fast or realtime"),
+    sim: str = typer.Option(None, "--sim", help="embedded simulated rig: fast or realtime "
+                            "[default: the service file's, else fast]"),
     config: str = typer.Option(None, "--config", help="rig configuration TOML (external rig)"),
-    service_config: str = typer.Option(None, "--service-config", help="service TOML"),
-    host: str = typer.Option("127.0.0.1", "--host"),
-    port: int = typer.Option(8000, "--port", min=0, max=65535),
-    data: str = typer.Option("data", "--data", help="data directory (recordings, catalog)"),
-    tokens: str = typer.Option("tokens.json", "--tokens", help="tokens file"),
+    service_config: str = typer.Option(None, "--service-config", help="service TOML; its "
+                                       "values stand unless an option here is given"),
+    host: str = typer.Option(None, "--host", help="[default: 127.0.0.1]"),
+    port: int = typer.Option(None, "--port", min=0, max=65535, help="[default: 8000]"),
+    data: str = typer.Option(None, "--data", help="data directory (recordings, catalog) "
+                             "[default: data]"),
+    tokens: str = typer.Option(None, "--tokens", help="tokens file [default: tokens.json]"),
     database_url: str = typer.Option(None, "--database-url", help="SQLAlchemy URL"),
 ) -> None:
     """Serve the REST API (uvicorn) on loopback unless told otherwise."""
-    from pathlib import Path
-
     import uvicorn
 
     from bench.service.api import create_app
-    from bench.service.config import ServiceConfig, load_service_config
+    from bench.service.config import ServiceConfig, load_service_config, with_overrides
 
-    base = load_service_config(service_config) if service_config else ServiceConfig()
-    cfg = base.model_copy(update={
-        "host": host, "port": port, "data_dir": Path(data), "tokens_file": Path(tokens),
-        "database_url": database_url or base.database_url,
-        "sim": None if config else sim, "rig_config": Path(config) if config else None})
+    try:
+        base = load_service_config(service_config) if service_config else ServiceConfig()
+        cfg = with_overrides(base, host=host, port=port, data_dir=data, tokens_file=tokens,
+                             database_url=database_url, sim=sim, rig_config=config)
+    except ValueError as exc:
+        console.print(f"[red]bad service configuration:[/red] {exc}")
+        raise typer.Exit(2) from exc
     uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="warning")
 
 

@@ -34,7 +34,7 @@ from drivers.clock import RigClock  # noqa: E402
 from drivers.config import SafetyLimits, SetpointStreamConfig  # noqa: E402
 
 __all__ = ["HeaveProfile", "PlatformDriver", "PlatformError", "SetpointStream",
-           "check_envelope", "heave_profile"]
+           "check_envelope", "heave_profile", "open_host_link"]
 
 ML = mavutil.mavlink
 RESULTS = {ML.MAV_RESULT_ACCEPTED: "accepted", ML.MAV_RESULT_DENIED: "denied",
@@ -192,15 +192,22 @@ class SetpointStream:
                 self.sent_wall_s.append(time.monotonic())
 
 
+def open_host_link(url: str):
+    """A pymavlink connection as the host (system 255, component 190), HEARTBEAT sent first so
+    that a ``udpout`` platform learns the host's address."""
+    conn = mavutil.mavlink_connection(url, source_system=mav_icd.HOST_SYSTEM,
+                                      source_component=mav_icd.HOST_COMPONENT, dialect="common")
+    conn.mav.heartbeat_send(ML.MAV_TYPE_GCS, ML.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    return conn
+
+
 class PlatformDriver:
     """MAVLink link to the motion platform (see the module docstring)."""
 
     def __init__(self, url: str, layer: CanLayer, limits: SafetyLimits, fs_hz: float, *,
                  paced: bool = False,
                  setpoints: SetpointStreamConfig = SetpointStreamConfig()) -> None:
-        self.conn = mavutil.mavlink_connection(url, source_system=mav_icd.HOST_SYSTEM,
-                                               source_component=mav_icd.HOST_COMPONENT,
-                                               dialect="common")
+        self.conn = open_host_link(url)
         self._send_lock = threading.Lock()  # one encoder, several sending threads
         self.stream = SetpointStream(self._send_setpoint, layer, float(fs_hz), setpoints,
                                      paced=paced)
@@ -216,7 +223,6 @@ class PlatformDriver:
         self.events: list[str] = []
         self._acks: dict[int, int] = {}
         self._stop = threading.Event()
-        self.heartbeat()  # udpout: the platform learns our address from the first packet
         self._thread = threading.Thread(target=self._read, daemon=True, name="mavlink-reader")
         self._thread.start()
 

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
-    "ACC_DATA", "CLOCK", "ENC_DATA", "FORCE_DATA", "FT6_A", "FT6_B", "HOST_HB", "NODE_IDS",
+    "ACC_DATA", "CLOCK", "ENC_DATA", "FORCE_DATA", "FRAME_NAMES", "FT6_A", "FT6_B", "HOST_HB", "NODE_IDS",
     "SAFETY", "SHK_ACK", "SHK_BUF", "SHK_CMD", "SHK_DRIVE", "SHK_MON", "SIM_GRANT",
     "INT16_MAX", "INT16_MIN", "STATUS_BASE", "TRIPLET_DTYPE", "DATA_IDS", "HOST_IDS", "RIG_IDS", "AckResult", "Clock", "HostHeartbeat", "HostState", "HubState", "Interlock",
     "ModuleState", "NodeError", "NodeState", "Safety", "ShakerAck", "ShakerBuffer", "ShakerCmd",
@@ -60,6 +60,15 @@ DATA_IDS: tuple[int, ...] = (ENC_DATA, FORCE_DATA, ACC_DATA, FT6_A, FT6_B, SHK_M
 #: Frames the rig sends.
 RIG_IDS: frozenset[int] = frozenset(
     (CLOCK, SAFETY, *DATA_IDS, SHK_ACK, SHK_BUF, *(STATUS_BASE + n for n in NODE_IDS.values())))
+
+#: Name of every frame identifier (STATUS frames as ``STATUS_<node>``), as in ``rig.dbc``.
+FRAME_NAMES: dict[int, str] = {
+    CLOCK: "CLOCK", SAFETY: "SAFETY", ENC_DATA: "ENC_DATA", FORCE_DATA: "FORCE_DATA",
+    ACC_DATA: "ACC_DATA", FT6_A: "FT6_A", FT6_B: "FT6_B", SHK_MON: "SHK_MON",
+    HOST_HB: "HOST_HB", SHK_CMD: "SHK_CMD", SHK_ACK: "SHK_ACK", SHK_DRIVE: "SHK_DRIVE",
+    SHK_BUF: "SHK_BUF", SIM_GRANT: "SIM_GRANT",
+    **{STATUS_BASE + n: f"STATUS_{node.upper()}" for node, n in NODE_IDS.items()},
+}
 
 #: One data frame's payload as a numpy record: ``k16`` and three int16 (FT6, SHK_MON and
 #: SHK_DRIVE use the same layout for one sample's three channels).

@@ -2,7 +2,8 @@
 
 A person or a test changes the physical set-up and injects faults while the rig runs:
 
-- ``GET  /state``  — sample index, set-up, e-stop, shaker module and platform state, faults
+- ``GET  /state``  — sample index, set-up, e-stop, shaker module and platform state (with the
+  setpoint arrival log: count, largest and 99th-percentile gap in ms), faults
 - ``POST /setup``  — ``{"hand_on_grip": bool, "lever_locked": bool, "shaker_attached": bool}``
   (any subset); the SAFETY frame follows
 - ``POST /estop``  — ``{"pressed": bool}``
@@ -15,11 +16,15 @@ Bad requests get 400 with ``{"error": "..."}`` naming the problem.
 from __future__ import annotations
 
 import json
+import math
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
+
+from sim_hw.platform import arrival_gaps_s
 
 from sim_hw.rig import FaultRequest, SimRig
 
@@ -40,6 +45,10 @@ class EstopRequest(BaseModel):
     pressed: bool
 
 
+def _json_stats(stats: dict[str, float | int]) -> dict[str, float | int | None]:
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in stats.items()}
+
+
 def rig_state(rig: SimRig) -> dict[str, Any]:
     """A JSON-ready snapshot of the rig."""
     with rig.lock:
@@ -55,7 +64,9 @@ def rig_state(rig: SimRig) -> dict[str, Any]:
                        "interlocks": int(rig.shaker.interlocks)},
             "platform": {"state": rig.platform.state.name.lower(),
                          "link_cut": rig.platform.link_cut,
-                         "statustexts": rig.platform.statustexts[-10:]},
+                         "statustexts": rig.platform.statustexts[-10:],
+                         "setpoint_arrivals": _json_stats(arrival_gaps_s(
+                             np.array(rig.platform.arrivals_k), rig.fs_hz))},
             "faults": {"silent": sorted(rig.faults.silent),
                        "node_errors": dict(rig.faults.node_errors),
                        "garbage_per_s": rig.faults.garbage_per_s},

@@ -8,7 +8,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-__all__ = ["ServiceConfig", "load_service_config"]
+__all__ = ["ServiceConfig", "load_service_config", "with_overrides"]
 
 
 class ServiceConfig(BaseModel):
@@ -37,4 +37,17 @@ def load_service_config(path: str | Path) -> ServiceConfig:
         raise ValueError(f"{p}: {exc}") from exc
     except ValidationError as exc:
         raise ValueError("\n".join(f"{p}: {'.'.join(map(str, e['loc']))}: {e['msg']}"
+                                   for e in exc.errors(include_url=False))) from exc
+
+
+def with_overrides(base: ServiceConfig, **options: object) -> ServiceConfig:
+    """``base`` with the command-line options that were given (not None) put over it; a rig
+    file (``rig_config``) means an external rig, so it clears ``sim``."""
+    given = {k: v for k, v in options.items() if v is not None}
+    if "rig_config" in given:
+        given["sim"] = None
+    try:
+        return ServiceConfig.model_validate({**base.model_dump(), **given})
+    except ValidationError as exc:
+        raise ValueError("; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}"
                                    for e in exc.errors(include_url=False))) from exc
