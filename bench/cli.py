@@ -243,12 +243,22 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes):
                         realism=realism == "on", yes=yes), subject
 
 
-def _definitions(tests, averages, record_s, overlap, level):
+def _definitions(tests, averages, record_s, overlap, level, fs_hz: float = 512.0):
+    """The tests' definitions with the command line's settings; a combination that cannot
+    run is refused here, before any rig is touched (exit 2, naming the option)."""
     from protocols.definition import load_definition
 
-    return {t: load_definition(t).with_acquisition(averages=averages, record_s=record_s,
-                                                   overlap=overlap).with_level(level)
-            for t in tests}
+    try:
+        defs = {t: load_definition(t).with_acquisition(averages=averages, record_s=record_s,
+                                                       overlap=overlap).with_level(level)
+                for t in tests}
+        problem = next((p for d in defs.values() if (p := d.problem_at(fs_hz))), None)
+        if problem:
+            raise ValueError(problem)
+    except ValueError as exc:
+        console.print(f"[red]cannot run:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    return defs
 
 
 def _progress_printer():
@@ -437,18 +447,56 @@ token_app = typer.Typer(help="API tokens.", no_args_is_help=True)
 app.add_typer(token_app, name="token")
 
 
+_TOKENS = typer.Option("tokens.json", "--tokens", help="tokens file")
+
+
 @token_app.command("add")
 def token_add(role: str = typer.Option(..., "--role", help="viewer, operator or admin"),
-              tokens: str = typer.Option("tokens.json", "--tokens")) -> None:
+              label: str = typer.Option("", "--label", help="who holds it, e.g. a name"),
+              tokens: str = _TOKENS) -> None:
     """Create a token; it is printed once (alone on the last line) and stored hashed."""
     from bench.service.auth import TokenStore
 
+    store = TokenStore(tokens)
     try:
-        token = TokenStore(tokens).add(role)  # type: ignore[arg-type]
+        token = store.add(role, label)  # type: ignore[arg-type]
     except ValueError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--role") from exc
-    print(f"new {role} token (stored hashed in {tokens}; it cannot be shown again):")
+        raise typer.BadParameter(str(exc), param_hint="--role/--label") from exc
+    token_id = store.id_of(token)
+    print(f"new {role} token {token_id} (stored hashed in {tokens}; it cannot be shown again):")
     print(token)
+
+
+@token_app.command("list")
+def token_list(tokens: str = _TOKENS) -> None:
+    """Every token: public id, role, label, created, last used."""
+    import datetime as dt
+
+    from bench.service.auth import TokenStore
+
+    def when(t: float | None) -> str:
+        return "-" if t is None else dt.datetime.fromtimestamp(t, dt.timezone.utc).strftime(
+            "%Y-%m-%d %H:%M:%S UTC")
+
+    table = Table(title=f"tokens in {tokens}")
+    for col in ("id", "role", "label", "created", "last used"):
+        table.add_column(col)
+    for t in TokenStore(tokens).list():
+        table.add_row(t["id"], str(t["role"]), t["label"], when(t["created"]),
+                      when(t["last_used"]))
+    console.print(table)
+
+
+@token_app.command("revoke")
+def token_revoke(token_id: str = typer.Argument(..., help="public id from `bench token list`"),
+                 tokens: str = _TOKENS) -> None:
+    """End a token at once: its next request gets 401."""
+    from bench.service.auth import TokenStore
+
+    if not TokenStore(tokens).revoke(token_id):
+        console.print(f"[red]no token {token_id} in {tokens}[/red]")
+        raise typer.Exit(1)
+    console.print(f"revoked {token_id}")
 
 
 if __name__ == "__main__":

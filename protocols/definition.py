@@ -103,18 +103,51 @@ class TestDefinition(_Model):
             raise ValueError("a shaker test controls stinger_force, a platform test seat_accel")
         if self.excitation.kind == "shaker" and not self.setup.shaker_attached:
             raise ValueError("a shaker test needs the stinger attached")
+        lo = self.excitation.band_hz[0]
+        for what, option, length_s in (("acquisition.record_s", "--record-s",
+                                        self.acquisition.record_s),
+                                       ("control.frame_s", "control.frame_s",
+                                        self.control.frame_s)):
+            if 1.0 / length_s > lo * (1 + 1e-9):
+                raise ValueError(
+                    f"{what} = {length_s:g} s gives lines every {1.0 / length_s:g} Hz, coarser "
+                    f"than the band's lower edge {lo:g} Hz: set {option} to {1.0 / lo:g} s "
+                    "or longer")
         return self
+
+    def problem_at(self, fs_hz: float) -> str | None:
+        """Why this definition cannot run at sample rate ``fs_hz`` (None if it can): records
+        and control frames must be whole numbers of samples."""
+        for what, option, length_s in (("record_s", "--record-s", self.acquisition.record_s),
+                                       ("control.frame_s", "control.frame_s",
+                                        self.control.frame_s)):
+            n = length_s * fs_hz
+            if abs(n - round(n)) > 1e-6 * max(n, 1.0):
+                step = 1.0 / fs_hz
+                near = max(round(n), 1) * step
+                return (f"{what} = {length_s:g} s is {n:g} samples at {fs_hz:g} Hz, not a "
+                        f"whole number: set {option} to a multiple of {step:g} s (e.g. "
+                        f"{near:g} s)")
+        return None
 
     @property
     def name(self) -> str:
         return self.test.name
 
     def with_acquisition(self, **changes) -> TestDefinition:
-        acq = self.acquisition.model_copy(update={k: v for k, v in changes.items()
-                                                  if v is not None})
-        ctl = self.control.model_copy(update={"frame_s": acq.record_s})
-        return self.model_copy(update={"acquisition": Acquisition.model_validate(
-            acq.model_dump()), "control": ctl})
+        """The same test with other acquisition settings (averages, record_s, overlap).
+
+        The control keeps its own frame length (``control.frame_s``, the resolution the
+        plant's sharpest feature needs): the record length is the acquisition's business.
+        Raises ``ValueError`` saying which option to change when the combination cannot work.
+        """
+        acq = {**self.acquisition.model_dump(),
+               **{k: v for k, v in changes.items() if v is not None}}
+        try:
+            return TestDefinition.model_validate({**self.model_dump(), "acquisition": acq})
+        except ValidationError as exc:
+            raise ValueError("; ".join(e["msg"].removeprefix("Value error, ")
+                                       for e in exc.errors(include_url=False))) from None
 
     def with_level(self, level_rms: float | None) -> TestDefinition:
         if level_rms is None:

@@ -116,16 +116,24 @@ class TestRunner:
     # -- public ------------------------------------------------------------------------------
 
     def run(self, definition: TestDefinition, subject: dict[str, Any], run_id: str,
-            extra_checks: Callable[[], str | None] | None = None) -> RunResult:
+            extra_checks: Callable[[], str | None] | None = None,
+            trail: Callable[[], list[dict[str, Any]]] | None = None) -> RunResult:
+        """Run one test; ``trail()`` (who started, confirmed, stopped it) is written into the
+        recording's metadata when it closes."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
         result = RunResult(run_id, definition.name, "failed",
                            started_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+        problem = definition.problem_at(self.fs)
+        if problem is not None:  # refused before anything moves
+            result.reason = problem
+            return result
         if not RIG_LOCK.acquire(blocking=False):
             result.reason = "rig busy: another run holds it"
             return result
         rec = RunRecorder(self.out_dir / f"{run_id}.mcap", self.fs)
         result.recording = rec.path
         self._rec, self._def, self._result = rec, definition, result
+        self._trail = trail
         self._extra_checks = extra_checks
         self._excitation_on = False
         self._excitation_started = False
@@ -449,6 +457,8 @@ class TestRunner:
             result.frf_path = self.out_dir / f"{result.run_id}.frf.json"
             result.frf_path.write_text(json.dumps(frf_doc))
         rec.metadata("outcome", {"state": result.state, "reason": result.reason})
+        if self._trail is not None:
+            rec.metadata("audit", {"trail": json.dumps(self._trail())})
         self._state(result.state, result.reason)
         rec.close()
 

@@ -1,8 +1,11 @@
 """The REST API for the lab control room (FastAPI; OpenAPI at ``/openapi.json``).
 
 Roles: viewers read, operators create subjects, run, confirm and abort; ``POST /estop`` needs
-only a valid token and never waits behind anything. Every 4xx carries a JSON body saying what
-was wrong.
+only a valid token and never waits behind anything. Every route declares in the OpenAPI
+document what it really returns: its response model, each error status (all with the one
+:class:`~bench.service.schemas.ErrorOut` layout) and the media type of streams and files.
+Request bodies above :data:`MAX_BODY_BYTES` are refused with 413 before they are parsed.
+Every action that changes something is recorded with the token's public id and role.
 """
 
 from __future__ import annotations
@@ -17,43 +20,102 @@ from typing import Annotated, Any, Literal
 
 from fastapi import Depends, FastAPI, HTTPException, Query, Request, status
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, StreamingResponse
+from fastapi.responses import (FileResponse, HTMLResponse, JSONResponse, Response,
+                               StreamingResponse)
+from starlette.routing import Match
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from pydantic import BaseModel, ConfigDict, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from bench import __version__
-from bench.service.auth import ROLES, TokenStore
+from bench.service.auth import ROLES, Principal, TokenStore
 from bench.service.catalog import Catalog
 from bench.service.config import ServiceConfig
 from bench.service.manager import Busy, PreconditionFailed, RunManager, frf_document
+from bench.service.schemas import (Aborting, Confirmed, Created, Decomposition, ErrorItem,
+                                   ErrorOut, EstopOut, FrfOut, Health, Id, RigStatus, RunIn,
+                                   RunOut, SSE_EVENT_SCHEMA, SubjectIn, SubjectOut,
+                                   error_responses)
 
-__all__ = ["create_app"]
+__all__ = ["MAX_BODY_BYTES", "create_app"]
 
+#: Largest request body accepted (the largest real one, a subject with notes, is ≈ 2 KB).
+MAX_BODY_BYTES = 64 * 1024
 
-class SubjectIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    code: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_.-]+$")
-    sex: Literal["female", "male"]
-    age_years: float = Field(ge=16, le=90)
-    mass_kg: float = Field(ge=35, le=150)
-    height_m: float = Field(ge=1.4, le=2.1)
-    notes: str = Field("", max_length=2000)
-
-
-class RunIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    test: Literal["cd", "fdft", "b2fol", "bdft"]
-    subject_id: int = Field(ge=1)
-    averages: int | None = Field(None, ge=2, le=600)
-    record_s: float | None = Field(None, ge=1.0, le=100.0)
-    overlap: float | None = Field(None, ge=0.0, le=0.9)
-    level: float | None = Field(None, gt=0.0, le=20.0)
+_AUTH = error_responses(401)
+_OPERATOR = error_responses(401, 403)
+_BODY = error_responses(400, 413, 422)
 
 
-class Created(BaseModel):
-    id: int
+class _BodyLimit:
+    """ASGI middleware: 413 for a body above the limit, by Content-Length or as it streams."""
+
+    def __init__(self, app: ASGIApp, limit: int) -> None:
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        length = dict(scope.get("headers") or []).get(b"content-length")
+        if length is not None and (not length.isdigit() or int(length) > self.limit):
+            await _too_large(self.limit)(scope, receive, send)
+            return
+        seen = 0
+
+        async def limited() -> Message:
+            nonlocal seen
+            message = await receive()
+            seen += len(message.get("body", b""))
+            if seen > self.limit:
+                raise _BodyTooLarge
+            return message
+
+        try:
+            await self.app(scope, limited, send)
+        except _BodyTooLarge:
+            await _too_large(self.limit)(scope, receive, send)
+
+
+class _Unbound(Response):
+    """Response class of routes that document their own 200 media type (files, streams,
+    HTML): with no media type of its own, FastAPI documents their errors as JSON."""
+
+    media_type = None
+
+
+def _link(operation_id: str, **parameters: str) -> dict[str, Any]:
+    return {"operationId": operation_id, "parameters": parameters}
+
+
+_SUBJECT_LINKS = {
+    "GetSubject": _link("get_subject", subject_id="$response.body#/id"),
+    "GetDecomposition": _link("decomposition", subject_id="$response.body#/id"),
+    "GetReport": _link("report", subject_id="$response.body#/id"),
+    "StartRun": {"operationId": "start_run",
+                 "requestBody": {"test": "cd", "subject_id": "$response.body#/id",
+                                 "averages": 2, "record_s": 2.0}},
+}
+_RUN_LINKS = {name: _link(op, run_id="$response.body#/id") for name, op in (
+    ("GetRun", "get_run"), ("GetFrf", "run_frf"), ("GetRecording", "recording"),
+    ("Confirm", "confirm"), ("Abort", "abort"))}
+
+
+class _BodyTooLarge(Exception):
+    pass
+
+
+def _too_large(limit: int) -> JSONResponse:
+    return JSONResponse(status_code=413, content=ErrorOut(
+        detail=f"request body larger than {limit} bytes",
+        errors=[ErrorItem(loc=["body"], msg="too large")]).model_dump())
+
+
+def _error(status_code: int, detail: str, loc: list[str | int] | None = None,
+           headers: dict[str, str] | None = None) -> JSONResponse:
+    errors = [ErrorItem(loc=loc, msg=detail)] if loc else []
+    return JSONResponse(status_code=status_code, headers=headers,
+                        content=ErrorOut(detail=detail, errors=errors).model_dump())
 
 
 def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> FastAPI:
@@ -70,47 +132,76 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
         await asyncio.to_thread(mgr.stop)
 
     app = FastAPI(title="bdft-bench", version=__version__, lifespan=lifespan)
+    app.add_middleware(_BodyLimit, limit=MAX_BODY_BYTES)
     app.state.manager = mgr
 
     def role(min_role: str):
-        def check(cred: HTTPAuthorizationCredentials | None = Depends(bearer)) -> str:
+        def check(cred: HTTPAuthorizationCredentials | None = Depends(bearer)) -> Principal:
             if cred is None or cred.scheme.lower() != "bearer":
                 raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a bearer token is required",
                                     headers={"WWW-Authenticate": "Bearer"})
-            r = tokens.role_of(cred.credentials)
-            if r is None:
+            who = tokens.authenticate(cred.credentials)
+            if who is None:
                 raise HTTPException(status.HTTP_401_UNAUTHORIZED, "unknown token",
                                     headers={"WWW-Authenticate": "Bearer"})
-            if ROLES[r] < ROLES[min_role]:
+            if ROLES.get(who.role, -1) < ROLES[min_role]:
                 raise HTTPException(status.HTTP_403_FORBIDDEN,
-                                    f"role {r} may not do this (needs {min_role})")
-            return r
+                                    f"role {who.role} may not do this (needs {min_role})")
+            return who
         return check
 
     viewer, operator = Depends(role("viewer")), Depends(role("operator"))
 
+    def audit(who: Principal, action: str, *, subject_id: int | None = None,
+              run_id: int | None = None) -> None:
+        catalog.add_audit(token_id=who.token_id, role=who.role, label=who.label,
+                          action=action, subject_id=subject_id, run_id=run_id)
+
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        return JSONResponse(status_code=422, content={"detail": [
-            {"loc": list(e.get("loc", ())), "msg": e.get("msg", "")} for e in exc.errors()]})
+        items = [ErrorItem(loc=[p if isinstance(p, int) else str(p) for p in e.get("loc", ())],
+                           msg=str(e.get("msg", ""))) for e in exc.errors()]
+        where = "; ".join(f"{'.'.join(map(str, i.loc))}: {i.msg}" for i in items)
+        return JSONResponse(status_code=422, content=ErrorOut(
+            detail=f"invalid request: {where}", errors=items).model_dump())
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if isinstance(exc.detail, list):  # [{"loc": …, "msg": …}]
+            items = [ErrorItem(**d) for d in exc.detail]
+            return JSONResponse(status_code=exc.status_code, headers=exc.headers,
+                                content=ErrorOut(detail="; ".join(i.msg for i in items),
+                                                 errors=items).model_dump())
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:  # Allow: every method some route has for this path
+            allowed = sorted({m for r in app.routes
+                              if getattr(r, "methods", None)
+                              and r.matches(request.scope)[0] != Match.NONE
+                              for m in r.methods} - {"HEAD"})
+            headers["Allow"] = ", ".join(allowed)
+        return _error(exc.status_code, str(exc.detail), headers=headers or None)
 
     @app.get("/health")
-    def health() -> dict[str, Any]:
-        return {"status": "ok", "version": __version__}
+    def health() -> Health:
+        return Health(status="ok", version=__version__)
 
-    @app.get("/rig", dependencies=[viewer])
-    def rig() -> dict[str, Any]:
-        return mgr.rig_status()
+    @app.get("/rig", responses=_AUTH)
+    def rig(who: Principal = viewer) -> RigStatus:
+        return RigStatus.model_validate(mgr.rig_status())
 
-    @app.post("/subjects", status_code=201, dependencies=[operator])
-    def add_subject(body: SubjectIn) -> dict[str, Any]:
+    @app.post("/subjects", status_code=201, operation_id="add_subject",
+              responses={201: {"description": "the subject", "links": _SUBJECT_LINKS},
+                         **_OPERATOR, **_BODY, **error_responses(409)})
+    def add_subject(body: SubjectIn, who: Principal = operator) -> SubjectOut:
         if catalog.subject_by_code(body.code) is not None:
             raise HTTPException(409, f"subject code {body.code!r} exists")
-        return catalog.add_subject(**body.model_dump()).to_dict()
+        row = catalog.add_subject(**body.model_dump())
+        audit(who, "subject_created", subject_id=row.id)
+        return SubjectOut.model_validate(row.to_dict())
 
-    @app.get("/subjects", dependencies=[viewer])
-    def list_subjects() -> list[dict[str, Any]]:
-        return [s.to_dict() for s in catalog.subjects()]
+    @app.get("/subjects", responses=_AUTH)
+    def list_subjects(who: Principal = viewer) -> list[SubjectOut]:
+        return [SubjectOut.model_validate(s.to_dict()) for s in catalog.subjects()]
 
     def _subject(subject_id: int):
         row = catalog.subject(subject_id)
@@ -118,25 +209,37 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
             raise HTTPException(404, f"no subject {subject_id}")
         return row
 
-    @app.get("/subjects/{subject_id}", dependencies=[viewer])
-    def get_subject(subject_id: int) -> dict[str, Any]:
-        return _subject(subject_id).to_dict()
+    _ID = {**_AUTH, **error_responses(404, 422)}
 
-    @app.post("/runs", status_code=202, dependencies=[operator])
-    def start_run(body: RunIn) -> Created:
+    @app.get("/subjects/{subject_id}", responses=_ID, operation_id="get_subject")
+    def get_subject(subject_id: Id, who: Principal = viewer) -> SubjectOut:
+        return SubjectOut.model_validate(_subject(subject_id).to_dict())
+
+    @app.post("/runs", status_code=202, operation_id="start_run",
+              responses={202: {"description": "the run, started", "links": _RUN_LINKS},
+                         **_OPERATOR, **_BODY, **error_responses(404, 409)})
+    def start_run(body: RunIn, who: Principal = operator) -> Created:
         _subject(body.subject_id)
         try:
             row = mgr.submit(body.test, body.subject_id,
-                             body.model_dump(exclude={"test", "subject_id"}))
-        except Busy as exc:
+                             body.model_dump(exclude={"test", "subject_id"}),
+                             trail=lambda rid: _trail(rid))
+        except (Busy, PreconditionFailed) as exc:
             raise HTTPException(409, str(exc)) from exc
-        except PreconditionFailed as exc:
-            raise HTTPException(409, str(exc)) from exc
+        except ValueError as exc:  # a combination of settings the test cannot run with
+            raise HTTPException(422, [{"loc": ["body"], "msg": str(exc)}]) from exc
+        audit(who, "run_started", subject_id=body.subject_id, run_id=row.id)
         return Created(id=row.id)
 
-    @app.get("/runs", dependencies=[viewer])
-    def list_runs() -> list[dict[str, Any]]:
-        return [r.to_dict() for r in catalog.runs()]
+    def _trail(run_id: int) -> list[dict[str, Any]]:
+        return [a.to_dict() for a in catalog.audit(run_id)]
+
+    def _run_out(row) -> RunOut:
+        return RunOut.model_validate({**row.to_dict(), "trail": _trail(row.id)})
+
+    @app.get("/runs", responses=_AUTH)
+    def list_runs(who: Principal = viewer) -> list[RunOut]:
+        return [_run_out(r) for r in catalog.runs()]
 
     def _run(run_id: int):
         row = catalog.run(run_id)
@@ -144,66 +247,83 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
             raise HTTPException(404, f"no run {run_id}")
         return row
 
-    @app.get("/runs/{run_id}", dependencies=[viewer])
-    def get_run(run_id: int) -> dict[str, Any]:
-        return _run(run_id).to_dict()
+    @app.get("/runs/{run_id}", responses=_ID, operation_id="get_run")
+    def get_run(run_id: Id, who: Principal = viewer) -> RunOut:
+        return _run_out(_run(run_id))
 
-    @app.post("/runs/{run_id}/confirm", dependencies=[operator])
-    def confirm(run_id: int) -> dict[str, Any]:
+    _ACT = {**_OPERATOR, **error_responses(404, 409, 422)}
+
+    @app.post("/runs/{run_id}/confirm", responses=_ACT, operation_id="confirm")
+    def confirm(run_id: Id, who: Principal = operator) -> Confirmed:
         _run(run_id)
         if not mgr.confirm(run_id):
             raise HTTPException(409, f"run {run_id} is not waiting for a confirmation")
-        return {"confirmed": True}
+        audit(who, "step_confirmed", run_id=run_id)
+        return Confirmed(confirmed=True)
 
-    @app.post("/runs/{run_id}/abort", status_code=202, dependencies=[operator])
-    def abort(run_id: int) -> dict[str, Any]:
+    @app.post("/runs/{run_id}/abort", status_code=202, responses=_ACT, operation_id="abort")
+    def abort(run_id: Id, who: Principal = operator) -> Aborting:
         _run(run_id)
         if not mgr.abort(run_id):
             raise HTTPException(409, f"run {run_id} is not running")
-        return {"aborting": run_id}
+        audit(who, "run_aborted", run_id=run_id)
+        return Aborting(aborting=run_id)
 
-    @app.post("/estop", status_code=202, dependencies=[viewer])
-    def estop() -> dict[str, Any]:
-        return {"aborted_run": mgr.estop()}
+    @app.post("/estop", status_code=202, responses=_AUTH)
+    def estop(who: Principal = viewer) -> EstopOut:
+        aborted = mgr.estop()
+        audit(who, "estop", run_id=aborted)
+        return EstopOut(aborted_run=aborted)
 
-    @app.get("/runs/{run_id}/frf", dependencies=[viewer])
-    def run_frf(run_id: int) -> dict[str, Any]:
+    _READY = {**_ID, **error_responses(409)}
+
+    @app.get("/runs/{run_id}/frf", responses=_READY, operation_id="run_frf")
+    def run_frf(run_id: Id, who: Principal = viewer) -> FrfOut:
         doc = frf_document(_run(run_id))
         if doc is None:
-            raise HTTPException(404, f"run {run_id} has no FRF")
-        return doc
+            raise HTTPException(409, f"run {run_id} has no FRF (yet)")
+        return FrfOut.model_validate(doc)
 
-    @app.get("/runs/{run_id}/recording", dependencies=[viewer])
-    def recording(run_id: int) -> FileResponse:
+    @app.get("/runs/{run_id}/recording", response_class=_Unbound, operation_id="recording",
+             responses={200: {"content": {"application/x-mcap": {"schema": {
+                 "type": "string", "format": "binary"}}},
+                 "description": "the run's MCAP recording (a file download)"}, **_READY})
+    def recording(run_id: Id, who: Principal = viewer) -> FileResponse:
         row = _run(run_id)
         if not row.recording or not Path(row.recording).exists():
-            raise HTTPException(404, f"run {run_id} has no recording")
-        return FileResponse(row.recording, media_type="application/octet-stream",
+            raise HTTPException(409, f"run {run_id} has no recording (yet)")
+        return FileResponse(row.recording, media_type="application/x-mcap",
                             filename=Path(row.recording).name)
 
-    @app.get("/subjects/{subject_id}/decomposition", dependencies=[viewer])
-    def decomposition(subject_id: int) -> dict[str, Any]:
+    @app.get("/subjects/{subject_id}/decomposition", responses=_READY,
+             operation_id="decomposition")
+    def decomposition(subject_id: Id, who: Principal = viewer) -> Decomposition:
         _subject(subject_id)
         doc = mgr.decomposition_document(subject_id)
         if doc is None:
-            raise HTTPException(404, "the subject does not have all four tests done")
-        return doc
+            raise HTTPException(409, "the subject does not have all four tests done")
+        return Decomposition.model_validate(doc)
 
-    @app.get("/subjects/{subject_id}/report", dependencies=[viewer],
-             response_class=HTMLResponse)
-    def report(subject_id: int) -> HTMLResponse:
+    @app.get("/subjects/{subject_id}/report", response_class=_Unbound, operation_id="report",
+             responses={
+        200: {"content": {"text/html": {"schema": {"type": "string"}}},
+              "description": "the subject's HTML report"}, **_READY})
+    def report(subject_id: Id, who: Principal = viewer) -> HTMLResponse:
         from bench.report import write_report
 
         subject = _subject(subject_id)
         result = mgr.decomposition(subject_id)
         if result is None:
-            raise HTTPException(404, "the subject does not have all four tests done")
+            raise HTTPException(409, "the subject does not have all four tests done")
         with tempfile.TemporaryDirectory() as tmp:
             path = write_report(result, subject.to_dict(), Path(tmp) / "report.html")
             return HTMLResponse(path.read_text())
 
-    @app.get("/events", dependencies=[viewer])
-    async def events(limit: Annotated[int | None, Query(ge=1, le=100000)] = None,
+    @app.get("/events", response_class=_Unbound, responses={
+        200: {"content": {"text/event-stream": {"itemSchema": SSE_EVENT_SCHEMA}},
+              "description": "server-sent events: `data: <JSON>` per event"},
+        **_AUTH, **error_responses(422)})
+    async def events(who: Principal = viewer, limit: Annotated[int | None, Query(ge=1, le=100000)] = None,
                      ) -> StreamingResponse:
         """Server-sent events: run events as they come and the rig state at 2 Hz."""
         q = mgr.hub.subscribe()

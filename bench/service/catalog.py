@@ -10,7 +10,7 @@ from sqlalchemy import (JSON, DateTime, Float, ForeignKey, Integer, String, Text
                         select)
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 
-__all__ = ["Catalog", "RunRow", "SubjectRow"]
+__all__ = ["AuditRow", "Catalog", "RunRow", "SubjectRow"]
 
 
 def _now() -> dt.datetime:
@@ -60,6 +60,25 @@ class RunRow(Base):
                 "recording": self.recording is not None,
                 "created": self.created.isoformat(),
                 "finished": self.finished.isoformat() if self.finished else None}
+
+
+class AuditRow(Base):
+    """One action that changed something, and who did it (the token's public id and role)."""
+
+    __tablename__ = "audit"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    token_id: Mapped[str] = mapped_column(String(16))
+    role: Mapped[str] = mapped_column(String(16))
+    label: Mapped[str] = mapped_column(String(64), default="")
+    action: Mapped[str] = mapped_column(String(32))
+    subject_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    run_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"at": self.at.isoformat(), "token_id": self.token_id, "role": self.role,
+                "label": self.label, "action": self.action, "subject_id": self.subject_id,
+                "run_id": self.run_id}
 
 
 class Catalog:
@@ -117,3 +136,20 @@ class Catalog:
             for k, v in fields.items():
                 setattr(row, k, json.loads(json.dumps(v)) if isinstance(v, dict) else v)
             s.commit()
+
+    def add_audit(self, *, token_id: str, role: str, label: str, action: str,
+                  subject_id: int | None = None, run_id: int | None = None) -> AuditRow:
+        with self.session() as s:
+            row = AuditRow(token_id=token_id, role=role, label=label, action=action,
+                           subject_id=subject_id, run_id=run_id)
+            s.add(row)
+            s.commit()
+            return row
+
+    def audit(self, run_id: int | None = None) -> list[AuditRow]:
+        """The trail, oldest first; of one run if ``run_id`` is given."""
+        with self.session() as s:
+            q = select(AuditRow).order_by(AuditRow.id)
+            if run_id is not None:
+                q = q.where(AuditRow.run_id == run_id)
+            return list(s.scalars(q))

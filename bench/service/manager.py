@@ -12,7 +12,7 @@ import json
 import queue
 import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from mcap.reader import make_reader
@@ -140,7 +140,9 @@ class RunManager:
         cur = self._current
         return cur is not None and cur["thread"].is_alive()
 
-    def submit(self, test: str, subject_id: int, params: dict[str, Any]) -> RunRow:
+    def submit(self, test: str, subject_id: int, params: dict[str, Any],
+               trail: Callable[[int], list[dict[str, Any]]] | None = None) -> RunRow:
+        """Start a run; ``trail(run_id)`` gives who did what to it, for its recording."""
         subject = self.catalog.subject(subject_id)
         if subject is None:
             raise KeyError(f"no subject {subject_id}")
@@ -153,6 +155,9 @@ class RunManager:
             definition = load_definition(test).with_acquisition(
                 averages=params.get("averages"), record_s=params.get("record_s"),
                 overlap=params.get("overlap")).with_level(params.get("level"))
+            problem = definition.problem_at(self.session.rig.config.fs_hz)
+            if problem:
+                raise ValueError(problem)
             row = self.catalog.add_run(test, subject_id, params)
             run_key = f"run-{row.id}-{test}"
             self.catalog.update_run(row.id, recording=str(self.config.data_dir
@@ -162,14 +167,16 @@ class RunManager:
                         else _ApiOperator())
             thread = threading.Thread(
                 target=self._work, args=(row.id, run_key, definition, subject.to_dict(),
-                                         operator, abort), daemon=True, name=f"run-{row.id}")
+                                         operator, abort, trail), daemon=True,
+                name=f"run-{row.id}")
             self._current = {"id": row.id, "abort": abort, "thread": thread,
                              "operator": operator}
             thread.start()
         return self.catalog.run(row.id)
 
     def _work(self, run_id: int, run_key: str, definition, subject: dict, operator,
-              abort: threading.Event) -> None:
+              abort: threading.Event,
+              trail: Callable[[int], list[dict[str, Any]]] | None = None) -> None:
         self.catalog.update_run(run_id, state="running")
         self.hub.publish({"type": "run", "id": run_id, "state": "running"})
         progress: dict[str, Any] = {}
@@ -184,7 +191,8 @@ class RunManager:
                             seed=self.config.seed + run_id, on_event=on_event,
                             abort_event=abort)
         try:
-            result = runner.run(definition, subject, run_key)
+            result = runner.run(definition, subject, run_key,
+                                trail=(lambda: trail(run_id)) if trail else None)
         except Exception as exc:  # noqa: BLE001 - the run fails, the service stays up
             self.catalog.update_run(run_id, state="failed", reason=f"internal error: {exc}",
                                     finished=_now())

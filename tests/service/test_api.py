@@ -77,7 +77,7 @@ def test_full_run_busy_live_stream_and_results(live):
     path.write_bytes(rec.content)
     with open(path, "rb") as f:
         assert make_reader(f).get_summary().statistics.message_count > 100
-    assert op.get(f"/subjects/{sid}/decomposition").status_code == 404  # only one test done
+    assert op.get(f"/subjects/{sid}/decomposition").status_code == 409  # exists, but only one test done
 
 
 def test_abort_and_estop(live):

@@ -1,0 +1,236 @@
+"""Request and response models of the REST API: what ``/openapi.json`` promises, and keeps.
+
+Every error has one layout, :class:`ErrorOut`: ``detail`` says what was wrong, ``errors`` where
+(``loc`` as FastAPI gives it, e.g. ``["body", "record_s"]``). Ids are positive integers
+below 2⁵³, which every JSON parser holds exactly.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from fastapi import Path
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema
+
+from protocols.definition import TEST_NAMES
+
+__all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "Confirmed", "Created", "Decomposition",
+           "ErrorItem", "ErrorOut", "EstopOut", "FrfOut", "Health", "Id", "RigStatus",
+           "RunIn", "RunOut", "SubjectIn", "SubjectOut", "error_responses"]
+
+MAX_ID = 2**53 - 1  # exact in every JSON parser (a float beyond it is ambiguous)
+#: A path id: a positive integer up to 2⁵³ − 1 (anything else is 422, never a database error).
+Id = Annotated[int, Path(ge=1, le=MAX_ID)]
+TestName = Literal[TEST_NAMES]  # type: ignore[valid-type]
+
+
+def _integral(value: object) -> object:
+    """JSON has one number type: 5038.0 is the integer 5038 (strings and booleans are not)."""
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+def json_int(lo: int, hi: int) -> Any:
+    """An integer in ``[lo, hi]`` for a strict body model, taking integral JSON numbers like
+    5038.0 (its schema stated explicitly: pydantic misplaces the bounds after a validator)."""
+    return Annotated[int, BeforeValidator(_integral), Field(ge=lo, le=hi),
+                     WithJsonSchema({"type": "integer", "minimum": lo, "maximum": hi})]
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ErrorItem(_Out):
+    loc: list[str | int] = Field(description="where: e.g. [\"body\", \"record_s\"]")
+    msg: str
+
+
+class ErrorOut(_Out):
+    detail: str = Field(description="what was wrong")
+    errors: list[ErrorItem] = Field(default_factory=list, description="where, item by item")
+
+
+_ERROR_TEXT = {400: "malformed request", 401: "no valid bearer token",
+               403: "the token's role may not do this", 404: "no such resource",
+               405: "method not allowed (the Allow header lists those that are)",
+               409: "conflict with the rig's or the resource's state (busy, or not ready: "
+                    "a run without an FRF yet, a subject without all four tests)",
+               413: "request body too large", 422: "invalid parameters or body"}
+
+
+def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` entries for error statuses, all with :class:`ErrorOut` as JSON."""
+    return {c: {"model": ErrorOut, "description": _ERROR_TEXT[c]} for c in codes}
+
+
+#: One server-sent event as schemathesis and the OpenAPI 3.2 drafts read a stream: ``data``
+#: holds one JSON document (a run event, or ``{"type": "rig", …}`` at 2 Hz).
+SSE_EVENT_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "properties": {"event": {"type": "string"}, "data": {"type": "string"},
+                   "id": {"type": "string"}, "retry": {"type": "integer"}},
+    "required": ["data"],
+}
+
+
+class Health(_Out):
+    status: Literal["ok"]
+    version: str
+
+
+class SubjectIn(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    code: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_.-]+$")
+    sex: Literal["female", "male"]
+    age_years: float = Field(ge=16, le=90)
+    mass_kg: float = Field(ge=35, le=150)
+    height_m: float = Field(ge=1.4, le=2.1)
+    notes: str = Field("", max_length=2000)
+
+
+class SubjectOut(_Out):
+    id: int
+    code: str
+    sex: str
+    age_years: float
+    mass_kg: float
+    height_m: float
+    notes: str
+    created: str
+
+
+class RunIn(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)  # no false for 0.0
+
+    test: TestName
+    subject_id: json_int(1, MAX_ID)  # type: ignore[valid-type]
+    averages: json_int(2, 600) | None = None  # type: ignore[valid-type]
+    record_s: float | None = Field(None, ge=2.0, le=100.0, multiple_of=0.25, description=(
+        "record length, s: ≥ 2 s (the band starts at 0.5 Hz) in steps of 0.25 s (a whole "
+        "number of samples at any rig rate the bench supports)"))
+    overlap: float | None = Field(None, ge=0.0, le=0.9)
+    level: float | None = Field(None, gt=0.0, le=20.0)
+
+
+class RunParams(_Out):
+    averages: int | None = None
+    record_s: float | None = None
+    overlap: float | None = None
+    level: float | None = None
+
+
+class RunProgress(BaseModel):
+    """The latest run events merged: state, averages, control frame figures."""
+
+    model_config = ConfigDict(extra="allow")
+
+    state: str | None = None
+    detail: str | None = None
+    k: int | None = None
+    averages: int | None = None
+    of: int | None = None
+    coherence: float | None = None
+    frame: int | None = None
+    level_db: float | None = None
+    max_error_db: float | None = None
+    rms_error_db: float | None = None
+    converged: bool | None = None
+
+
+class RunSummary(_Out):
+    n_averages: int | None = None
+    median_coherence: float | None = None
+
+
+class AuditEntry(_Out):
+    at: str = Field(description="UTC time, ISO 8601")
+    token_id: str
+    role: str
+    label: str
+    action: Literal["subject_created", "run_started", "step_confirmed", "run_aborted", "estop"]
+    subject_id: int | None
+    run_id: int | None
+
+
+class RunOut(_Out):
+    id: int
+    test: str
+    subject_id: int
+    state: str
+    reason: str
+    params: RunParams
+    progress: RunProgress
+    summary: RunSummary
+    recording: bool
+    created: str
+    finished: str | None
+    trail: list[AuditEntry] = Field(description="who started, confirmed and stopped it")
+
+
+class Created(_Out):
+    id: int
+
+
+class Confirmed(_Out):
+    confirmed: bool
+
+
+class Aborting(_Out):
+    aborting: int
+
+
+class EstopOut(_Out):
+    aborted_run: int | None
+
+
+class Transport(_Out):
+    can: str
+    mavlink: str
+    simulated: bool
+
+
+class NodeOut(_Out):
+    state: str
+    error: str
+
+
+class SafetyOut(_Out):
+    estop: bool
+    lever_locked: bool
+    shaker_attached: bool
+    grip_contact: bool
+
+
+class PlatformOut(_Out):
+    state: str | None
+
+
+class RigStatus(_Out):
+    transport: Transport
+    k_now: int | None
+    nodes: dict[str, NodeOut]
+    safety: SafetyOut | None
+    platform: PlatformOut
+    busy: bool
+    current_run: int | None
+
+
+class FrfOut(BaseModel):
+    """An FRF as ``FRF.to_json()`` writes it (README, "FRF results"), plus the run document."""
+
+    model_config = ConfigDict(extra="allow")
+
+    freq_hz: list[float]
+    coherence: list[float]
+    n_averages: int
+    fs_hz: float
+    record_s: float
+
+
+class Decomposition(BaseModel):
+    """``decomposition.json``: H_ADM, reconstructed and direct H_BDFT, errors per band."""
+
+    model_config = ConfigDict(extra="allow")
