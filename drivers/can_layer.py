@@ -86,6 +86,7 @@ class CanLayer(can.Listener):
         self.hub_state: int | None = None
         self.safety: icd.Safety | None = None
         self.shaker_buffer: icd.ShakerBuffer | None = None
+        self.shaker_module_state: int | None = None  # latest of SHK_BUF and SHK_ACK
         self._acks: dict[int, icd.ShakerAck] = {}
         self.status: dict[str, icd.Status] = {}
         self.last_seen_k: dict[str, int] = {}
@@ -175,12 +176,14 @@ class CanLayer(can.Listener):
     def _on_ack(self, aid: int, data: bytes) -> None:
         ack = icd.ShakerAck.decode(data)
         self._acks[ack.seq] = ack
+        self.shaker_module_state = ack.module_state
         if self.k_now is not None:
             self.last_seen_k["shaker_module"] = self.k_now
         self._ack_arrived.notify_all()
 
     def _on_buffer(self, aid: int, data: bytes) -> None:
         self.shaker_buffer = icd.ShakerBuffer.decode(data)
+        self.shaker_module_state = self.shaker_buffer.module_state
         if self.k_now is not None:
             self.last_seen_k["shaker_module"] = self.k_now
 

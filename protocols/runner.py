@@ -37,7 +37,7 @@ from protocols.excitation import RandomSynth
 from protocols.operator import Operator
 from protocols.recording import RunRecorder
 
-__all__ = ["RIG_LOCK", "Abort", "RunResult", "TestRunner"]
+__all__ = ["RIG_LOCK", "Abort", "RunResult", "TestRunner", "estimate_summary"]
 
 #: One run at a time on the rig.
 RIG_LOCK = threading.Lock()
@@ -244,6 +244,9 @@ class TestRunner:
         rms_limit = (min(limits.drive_rms_v, drive_peak / d.excitation.crest_factor)
                      if is_shaker else limits.heave_accel_m_s2 / d.excitation.crest_factor)
         controller = RandomController(fs, synth.freq_hz, d.excitation, d.control, rms_limit)
+        self._ctl_freq_hz = np.round(controller.freq_hz, 6).tolist()
+        self._ctl_bands_db = {"tolerance_db": d.control.tolerance_db,
+                              "abort_db": d.control.abort_db}
         synth.set_psd(controller.drive_psd)
 
         # a few heartbeats first: the module accepts enable only from a live host
@@ -300,6 +303,7 @@ class TestRunner:
         phase = "ramping"
         self._state(phase)
         acquiring_from: int | None = None
+        estimated = 0  # averages in the last estimate event
         while True:
             rig.health.feed()
             clock.advance(clock.step_n)
@@ -352,7 +356,11 @@ class TestRunner:
             if acquiring_from is not None:
                 self.on_event({"type": "progress", "state": phase,
                                "averages": frf_acc.n_averages, "of": acq.averages,
-                               "coherence": self._coherence(frf_acc)})
+                               "coherence": self._coherence(frf_acc),
+                               "rig_s_left": (acq.averages - frf_acc.n_averages) * acq.record_s})
+                if frf_acc.n_averages > estimated:
+                    estimated = frf_acc.n_averages
+                    self.on_event({"type": "estimate", **estimate_summary(frf_acc.result())})
                 if frf_acc.n_averages >= acq.averages:
                     break
         self._result.frf = frf_acc.result()
@@ -367,8 +375,8 @@ class TestRunner:
         doc = status.to_dict()
         self._result.control.append({k: v for k, v in doc.items() if k != "error_db"})
         self._rec.write("/control", self.rig.clock.k, doc)
-        self.on_event({"type": "control", "state": phase, **{k: v for k, v in doc.items()
-                                                              if k != "error_db"}})
+        self.on_event({"type": "control", "state": phase, "freq_hz": self._ctl_freq_hz,
+                       **self._ctl_bands_db, **doc})
 
     def _check_aborts(self, d: TestDefinition) -> None:
         rig = self.rig
@@ -461,6 +469,18 @@ class TestRunner:
             rec.metadata("audit", {"trail": json.dumps(self._trail())})
         self._state(result.state, result.reason)
         rec.close()
+
+
+def estimate_summary(frf: FRF) -> dict[str, Any]:
+    """The running FRF for live plots: lines, gain and its 95 % bounds, phase (deg) and its
+    half-width, coherence, averages."""
+    lo, hi = frf.gain_ci95
+    return {"n_averages": frf.n_averages, "freq_hz": frf.freq_hz.tolist(),
+            "gain": np.abs(frf.hv).tolist(), "gain_lo": lo.tolist(), "gain_hi": hi.tolist(),
+            "phase_deg": np.degrees(np.unwrap(np.angle(frf.hv))).tolist(),
+            "phase_ci95_deg": np.nan_to_num(frf.phase_ci95_deg, nan=180.0).tolist(),
+            "coherence": frf.coherence.tolist(), "input": frf.input.name,
+            "output": frf.output[0].name, "unit": f"{frf.output[0].unit}/({frf.input.unit})"}
 
 
 def _num(x: float) -> float | None:

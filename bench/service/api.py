@@ -37,7 +37,10 @@ from bench.service.schemas import (Aborting, Confirmed, Created, Decomposition, 
                                    RunOut, SSE_EVENT_SCHEMA, SubjectIn, SubjectOut,
                                    error_responses)
 
-__all__ = ["MAX_BODY_BYTES", "create_app"]
+__all__ = ["MAX_BODY_BYTES", "SESSION_COOKIE", "create_app"]
+
+#: The control-room page's sign-in cookie (HttpOnly, SameSite=Strict, for the browser session).
+SESSION_COOKIE = "bdft_token"
 
 #: Largest request body accepted (the largest real one, a subject with notes, is ≈ 2 KB).
 MAX_BODY_BYTES = 64 * 1024
@@ -98,6 +101,7 @@ _SUBJECT_LINKS = {
 }
 _RUN_LINKS = {name: _link(op, run_id="$response.body#/id") for name, op in (
     ("GetRun", "get_run"), ("GetFrf", "run_frf"), ("GetRecording", "recording"),
+    ("GetUff", "run_frf_uff"),
     ("Confirm", "confirm"), ("Abort", "abort"))}
 
 
@@ -136,11 +140,20 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
     app.state.manager = mgr
 
     def role(min_role: str):
-        def check(cred: HTTPAuthorizationCredentials | None = Depends(bearer)) -> Principal:
-            if cred is None or cred.scheme.lower() != "bearer":
+        def check(request: Request,
+                  cred: HTTPAuthorizationCredentials | None = Depends(bearer)) -> Principal:
+            token = cred.credentials if cred is not None and cred.scheme.lower() == "bearer" \
+                else None
+            if token is None:  # the control-room page signs in once and holds a cookie
+                token = request.cookies.get(SESSION_COOKIE)
+                if token and request.method not in ("GET", "HEAD") and \
+                        request.headers.get("HX-Request") != "true":
+                    raise HTTPException(status.HTTP_403_FORBIDDEN,
+                                        "a page action must come from the page (HX-Request)")
+            if not token:
                 raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a bearer token is required",
                                     headers={"WWW-Authenticate": "Bearer"})
-            who = tokens.authenticate(cred.credentials)
+            who = tokens.authenticate(token)
             if who is None:
                 raise HTTPException(status.HTTP_401_UNAUTHORIZED, "unknown token",
                                     headers={"WWW-Authenticate": "Bearer"})
@@ -304,6 +317,23 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
             raise HTTPException(409, "the subject does not have all four tests done")
         return Decomposition.model_validate(doc)
 
+    @app.get("/runs/{run_id}/frf.uff", response_class=_Unbound, operation_id="run_frf_uff",
+             responses={200: {"content": {"application/octet-stream": {"schema": {
+                 "type": "string", "format": "binary"}}},
+                 "description": "the FRF as a Universal File Format dataset 58 (ASCII)"},
+                 **_READY})
+    def run_frf_uff(run_id: Id, who: Principal = viewer) -> Response:
+        from bench.analysis.frf import FRF
+        from bench.export import frf_to_uff
+
+        row = _run(run_id)
+        doc = frf_document(row)
+        if doc is None:
+            raise HTTPException(409, f"run {run_id} has no FRF (yet)")
+        data = frf_to_uff(FRF.from_json(json.dumps(doc)), f"run {run_id} {row.test}")
+        return Response(data, media_type="application/octet-stream", headers={
+            "Content-Disposition": f'attachment; filename="run-{run_id}-{row.test}.uff"'})
+
     @app.get("/subjects/{subject_id}/report", response_class=_Unbound, operation_id="report",
              responses={
         200: {"content": {"text/html": {"schema": {"type": "string"}}},
@@ -348,4 +378,7 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
 
         return StreamingResponse(stream(), media_type="text/event-stream")
 
+    from bench.service.ui import mount_ui
+
+    mount_ui(app, mgr, catalog, tokens, viewer=viewer, operator=operator, audit=audit)
     return app

@@ -11,6 +11,8 @@ import datetime as dt
 import json
 import queue
 import threading
+import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -27,7 +29,7 @@ from protocols.recording import recover
 from protocols.runner import RIG_LOCK, RunResult, TestRunner
 from sim_hw.model.params import Subject
 
-__all__ = ["Busy", "EventHub", "PreconditionFailed", "RunManager"]
+__all__ = ["DROP", "Busy", "EventHub", "LiveRun", "PreconditionFailed", "RunManager"]
 
 
 class Busy(Exception):
@@ -36,6 +38,10 @@ class Busy(Exception):
 
 class PreconditionFailed(Exception):
     pass
+
+
+#: The event that tells a stream to end.
+DROP: dict[str, Any] = {"type": "drop"}
 
 
 class EventHub:
@@ -56,6 +62,10 @@ class EventHub:
             if q in self._subs:
                 self._subs.remove(q)
 
+    def drop_all(self) -> None:
+        """End every subscriber's stream (they reconnect and start from a snapshot)."""
+        self.publish(DROP)
+
     def publish(self, event: dict[str, Any]) -> None:
         with self._lock:
             subs = list(self._subs)
@@ -64,6 +74,21 @@ class EventHub:
                 q.put_nowait(event)
             except queue.Full:
                 pass
+
+
+#: Live FRF estimates go to subscribers at most this often (≤ 2 per second).
+ESTIMATE_PERIOD_S = 0.5
+
+
+@dataclass
+class LiveRun:
+    """What the control-room page needs of the run in progress (or the last one)."""
+
+    run_id: int | None = None
+    test: str = ""
+    estimate: dict[str, Any] | None = None
+    estimate_sent_s: float = float("-inf")
+    control: dict[str, Any] | None = None
 
 
 class _ApiOperator:
@@ -97,6 +122,7 @@ class RunManager:
         self.hub = EventHub()
         self.session: Session | None = None
         self._current: dict[str, Any] | None = None
+        self.live = LiveRun()
         self._lock = threading.Lock()
         self.recovered: list[int] = []
 
@@ -109,6 +135,10 @@ class RunManager:
             self.session = open_session(sim=None, config_path=str(self.config.rig_config))
         else:
             self.session = open_session(sim=self.config.sim, seed=self.config.seed)
+            if self.config.sim == "fast":  # virtual time: let the nodes report once
+                clock = self.session.rig.clock
+                with RIG_LOCK:
+                    clock.advance(clock.seconds(0.3))
 
     def stop(self) -> None:
         cur = self._current
@@ -171,6 +201,7 @@ class RunManager:
                 name=f"run-{row.id}")
             self._current = {"id": row.id, "abort": abort, "thread": thread,
                              "operator": operator}
+            self.live = LiveRun(run_id=row.id, test=test)
             thread.start()
         return self.catalog.run(row.id)
 
@@ -182,8 +213,17 @@ class RunManager:
         progress: dict[str, Any] = {}
 
         def on_event(e: dict) -> None:
-            progress.update({k: v for k, v in e.items() if k != "type"})
-            if e["type"] in ("state", "progress") or e["type"] == "control":
+            kind = e["type"]
+            if kind == "estimate":  # live plots only: the latest one, at most 2 per second
+                self.live.estimate = {"run_id": run_id, **e}
+                self._publish_estimate()
+                return
+            if kind == "control":
+                self.live.control = {"run_id": run_id, **e}
+            progress.update({k: v for k, v in e.items()
+                             if k not in ("type", "error_db", "freq_hz", "tolerance_db",
+                                          "abort_db")})
+            if kind in ("state", "progress", "control"):
                 self.catalog.update_run(run_id, progress=dict(progress))
             self.hub.publish({"run_id": run_id, **e})
 
@@ -206,8 +246,20 @@ class RunManager:
             run_id, state=result.state, reason=result.reason, summary=summary,
             recording=str(result.recording) if result.recording else None,
             frf_path=str(result.frf_path) if result.frf_path else None, finished=_now())
+        self._publish_estimate(force=True)
         self.hub.publish({"type": "run", "id": run_id, "state": result.state,
                           "reason": result.reason})
+
+    def _publish_estimate(self, force: bool = False) -> None:
+        """Publish the latest running FRF, at most every ``ESTIMATE_PERIOD_S`` (a slow browser
+        never slows acquisition: the runner only stores it)."""
+        live = self.live
+        now = time.monotonic()
+        if live.estimate is None or (not force and now - live.estimate_sent_s
+                                     < ESTIMATE_PERIOD_S):
+            return
+        live.estimate_sent_s = now
+        self.hub.publish(live.estimate)
 
     def abort(self, run_id: int) -> bool:
         cur = self._current
@@ -231,6 +283,31 @@ class RunManager:
         op = cur["operator"]
         return op.confirm() if isinstance(op, _ApiOperator) else True
 
+    def current_run(self) -> int | None:
+        """The id of the run in progress, if any."""
+        cur = self._current
+        return int(cur["id"]) if cur is not None and cur["thread"].is_alive() else None
+
+    def pending_step(self) -> str | None:
+        """The checklist step the current run waits for an operator to confirm (real rig)."""
+        cur = self._current
+        if cur is None or not cur["thread"].is_alive():
+            return None
+        op = cur["operator"]
+        return op.pending if isinstance(op, _ApiOperator) else None
+
+    def decomposition_ready(self, subject_id: int) -> bool:
+        done = {r.test for r in self.catalog.runs(subject_id) if r.state == "done"}
+        return set(TEST_NAMES) <= done
+
+    def exact_decomposition(self, freq_hz: list[float]) -> dict[str, dict] | None:
+        """The simulated rig's exact H_ADM and H_BDFT on ``freq_hz`` (None on a real rig)."""
+        exact = self.session.exact(np.asarray(freq_hz, dtype=float)) if self.session else None
+        if not exact:
+            return None
+        return {k: {"re": np.real(exact[k]).tolist(), "im": np.imag(exact[k]).tolist()}
+                for k in ("h_adm", "h_bdft")}
+
     def wait(self, timeout_s: float | None = None) -> None:
         cur = self._current
         if cur is not None:
@@ -246,12 +323,14 @@ class RunManager:
             "transport": {"can": rig.config.can, "mavlink": rig.config.mavlink,
                           "simulated": self.session.sim is not None},
             "k_now": rig.layer.k_now,
+            "fs_hz": float(rig.config.fs_hz),
             "nodes": {n: {"state": h.state, "error": h.error}
                       for n, h in rig.layer.nodes().items()},
             "safety": ({"estop": s.estop, "lever_locked": s.lever_locked,
                         "shaker_attached": s.shaker_attached, "grip_contact": s.grip_contact}
                        if s else None),
             "platform": {"state": p.state if p else None},
+            "shaker": _shaker_status(rig.layer.shaker_module_state, rig.layer.shaker_buffer),
             "busy": self.busy,
             "current_run": self._current["id"] if self.busy else None,
         }
@@ -282,6 +361,20 @@ class RunManager:
             return None
         return Subject(sex=row.sex, age_years=row.age_years, mass_kg=row.mass_kg,
                        height_m=row.height_m)
+
+
+def _shaker_status(module_state: int | None, buf) -> dict[str, Any]:
+    """The shaker module's latest state (SHK_ACK or SHK_BUF) and its interlocks (SHK_BUF)."""
+    from icd import Interlock, ModuleState
+
+    if module_state is None:
+        return {"state": None, "interlocks": []}
+    try:
+        state = ModuleState(module_state).name.lower()
+    except ValueError:
+        state = f"code {module_state}"
+    locks = [f.name.lower() for f in Interlock if buf is not None and buf.interlocks & f]
+    return {"state": state, "interlocks": locks}
 
 
 def _readable(path: Path) -> bool:

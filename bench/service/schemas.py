@@ -208,12 +208,19 @@ class PlatformOut(_Out):
     state: str | None
 
 
+class ShakerOut(_Out):
+    state: str | None = Field(description="shaker module: disabled, enabled, fault")
+    interlocks: list[str]
+
+
 class RigStatus(_Out):
     transport: Transport
     k_now: int | None
+    fs_hz: float
     nodes: dict[str, NodeOut]
     safety: SafetyOut | None
     platform: PlatformOut
+    shaker: ShakerOut
     busy: bool
     current_run: int | None
 

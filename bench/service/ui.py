@@ -1,0 +1,253 @@
+"""The control-room page, served by ``bench serve`` at ``/``: server-rendered HTML (Jinja2),
+live parts over server-sent events with htmx's SSE extension, Bode plots with uPlot.
+
+Sign-in takes a token once and keeps it in an HttpOnly, SameSite=Strict session cookie (never
+in a URL); every fragment and action goes through the API's own role checks, so a viewer's
+actions are refused (403) whatever the page shows. ``/ui/stream`` starts every connection with
+a full snapshot (rig, run, runs, current FRF), then sends the rig state at 2 Hz, the run panel
+on each run event, and the running FRF as the manager publishes it (≤ 2 per second).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import queue
+from importlib import resources
+from typing import Any, Callable
+
+from fastapi import Depends, FastAPI, Form, HTTPException, Request
+from fastapi.responses import HTMLResponse, RedirectResponse, StreamingResponse
+from fastapi.staticfiles import StaticFiles
+from jinja2 import Environment, PackageLoader, select_autoescape
+
+from bench.service.auth import ROLES, Principal, TokenStore
+from bench.service.catalog import Catalog
+from bench.service.manager import DROP, Busy, PreconditionFailed, RunManager
+from protocols.definition import TEST_NAMES, load_definition
+
+__all__ = ["mount_ui"]
+
+_RIG_PERIOD_S = 0.5
+_RUN_PERIOD_S = 0.25
+_env = Environment(loader=PackageLoader("bench.service", "templates"),
+                   autoescape=select_autoescape(["html"]))
+
+
+def _faults(rig: dict[str, Any]) -> list[str]:
+    """Every fault the rig reports, named, for the red banner."""
+    out = []
+    s = rig.get("safety")
+    if s is None:
+        out.append("no SAFETY frame")
+    elif s["estop"]:
+        out.append("e-stop pressed")
+    for name, n in rig["nodes"].items():
+        if n["state"] in ("lost", "missing", "fault"):
+            out.append(f"{name.replace('_', ' ')} {n['state']}"
+                       + (f" ({n['error']})" if n["error"] not in ("none", "") else ""))
+    if rig["shaker"]["state"] == "fault":
+        out.append("shaker module fault: " + (", ".join(rig["shaker"]["interlocks"])
+                                              or "amplifier"))
+    if rig["platform"]["state"] == "fault":
+        out.append("platform fault")
+    return out
+
+
+def _sse(event: str, data: str) -> str:
+    lines = "".join(f"data: {line}\n" for line in data.splitlines() or [""])
+    return f"event: {event}\n{lines}\n"
+
+
+def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore, *,
+             viewer: Any, operator: Any, audit: Callable[..., None]) -> None:
+    from bench.service.api import SESSION_COOKIE
+
+    static = resources.files("bench.service") / "static"
+    app.mount("/static", StaticFiles(directory=str(static)), name="static")
+
+    def who_or_none(request: Request) -> Principal | None:
+        token = request.cookies.get(SESSION_COOKIE)
+        return tokens.authenticate(token) if token else None
+
+    def render(name: str, **ctx: Any) -> str:
+        return _env.get_template(name).render(**ctx)
+
+    def rig_html() -> str:
+        rig = mgr.rig_status()
+        return render("_rig.html", rig=rig, faults=_faults(rig))
+
+    def run_ctx() -> dict[str, Any]:
+        live, cur = mgr.live, None
+        if live.run_id is not None:
+            row = catalog.run(live.run_id)
+            cur = row.to_dict() if row is not None else None
+        pending = mgr.pending_step()
+        return {"run": cur, "pending": pending, "busy": mgr.busy}
+
+    def run_html(who: Principal) -> str:
+        return render("_run.html", **run_ctx(), can_act=_can_act(who))
+
+    def runs_html(who: Principal) -> str:
+        subjects = {s.id: s.code for s in catalog.subjects()}
+        runs = [r.to_dict() for r in reversed(catalog.runs()[-50:])]
+        return render("_runs.html", runs=runs, subjects=subjects)
+
+    def subjects_html(who: Principal) -> str:
+        subjects = [s.to_dict() for s in catalog.subjects()]
+        done = {s["id"]: mgr.decomposition_ready(s["id"]) for s in subjects}
+        return render("_subjects.html", subjects=subjects, can_act=_can_act(who), done=done)
+
+    @app.get("/", include_in_schema=False, response_class=HTMLResponse)
+    def page(request: Request) -> HTMLResponse:
+        who = who_or_none(request)
+        if who is None:
+            return HTMLResponse(render("signin.html", error=request.query_params.get("e")))
+        subjects = [s.to_dict() for s in catalog.subjects()]
+        return HTMLResponse(render(
+            "index.html", who=who, can_act=_can_act(who), tests=TEST_NAMES,
+            subjects=subjects, rig=rig_html(), run=run_html(who), runs=runs_html(who),
+            subject_panel=subjects_html(who), simulated=mgr.session.sim is not None))
+
+    @app.post("/ui/signin", include_in_schema=False)
+    def signin(token: str = Form(..., max_length=200)) -> RedirectResponse:
+        if tokens.authenticate(token.strip()) is None:
+            return RedirectResponse("/?e=unknown+token", status_code=303)
+        resp = RedirectResponse("/", status_code=303)
+        resp.set_cookie(SESSION_COOKIE, token.strip(), httponly=True, samesite="strict",
+                        path="/")
+        return resp
+
+    @app.post("/ui/signout", include_in_schema=False)
+    def signout() -> RedirectResponse:
+        resp = RedirectResponse("/", status_code=303)
+        resp.delete_cookie(SESSION_COOKIE, path="/")
+        return resp
+
+    @app.get("/ui/checklist/{test}", include_in_schema=False, response_class=HTMLResponse)
+    def checklist(test: str, who: Principal = viewer) -> HTMLResponse:
+        if test not in TEST_NAMES:
+            raise HTTPException(404, f"no test {test!r}")
+        return HTMLResponse(render("_checklist.html", d=load_definition(test)))
+
+    @app.post("/ui/subjects", include_in_schema=False, response_class=HTMLResponse)
+    def ui_add_subject(code: str = Form(...), sex: str = Form(...),
+                       age_years: float = Form(...), mass_kg: float = Form(...),
+                       height_m: float = Form(...), who: Principal = operator) -> HTMLResponse:
+        from pydantic import ValidationError
+
+        from bench.service.schemas import SubjectIn
+
+        try:
+            body = SubjectIn.model_validate({"code": code, "sex": sex, "age_years": age_years,
+                                             "mass_kg": mass_kg, "height_m": height_m})
+        except ValidationError as exc:
+            raise HTTPException(422, [{"loc": ["form", *map(str, e["loc"])], "msg": e["msg"]}
+                                      for e in exc.errors(include_url=False)]) from exc
+        if catalog.subject_by_code(body.code) is not None:
+            raise HTTPException(409, f"subject code {body.code!r} exists")
+        row = catalog.add_subject(**body.model_dump())
+        audit(who, "subject_created", subject_id=row.id)
+        return HTMLResponse(subjects_html(who))
+
+    @app.get("/ui/subject-options", include_in_schema=False, response_class=HTMLResponse)
+    def subject_options(who: Principal = viewer) -> HTMLResponse:
+        return HTMLResponse("".join(
+            f'<option value="{s.id}">{_env.filters["e"](s.code)}</option>'
+            for s in catalog.subjects()))
+
+    @app.post("/ui/runs", include_in_schema=False, response_class=HTMLResponse)
+    def ui_start_run(test: str = Form(...), subject_id: int = Form(..., ge=1),
+                     averages: int = Form(..., ge=2, le=600),
+                     record_s: float = Form(..., ge=2.0, le=100.0),
+                     who: Principal = operator) -> HTMLResponse:
+        if test not in TEST_NAMES:
+            raise HTTPException(422, f"no test {test!r}")
+        if catalog.subject(subject_id) is None:
+            raise HTTPException(404, f"no subject {subject_id}")
+        try:
+            row = mgr.submit(test, subject_id, {"averages": averages, "record_s": record_s},
+                             trail=lambda rid: [a.to_dict() for a in catalog.audit(rid)])
+        except (Busy, PreconditionFailed) as exc:
+            raise HTTPException(409, str(exc)) from exc
+        except ValueError as exc:
+            raise HTTPException(422, str(exc)) from exc
+        audit(who, "run_started", subject_id=subject_id, run_id=row.id)
+        return HTMLResponse(run_html(who))
+
+    @app.post("/ui/abort", include_in_schema=False, response_class=HTMLResponse)
+    def ui_abort(who: Principal = operator) -> HTMLResponse:
+        run_id = mgr.current_run()
+        if run_id is None or not mgr.abort(run_id):
+            raise HTTPException(409, "no run is in progress")
+        audit(who, "run_aborted", run_id=run_id)
+        return HTMLResponse(run_html(who))
+
+    @app.post("/ui/runs/{run_id}/confirm", include_in_schema=False,
+              response_class=HTMLResponse)
+    def ui_confirm(run_id: int, who: Principal = operator) -> HTMLResponse:
+        if not mgr.confirm(run_id):
+            raise HTTPException(409, f"run {run_id} is not waiting for a confirmation")
+        audit(who, "step_confirmed", run_id=run_id)
+        return HTMLResponse(run_html(who))
+
+    @app.post("/ui/estop", include_in_schema=False, response_class=HTMLResponse)
+    def ui_estop(who: Principal = viewer) -> HTMLResponse:
+        aborted = mgr.estop()
+        audit(who, "estop", run_id=aborted)
+        return HTMLResponse(run_html(who))
+
+    @app.get("/ui/subjects/{subject_id}/decomposition", include_in_schema=False)
+    def ui_decomposition(subject_id: int, who: Principal = viewer) -> dict[str, Any]:
+        doc = mgr.decomposition_document(subject_id)
+        if doc is None:
+            raise HTTPException(409, "the subject does not have all four tests done")
+        return {**doc, "exact": mgr.exact_decomposition(doc["freq_hz"])}
+
+    @app.get("/ui/stream", include_in_schema=False)
+    async def stream(request: Request, who: Principal = viewer) -> StreamingResponse:
+        q = mgr.hub.subscribe()
+
+        async def events():
+            loop = asyncio.get_running_loop()
+            try:
+                # a full snapshot first: nothing on screen stays stale after a reconnect
+                yield "retry: 1000\n\n"
+                yield _sse("rig", rig_html())
+                yield _sse("run", run_html(who))
+                yield _sse("runs", runs_html(who))
+                live = mgr.live
+                yield _sse("estimate", json.dumps(live.estimate or {}))
+                yield _sse("control", json.dumps(live.control or {}))
+                last_rig = last_run = loop.time()
+                while True:
+                    if loop.time() - last_rig >= _RIG_PERIOD_S:
+                        last_rig = loop.time()
+                        yield _sse("rig", rig_html())
+                    try:
+                        e = await asyncio.to_thread(q.get, True, 0.2)
+                    except queue.Empty:
+                        continue
+                    kind = e.get("type")
+                    if e is DROP or kind == "drop":
+                        return
+                    if kind == "estimate":
+                        yield _sse("estimate", json.dumps(e))
+                    elif kind == "control":
+                        yield _sse("control", json.dumps(e))
+                    elif kind in ("run", "state"):
+                        last_run = loop.time()
+                        yield _sse("run", run_html(who))
+                        yield _sse("runs", runs_html(who))
+                    elif kind == "progress" and loop.time() - last_run >= _RUN_PERIOD_S:
+                        last_run = loop.time()  # averages: a few redraws a second suffice
+                        yield _sse("run", run_html(who))
+            finally:
+                mgr.hub.unsubscribe(q)
+
+        return StreamingResponse(events(), media_type="text/event-stream",
+                                 headers={"Cache-Control": "no-store"})
+
+
+def _can_act(who: Principal) -> bool:
+    return ROLES.get(who.role, -1) >= ROLES["operator"]

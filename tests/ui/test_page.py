@@ -1,0 +1,119 @@
+"""The control-room page in a real browser: sign in, subjects, a run watched live to the end
+with working downloads, an abort from the page, a viewer's disabled and refused actions, and a
+dropped stream that comes back with a fresh snapshot."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pyuff
+
+from tests.service.test_api import wait_state
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _add_subject(page, code: str) -> None:
+    page.fill("#subject-code", code)
+    page.fill("input[name=age_years]", "26")
+    page.fill("input[name=mass_kg]", "53")
+    page.fill("input[name=height_m]", "1.72")
+    page.click("#subject-add")
+    page.wait_for_selector(f"#subjects-table >> text={code}")
+    page.wait_for_function(
+        f"[...document.querySelectorAll('#start-subject option')].some(o => o.text === '{code}')")
+
+
+def _start(page, code: str, test: str, averages: int, record_s: float) -> None:
+    page.select_option("#start-test", test)
+    page.select_option("#start-subject", label=code)
+    page.fill("#start-averages", str(averages))
+    page.fill("#start-record", str(record_s))
+    page.click("#start")
+
+
+def test_operator_runs_a_cd_test_and_watches_it_live(page_as, server, tmp_path):
+    page = page_as("operator")
+    _add_subject(page, "S01")
+    page.wait_for_selector("#checklist-cd >> text=Shaker stinger attached")
+    _start(page, "S01", "cd", averages=8, record_s=5.0)
+    page.wait_for_selector("#run-state.state-running", timeout=30_000)
+    seen = set()
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        n = page.get_attribute("#bode-panel", "data-averages")
+        if n:
+            seen.add(int(n))
+        if page.query_selector("#run-state.state-done"):
+            break
+        time.sleep(0.05)
+    page.wait_for_selector("#run-state.state-done", timeout=5_000)
+    page.screenshot(path=str(tmp_path / "run-done-1280.png"), full_page=True)
+    assert page.inner_text("#run-averages") == "8/8"
+    assert max(seen) == 8 and len(seen) >= 2, f"the Bode plot redrew for averages {seen}"
+    # the gain trace has every line of the band: 0.6 … 7.4 Hz at 0.2 Hz
+    n_points = page.evaluate("window.BENCH.plots['bode-gain'].data[0].length")
+    assert n_points == 35
+    assert page.evaluate("window.BENCH.plots['bode-gain'].axes[1].label") == "gain (rad/(N m))"
+    # downloads, fetched with the page's own session
+    row = page.locator("#runs-table tr", has_text="CD").first
+    mcap = page.request.get(server.url + row.locator("a.dl-mcap").get_attribute("href"))
+    assert mcap.status == 200 and mcap.body()[:8] == MCAP_MAGIC
+    frf = page.request.get(server.url + row.locator("a.dl-frf").get_attribute("href")).json()
+    assert frf["n_averages"] == 8 and len(frf["freq_hz"]) == 35
+    uff = page.request.get(server.url + row.locator("a.dl-uff").get_attribute("href"))
+    (tmp_path / "run.uff").write_bytes(uff.body())
+    ds = pyuff.UFF(str(tmp_path / "run.uff")).read_sets()
+    assert ds["func_type"] == 4 and abs(ds["x"][0] - frf["freq_hz"][0]) < 1e-9
+    assert abs(ds["data"][3].real - frf["hv"]["re"][3]) < 1e-9 * abs(frf["hv"]["re"][3]) + 1e-15
+    # the per-run plot draws the final FRF
+    row.locator("button.plot-run").click()
+    page.wait_for_function("document.getElementById('bode-title').textContent.includes('final')")
+
+
+def test_abort_from_the_page_turns_the_excitation_off(page_as, server, tmp_path):
+    page = page_as("operator", 1920, 1080)
+    _add_subject(page, "S02")
+    _start(page, "S02", "cd", averages=60, record_s=10.0)
+    page.wait_for_function("document.getElementById('run-id').textContent.includes('#2')")
+    page.wait_for_selector("#run-averages", timeout=60_000)  # acquiring: the shaker drives
+    assert "acquiring" in page.inner_text("#run-phase")
+    page.screenshot(path=str(tmp_path / "acquiring-1920.png"), full_page=True)
+    run_id = int(page.inner_text("#run-id").split("·")[0].strip("# "))
+    page.click("#abort")
+    page.wait_for_selector("#run-state.state-aborted", timeout=30_000)
+    run = wait_state(server.client("operator"), run_id, {"aborted"})
+    assert run["reason"] == "operator abort"
+    assert [a["action"] for a in run["trail"]] == ["run_started", "run_aborted"]
+    rig = server.client("viewer").get("/rig").json()
+    assert rig["shaker"]["state"] == "disabled" and not rig["busy"]
+
+
+def test_a_viewer_sees_everything_and_can_do_nothing(page_as, server):
+    page = page_as("viewer")
+    for button in ("#start", "#subject-add", "#abort"):
+        assert page.is_disabled(button), button
+    assert "viewer" in page.inner_text("#who")
+    page.wait_for_selector("#runs-table")
+    # the server refuses regardless of the page
+    r = page.request.post(server.url + "/ui/subjects", headers={"HX-Request": "true"},
+                          form={"code": "V1", "sex": "male", "age_years": "30",
+                                "mass_kg": "70", "height_m": "1.8"})
+    assert r.status == 403 and "viewer" in r.json()["detail"]
+    r = page.request.post(server.url + "/ui/runs", headers={"HX-Request": "true"},
+                          form={"test": "cd", "subject_id": "1", "averages": "2",
+                                "record_s": "2"})
+    assert r.status == 403
+
+
+def test_a_dropped_stream_shows_a_banner_and_comes_back_with_a_snapshot(page_as, server):
+    page = page_as("operator")
+    page.wait_for_function("document.body.dataset.stream === 'up'")
+    page.evaluate("document.getElementById('rig-clock').dataset.stale = '1'")
+    server.manager.hub.drop_all()
+    page.wait_for_selector("#conn-banner:not([hidden])", timeout=10_000)
+    page.wait_for_selector("#conn-banner[hidden]", state="attached", timeout=15_000)
+    # the snapshot re-rendered the rig panel: the marked element is gone
+    page.wait_for_function("!document.querySelector('#rig-clock[data-stale]')")
+    assert json.loads(page.evaluate("JSON.stringify(document.body.dataset)"))["stream"] == "up"
