@@ -443,6 +443,29 @@ def serve(
     uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="warning")
 
 
+@app.command("export")
+def export(frf_json: str = typer.Argument(..., help="an FRF JSON file (<run>.frf.json)"),
+           uff: str = typer.Option(None, "--uff", help="write a UFF 58 file here "
+                                   "[default: beside the JSON, .uff]")) -> None:
+    """Export an FRF as a Universal File Format dataset 58 (modal and vibration tools)."""
+    import json
+    from pathlib import Path
+
+    from bench.analysis.frf import FRF
+    from bench.export import write_uff
+
+    src = Path(frf_json)
+    try:
+        frf = FRF.from_json(src.read_text(encoding="utf-8"))
+    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+        console.print(f"[red]cannot read {src}:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    dest = Path(uff) if uff else src.with_name(src.name.removesuffix(".frf.json") + ".uff")
+    write_uff(frf, dest, src.name.removesuffix(".frf.json"))
+    console.print(f"UFF 58: {dest} ({frf.freq_hz.size} lines, {frf.output[0].name} / "
+                  f"{frf.input.name})")
+
+
 token_app = typer.Typer(help="API tokens.", no_args_is_help=True)
 app.add_typer(token_app, name="token")
 

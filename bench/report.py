@@ -22,20 +22,30 @@ def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit
     """A magnitude/phase/coherence figure as a base64 PNG.
 
     ``curves``: dicts with ``label``, ``h`` (complex), optional ``coherence``, ``lo``/``hi``
-    (gain band) and ``style``.
+    (gain band), ``phase_hw_deg`` (phase band half-width) and ``style``; a dict without ``h``
+    draws only its ``coherence`` (the coherences an estimate without one of its own comes from).
     """
     fig, (ax_m, ax_p, ax_c) = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True,
                                            gridspec_kw={"height_ratios": [3, 2, 1.2]})
     for c in curves:
         style = c.get("style", "-")  # a format without a colour: the colour is shared
+        if "h" not in c:
+            ax_c.plot(freq_hz, c["coherence"], style, lw=1.2, label=c["label"])
+            ax_c.legend(fontsize=7, loc="lower right")
+            continue
         mag = np.abs(c["h"])
         (line,) = ax_m.semilogy(freq_hz, mag, style, label=c["label"], lw=1.4,
                                 **({"color": c["color"]} if "color" in c else {}))
         color = line.get_color()
         if "lo" in c:
             ax_m.fill_between(freq_hz, np.maximum(c["lo"], 1e-12), c["hi"],
-                              color=line.get_color(), alpha=0.2, lw=0)
-        ax_p.plot(freq_hz, np.degrees(np.unwrap(np.angle(c["h"]))), style, color=color, lw=1.4)
+                              color=line.get_color(), alpha=0.2, lw=0,
+                              label=f"{c['label']}: 95 % bounds")
+        phase = np.degrees(np.unwrap(np.angle(c["h"])))
+        ax_p.plot(freq_hz, phase, style, color=color, lw=1.4)
+        if "phase_hw_deg" in c:
+            hw = np.asarray(c["phase_hw_deg"], dtype=float)
+            ax_p.fill_between(freq_hz, phase - hw, phase + hw, color=color, alpha=0.2, lw=0)
         if "coherence" in c:
             ax_c.plot(freq_hz, c["coherence"], style, color=color, lw=1.2)
     ax_m.set_title(title)
@@ -57,7 +67,8 @@ def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit
 
 def _measured(label: str, frf) -> dict[str, Any]:
     lo, hi = frf.gain_ci95
-    return {"label": label, "h": frf.hv, "coherence": frf.coherence, "lo": lo, "hi": hi}
+    return {"label": label, "h": frf.hv, "coherence": frf.coherence, "lo": lo, "hi": hi,
+            "phase_hw_deg": frf.phase_ci95_deg}
 
 
 def write_report(result, subject: dict[str, Any], path: Path,
@@ -76,7 +87,9 @@ def write_report(result, subject: dict[str, Any], path: Path,
         if exact is not None:
             curves.append({"label": "model, exact", "h": exact[key], "style": "--", "color": "k"})
         figures.append((title, bode_png(title, f, curves, unit)))
-    adm = [{"label": "H_ADM from CD and FDFT (eq. 4)", "h": d.h_adm}]
+    adm = [{"label": "H_ADM from CD and FDFT (eq. 4)", "h": d.h_adm},
+           {"label": "γ² of CD", "coherence": runs["cd"].frf.coherence, "style": ":"},
+           {"label": "γ² of FDFT", "coherence": runs["fdft"].frf.coherence, "style": "--"}]
     if exact is not None:
         adm.append({"label": "model, exact", "h": exact["h_adm"], "style": "--", "color": "k"})
     figures.append(("H_ADM — pilot admittance", bode_png("H_ADM — pilot admittance", f, adm,

@@ -12,7 +12,7 @@
     if (!el) return null;
     if (plots[id]) { plots[id].destroy(); }
     el.innerHTML = "";
-    plots[id] = new uPlot(Object.assign({ width: width(el), height: el.classList.contains("small") ? 170 : 240,
+    plots[id] = new uPlot(Object.assign({ width: width(el), height: el.classList.contains("small") ? 140 : 210,
       legend: { show: false } }, opts), data, el);
     return plots[id];
   }
