@@ -25,6 +25,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.sim_rig
 	$(BIN)/python -m benchmarks.drivers --check-s 60
 	$(BIN)/python -m benchmarks.campaign
+	$(BIN)/python -m benchmarks.api
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -20,6 +20,7 @@ from __future__ import annotations
 import threading
 import time
 from bisect import bisect_left
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -116,7 +117,7 @@ class SetpointStream:
         self._last: Setpoint | None = None
         self._on = threading.Event()
         self._stop = threading.Event()
-        self.sent_wall_s: list[float] = []  # paced: wall time of every message sent
+        self.sent_wall_s: deque[float] = deque(maxlen=10_000)  # paced: when the last went out
         self._thread: threading.Thread | None = None
         if paced:
             self._thread = threading.Thread(target=self._run, daemon=True,
@@ -140,6 +141,8 @@ class SetpointStream:
 
     def start(self) -> None:
         """Stream from now on (the engage command)."""
+        with self._lock:
+            self._last = None  # nothing of an earlier stream is repeated
         self._on.set()
 
     def stop(self) -> None:
@@ -183,12 +186,14 @@ class SetpointStream:
             if not self._on.is_set():
                 continue
             due = self._due()
-            if not due and self._last is not None:
-                due = [self._last]
+            with self._lock:
+                if not due and self._last is not None:
+                    due = [self._last]
+                if due and self._on.is_set():
+                    self._last = due[-1]
             for sp in due:
                 self._send(sp)
             if due:
-                self._last = due[-1]
                 self.sent_wall_s.append(time.monotonic())
 
 
