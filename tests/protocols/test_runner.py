@@ -144,26 +144,39 @@ def test_failed_precondition_stops_before_excitation(session, tmp_path):
 
 
 def test_recording_reads_back_and_recovers_after_truncation(session, tmp_path):
-    result = run(session, tmp_path, "fdft")
+    events: list[dict] = []
+    result = run(session, tmp_path, "fdft", on_event=events.append)
     assert result.state == "done"
+    by_topic: dict[str, list[dict]] = {}
     with open(result.recording, "rb") as f:
         reader = make_reader(f)
-        topics = {c.topic for c in reader.get_summary().channels.values()}
-        assert {"/raw/block", "/drive", "/control", "/state", "/operator", "/frf"} <= topics
+        for _, ch, m in reader.iter_messages():
+            by_topic.setdefault(ch.topic, []).append(json.loads(m.data))
         schemas = {s.encoding for s in reader.get_summary().schemas.values()}
         assert schemas == {"jsonschema"}
-        k_next, n_msgs = None, 0
-        for _, ch, m in reader.iter_messages(topics=["/raw/block"]):
-            d = json.loads(m.data)
-            assert k_next is None or d["k0"] == k_next  # every sample, in order
-            k_next = d["k0"] + d["n"]
-            n_msgs += 1
+        counts = reader.get_summary().statistics.channel_message_counts
         meta = {m.name for m in reader.iter_metadata()}
-        assert {"run", "subject", "protocol", "calibration", "outcome"} <= meta
         attachments = {a.name for a in reader.iter_attachments()}
-        assert attachments == {"fdft.toml", "rig.json"}
-        frf = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/frf"])]
-        assert frf[0]["n_averages"] == 8
+    assert sum(counts.values()) == sum(len(v) for v in by_topic.values())
+    # every sample once and in order, from the first block to the last
+    blocks = by_topic["/raw/block"]
+    assert all(b["k0"] == a["k0"] + a["n"] for a, b in zip(blocks, blocks[1:]))
+    assert sum(b["n"] for b in blocks) == blocks[-1]["k0"] + blocks[-1]["n"] - blocks[0]["k0"]
+    # one /control message per control frame, one /frf, one /operator per confirmed step
+    assert len(by_topic["/control"]) == len(result.control) >= 3
+    assert [c["frame"] for c in by_topic["/control"]] == list(range(1, len(result.control) + 1))
+    assert len(by_topic["/frf"]) == 1 and by_topic["/frf"][0]["n_averages"] == 8
+    steps = load_definition("fdft").steps
+    assert [o["step"] for o in by_topic["/operator"]][1:] == [s.text for s in steps]
+    # the states recorded are the states the run announced, in order, ending done
+    recorded = [s["state"] for s in by_topic["/state"]]
+    announced = [e["state"] for e in events if e["type"] == "state"]
+    assert recorded == announced
+    assert recorded[0] == "preparing" and recorded[-1] == "done"
+    assert {"tared", "ramping", "acquiring", "ramping_down"} <= set(recorded)
+    assert [e["n_averages"] for e in events if e["type"] == "estimate"] == list(range(1, 9))
+    assert {"run", "subject", "protocol", "calibration", "outcome"} <= meta
+    assert attachments == {"fdft.toml", "rig.json"}
     data = result.recording.read_bytes()
     cut = random.Random(7).randrange(len(data) // 3, len(data) - 100)
     truncated = tmp_path / "cut.mcap"

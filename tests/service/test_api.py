@@ -23,6 +23,21 @@ def wait_state(client, run_id, states, timeout_s=120):
     raise AssertionError(f"run {run_id} still {run['state']}")
 
 
+EXCITING = {"ramping", "converging", "acquiring"}
+
+
+def wait_phase(client, run_id, phases, timeout_s=120):
+    """Wait until the run reports one of ``phases`` (its latest state event)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        run = client.get(f"/runs/{run_id}").json()
+        if run["progress"].get("state") in phases:
+            return run
+        assert run["state"] in ("queued", "running"), run
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} never reached {phases}: {run['progress']}")
+
+
 def test_health_and_auth(live):
     with live.client(None) as anon:
         assert anon.get("/health").json()["status"] == "ok"
@@ -84,19 +99,17 @@ def test_abort_and_estop(live):
     op = live.client("operator")
     sid = op.post("/subjects", json=SUBJECT).json()["id"]
     run_id = op.post("/runs", json={"test": "cd", "subject_id": sid, "averages": 30}).json()["id"]
-    wait_state(op, run_id, {"running"})
-    time.sleep(1.0)
+    wait_phase(op, run_id, EXCITING)  # the shaker drives: an abort now is an abort
     assert op.post(f"/runs/{run_id}/abort").status_code == 202
     run = wait_state(op, run_id, {"aborted", "failed", "done"})
-    assert run["state"] in ("aborted", "failed") and "operator abort" in run["reason"]
+    assert run["state"] == "aborted" and run["reason"] == "operator abort"
     assert op.post(f"/runs/{run_id}/abort").status_code == 409
     run_id = op.post("/runs", json={"test": "fdft", "subject_id": sid, "averages": 30}).json()["id"]
-    wait_state(op, run_id, {"running"})
-    time.sleep(1.0)
+    wait_phase(op, run_id, EXCITING)
     estop = live.client("viewer").post("/estop")
     assert estop.status_code == 202 and estop.json()["aborted_run"] == run_id
     run = wait_state(op, run_id, {"aborted", "failed", "done"})
-    assert run["state"] in ("aborted", "failed")
+    assert run["state"] == "aborted" and run["reason"] == "operator abort"
 
 
 def test_decomposition_and_report_after_four_tests(live):

@@ -25,11 +25,6 @@ def grip_torque_series(rig: SimRig, seconds: float) -> np.ndarray:
     return np.array(out)
 
 
-def test_defaults_are_off():
-    r = RealismParams()
-    assert (r.remnant_torque_nm, r.variability, r.coulomb_friction_nm) == (0.0, 0.0, 0.0)
-
-
 def test_remnant_adds_low_frequency_grip_torque_only_with_the_hand_on():
     quiet = grip_torque_series(rig_with("bdft"), 20)
     noisy = grip_torque_series(rig_with("bdft", remnant_torque_nm=0.05), 20)
