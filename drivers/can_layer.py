@@ -52,13 +52,6 @@ _FRAME_NODE = {aid: name for name, ids in NODE_FRAMES.items() for aid in ids}
 _FRAME_NODE.update(_STATUS_NODE)
 
 
-def _name(enum: type, value: int) -> str:
-    try:
-        return enum(value).name.lower()
-    except ValueError:
-        return f"code {value}"
-
-
 @dataclass(frozen=True)
 class NodeHealth:
     """What the host knows of one node."""
@@ -233,8 +226,8 @@ class CanLayer(can.Listener):
                 elif st is None:
                     state = "ok"
                 else:
-                    state = _name(icd.NodeState, st.state)
-                error = _name(icd.NodeError, st.error) if st is not None else "none"
+                    state = icd.state_name(icd.NodeState, st.state)
+                error = icd.state_name(icd.NodeError, st.error) if st is not None else "none"
                 out[name] = NodeHealth(name, state, error, last)
             return out
 

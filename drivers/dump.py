@@ -15,6 +15,7 @@ from typing import Any, Callable
 import can
 
 import icd
+from drivers.shaker import interlock_names
 from icd.calibration import Calibration
 
 __all__ = ["DumpSummary", "describe_frame", "describe_mavlink", "dump", "parse_ids"]
@@ -44,13 +45,6 @@ def parse_ids(spec: str) -> set[int]:
     return out
 
 
-def _enum(enum: type, value: int) -> str:
-    try:
-        return enum(value).name.lower()
-    except ValueError:
-        return f"code {value}"
-
-
 def describe_frame(aid: int, data: bytes, cal: Calibration = Calibration()) -> str:
     """One line: identifier, name and decoded signals in engineering units."""
     name = icd.FRAME_NAMES.get(aid)
@@ -76,7 +70,7 @@ def describe_frame(aid: int, data: bytes, cal: Calibration = Calibration()) -> s
                 f"coil {current * cal.current_a_per_count:+.3f} A")
     if aid == icd.CLOCK:
         c = icd.Clock.decode(data)
-        return f"{head} k_now={c.k_now} fs={c.fs_hz} Hz hub {_enum(icd.HubState, c.hub_state)}"
+        return f"{head} k_now={c.k_now} fs={c.fs_hz} Hz hub {icd.state_name(icd.HubState, c.hub_state)}"
     if aid == icd.SAFETY:
         s = icd.Safety.decode(data)
         return (f"{head} e-stop {'PRESSED' if s.estop else 'released'}, lever "
@@ -85,23 +79,23 @@ def describe_frame(aid: int, data: bytes, cal: Calibration = Calibration()) -> s
                 f"{'contact' if s.grip_contact else 'no contact'}, k_now={s.k_now}")
     if icd.STATUS_BASE < aid <= icd.STATUS_BASE + len(icd.NODE_IDS):
         st = icd.Status.decode(data)
-        return (f"{head} {_enum(icd.NodeState, st.state)}, error "
-                f"{_enum(icd.NodeError, st.error)}, k_now={st.k_now}")
+        return (f"{head} {icd.state_name(icd.NodeState, st.state)}, error "
+                f"{icd.state_name(icd.NodeError, st.error)}, k_now={st.k_now}")
     if aid == icd.HOST_HB:
         h = icd.HostHeartbeat.decode(data)
-        return f"{head} counter={h.counter} host {_enum(icd.HostState, h.host_state)}"
+        return f"{head} counter={h.counter} host {icd.state_name(icd.HostState, h.host_state)}"
     if aid == icd.SHK_CMD:
         c = icd.ShakerCmd.decode(data)
-        return f"{head} {_enum(icd.ShakerCommand, c.cmd)} seq={c.seq}"
+        return f"{head} {icd.state_name(icd.ShakerCommand, c.cmd)} seq={c.seq}"
     if aid == icd.SHK_ACK:
         a = icd.ShakerAck.decode(data)
-        return (f"{head} {_enum(icd.ShakerCommand, a.cmd)} seq={a.seq} "
-                f"{_enum(icd.AckResult, a.result)}, module {_enum(icd.ModuleState, a.module_state)}")
+        return (f"{head} {icd.state_name(icd.ShakerCommand, a.cmd)} seq={a.seq} "
+                f"{icd.state_name(icd.AckResult, a.result)}, module {icd.state_name(icd.ModuleState, a.module_state)}")
     if aid == icd.SHK_BUF:
         b = icd.ShakerBuffer.decode(data)
-        locks = [f.name.lower() for f in icd.Interlock if b.interlocks & f] or ["none"]
+        locks = interlock_names(b.interlocks) or ("none",)
         return (f"{head} k_end={b.k_end} underruns={b.underruns} module "
-                f"{_enum(icd.ModuleState, b.module_state)} interlocks {'+'.join(locks)}")
+                f"{icd.state_name(icd.ModuleState, b.module_state)} interlocks {'+'.join(locks)}")
     return f"{head} k_until={icd.decode_grant(data)}"  # SIM_GRANT
 
 

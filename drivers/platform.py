@@ -20,7 +20,6 @@ from __future__ import annotations
 import threading
 import time
 from bisect import bisect_left
-from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -117,7 +116,6 @@ class SetpointStream:
         self._last: Setpoint | None = None
         self._on = threading.Event()
         self._stop = threading.Event()
-        self.sent_wall_s: deque[float] = deque(maxlen=10_000)  # paced: when the last went out
         self._thread: threading.Thread | None = None
         if paced:
             self._thread = threading.Thread(target=self._run, daemon=True,
@@ -193,8 +191,6 @@ class SetpointStream:
                     self._last = due[-1]
             for sp in due:
                 self._send(sp)
-            if due:
-                self.sent_wall_s.append(time.monotonic())
 
 
 def open_host_link(url: str):

@@ -39,6 +39,7 @@ class ShakerStatus:
 
 
 def interlock_names(bits: int) -> tuple[str, ...]:
+    """Names of the SHK_BUF interlock bits that are set."""
     return tuple(f.name.lower() for f in icd.Interlock if bits & f)
 
 
@@ -115,8 +116,7 @@ class ShakerDriver:
         b = self.layer.shaker_buffer
         if b is None:
             return None
-        try:
-            state = icd.ModuleState(b.module_state).name.lower()
-        except ValueError:
-            state = f"code {b.module_state}"
+        # the state from the latest of SHK_BUF and SHK_ACK: a disable is acknowledged before
+        # the next SHK_BUF (which, in virtual time, comes only with the next grant)
+        state = icd.state_name(icd.ModuleState, self.layer.shaker_module_state)
         return ShakerStatus(state, b.k_end, b.underruns, interlock_names(b.interlocks))

@@ -23,7 +23,7 @@ __all__ = [
     "INT16_MAX", "INT16_MIN", "STATUS_BASE", "TRIPLET_DTYPE", "DATA_IDS", "HOST_IDS", "RIG_IDS", "AckResult", "Clock", "HostHeartbeat", "HostState", "HubState", "Interlock",
     "ModuleState", "NodeError", "NodeState", "Safety", "ShakerAck", "ShakerBuffer", "ShakerCmd",
     "ShakerCommand", "Status", "decode_grant", "decode_triplet", "encode_grant",
-    "encode_triplet", "encode_triplets", "unwrap_k16", "unwrap_k16_array",
+    "encode_triplet", "encode_triplets", "state_name", "unwrap_k16", "unwrap_k16_array",
 ]
 
 CLOCK = 0x080
@@ -262,6 +262,15 @@ def encode_triplet(k16: int, v0: int, v1: int, v2: int) -> bytes:
 
 def decode_triplet(data: bytes) -> tuple[int, int, int, int]:
     return _TRIPLET.unpack(data)
+
+
+def state_name(enum: type[IntEnum], value: int) -> str:
+    """The lower-case name an ICD code stands for (``"code N"`` for one the ICD does not
+    define): how states and errors are spelled on the host, in the API and in recordings."""
+    try:
+        return enum(value).name.lower()
+    except ValueError:
+        return f"code {value}"
 
 
 def unwrap_k16(k16: int, k_ref: int) -> int:

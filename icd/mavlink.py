@@ -15,6 +15,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from icd.frames import state_name  # noqa: E402
+
 __all__ = ["CMD_CLEAR_FAULT", "CMD_ENGAGE", "HEAVE_FRAME", "HEAVE_TYPE_MASK", "HOST_COMPONENT",
            "HOST_SYSTEM", "PLATFORM_COMPONENT", "PLATFORM_SYSTEM", "SETPOINT_STALL_S",
            "PlatformState", "k_from_ms", "ms_from_k", "mavlink", "platform_state_name",
@@ -49,10 +51,7 @@ class PlatformState(IntEnum):
 
 def platform_state_name(custom_mode: int) -> str:
     """Lower-case state name of a HEARTBEAT ``custom_mode`` (``"code N"`` if unknown)."""
-    try:
-        return PlatformState(custom_mode).name.lower()
-    except ValueError:
-        return f"code {custom_mode}"
+    return state_name(PlatformState, custom_mode)
 
 
 def ms_from_k(k: int, fs_hz: float) -> int:

@@ -16,7 +16,7 @@ import queue
 import tempfile
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from fastapi import Depends, FastAPI, HTTPException, Query, Request, status
 from fastapi.exceptions import RequestValidationError
@@ -31,7 +31,8 @@ from bench import __version__
 from bench.service.auth import ROLES, Principal, TokenStore
 from bench.service.catalog import Catalog
 from bench.service.config import ServiceConfig
-from bench.service.manager import Busy, PreconditionFailed, RunManager, frf_document
+from bench.service.actions import Actions
+from bench.service.manager import RunManager, frf_document
 from bench.service.schemas import (Aborting, Confirmed, Created, Decomposition, ErrorItem,
                                    ErrorOut, EstopOut, FrfOut, Health, Id, RigStatus, RunIn,
                                    RunOut, SSE_EVENT_SCHEMA, SubjectIn, SubjectOut,
@@ -165,10 +166,7 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
 
     viewer, operator = Depends(role("viewer")), Depends(role("operator"))
 
-    def audit(who: Principal, action: str, *, subject_id: int | None = None,
-              run_id: int | None = None) -> None:
-        catalog.add_audit(token_id=who.token_id, role=who.role, label=who.label,
-                          action=action, subject_id=subject_id, run_id=run_id)
+    actions = Actions(catalog, mgr)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -206,21 +204,13 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
               responses={201: {"description": "the subject", "links": _SUBJECT_LINKS},
                          **_OPERATOR, **_BODY, **error_responses(409)})
     def add_subject(body: SubjectIn, who: Principal = operator) -> SubjectOut:
-        if catalog.subject_by_code(body.code) is not None:
-            raise HTTPException(409, f"subject code {body.code!r} exists")
-        row = catalog.add_subject(**body.model_dump())
-        audit(who, "subject_created", subject_id=row.id)
-        return SubjectOut.model_validate(row.to_dict())
+        return SubjectOut.model_validate(actions.add_subject(body, who).to_dict())
 
     @app.get("/subjects", responses=_AUTH)
     def list_subjects(who: Principal = viewer) -> list[SubjectOut]:
         return [SubjectOut.model_validate(s.to_dict()) for s in catalog.subjects()]
 
-    def _subject(subject_id: int):
-        row = catalog.subject(subject_id)
-        if row is None:
-            raise HTTPException(404, f"no subject {subject_id}")
-        return row
+    _subject, _run = actions.subject, actions.run
 
     _ID = {**_AUTH, **error_responses(404, 422)}
 
@@ -232,33 +222,15 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
               responses={202: {"description": "the run, started", "links": _RUN_LINKS},
                          **_OPERATOR, **_BODY, **error_responses(404, 409)})
     def start_run(body: RunIn, who: Principal = operator) -> Created:
-        _subject(body.subject_id)
-        try:
-            row = mgr.submit(body.test, body.subject_id,
-                             body.model_dump(exclude={"test", "subject_id"}),
-                             trail=lambda rid: _trail(rid))
-        except (Busy, PreconditionFailed) as exc:
-            raise HTTPException(409, str(exc)) from exc
-        except ValueError as exc:  # a combination of settings the test cannot run with
-            raise HTTPException(422, [{"loc": ["body"], "msg": str(exc)}]) from exc
-        audit(who, "run_started", subject_id=body.subject_id, run_id=row.id)
-        return Created(id=row.id)
-
-    def _trail(run_id: int) -> list[dict[str, Any]]:
-        return [a.to_dict() for a in catalog.audit(run_id)]
+        return Created(id=actions.start_run(body, who).id)
 
     def _run_out(row) -> RunOut:
-        return RunOut.model_validate({**row.to_dict(), "trail": _trail(row.id)})
+        return RunOut.model_validate({**row.to_dict(), "trail": actions.trail(row.id)})
 
     @app.get("/runs", responses=_AUTH)
     def list_runs(who: Principal = viewer) -> list[RunOut]:
         return [_run_out(r) for r in catalog.runs()]
 
-    def _run(run_id: int):
-        row = catalog.run(run_id)
-        if row is None:
-            raise HTTPException(404, f"no run {run_id}")
-        return row
 
     @app.get("/runs/{run_id}", responses=_ID, operation_id="get_run")
     def get_run(run_id: Id, who: Principal = viewer) -> RunOut:
@@ -268,25 +240,17 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
 
     @app.post("/runs/{run_id}/confirm", responses=_ACT, operation_id="confirm")
     def confirm(run_id: Id, who: Principal = operator) -> Confirmed:
-        _run(run_id)
-        if not mgr.confirm(run_id):
-            raise HTTPException(409, f"run {run_id} is not waiting for a confirmation")
-        audit(who, "step_confirmed", run_id=run_id)
+        actions.confirm(run_id, who)
         return Confirmed(confirmed=True)
 
     @app.post("/runs/{run_id}/abort", status_code=202, responses=_ACT, operation_id="abort")
     def abort(run_id: Id, who: Principal = operator) -> Aborting:
-        _run(run_id)
-        if not mgr.abort(run_id):
-            raise HTTPException(409, f"run {run_id} is not running")
-        audit(who, "run_aborted", run_id=run_id)
+        actions.abort(run_id, who)
         return Aborting(aborting=run_id)
 
     @app.post("/estop", status_code=202, responses=_AUTH)
     def estop(who: Principal = viewer) -> EstopOut:
-        aborted = mgr.estop()
-        audit(who, "estop", run_id=aborted)
-        return EstopOut(aborted_run=aborted)
+        return EstopOut(aborted_run=actions.estop(who))
 
     _READY = {**_ID, **error_responses(409)}
 
@@ -380,5 +344,5 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
 
     from bench.service.ui import mount_ui
 
-    mount_ui(app, mgr, catalog, tokens, viewer=viewer, operator=operator, audit=audit)
+    mount_ui(app, mgr, catalog, tokens, actions, viewer=viewer, operator=operator)
     return app

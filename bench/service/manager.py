@@ -330,7 +330,8 @@ class RunManager:
                         "shaker_attached": s.shaker_attached, "grip_contact": s.grip_contact}
                        if s else None),
             "platform": {"state": p.state if p else None},
-            "shaker": _shaker_status(rig.layer.shaker_module_state, rig.layer.shaker_buffer),
+            "shaker": ({"state": st.state, "interlocks": list(st.interlocks)}
+                       if (st := rig.shaker.status()) else {"state": None, "interlocks": []}),
             "busy": self.busy,
             "current_run": self._current["id"] if self.busy else None,
         }
@@ -361,20 +362,6 @@ class RunManager:
             return None
         return Subject(sex=row.sex, age_years=row.age_years, mass_kg=row.mass_kg,
                        height_m=row.height_m)
-
-
-def _shaker_status(module_state: int | None, buf) -> dict[str, Any]:
-    """The shaker module's latest state (SHK_ACK or SHK_BUF) and its interlocks (SHK_BUF)."""
-    from icd import Interlock, ModuleState
-
-    if module_state is None:
-        return {"state": None, "interlocks": []}
-    try:
-        state = ModuleState(module_state).name.lower()
-    except ValueError:
-        state = f"code {module_state}"
-    locks = [f.name.lower() for f in Interlock if buf is not None and buf.interlocks & f]
-    return {"state": state, "interlocks": locks}
 
 
 def _readable(path: Path) -> bool:

@@ -14,16 +14,19 @@ import asyncio
 import json
 import queue
 from importlib import resources
-from typing import Any, Callable
+from typing import Any
 
-from fastapi import Depends, FastAPI, Form, HTTPException, Request
+from fastapi import FastAPI, Form, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from jinja2 import Environment, PackageLoader, select_autoescape
+from pydantic import BaseModel, ValidationError
 
+from bench.service.actions import Actions
 from bench.service.auth import ROLES, Principal, TokenStore
 from bench.service.catalog import Catalog
-from bench.service.manager import DROP, Busy, PreconditionFailed, RunManager
+from bench.service.manager import DROP, RunManager
+from bench.service.schemas import RunIn, SubjectIn
 from protocols.definition import TEST_NAMES, load_definition
 
 __all__ = ["mount_ui"]
@@ -59,8 +62,8 @@ def _sse(event: str, data: str) -> str:
     return f"event: {event}\n{lines}\n"
 
 
-def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore, *,
-             viewer: Any, operator: Any, audit: Callable[..., None]) -> None:
+def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore,
+             actions: Actions, *, viewer: Any, operator: Any) -> None:
     from bench.service.api import SESSION_COOKIE
 
     static = resources.files("bench.service") / "static"
@@ -134,20 +137,9 @@ def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore
     def ui_add_subject(code: str = Form(...), sex: str = Form(...),
                        age_years: float = Form(...), mass_kg: float = Form(...),
                        height_m: float = Form(...), who: Principal = operator) -> HTMLResponse:
-        from pydantic import ValidationError
-
-        from bench.service.schemas import SubjectIn
-
-        try:
-            body = SubjectIn.model_validate({"code": code, "sex": sex, "age_years": age_years,
-                                             "mass_kg": mass_kg, "height_m": height_m})
-        except ValidationError as exc:
-            raise HTTPException(422, [{"loc": ["form", *map(str, e["loc"])], "msg": e["msg"]}
-                                      for e in exc.errors(include_url=False)]) from exc
-        if catalog.subject_by_code(body.code) is not None:
-            raise HTTPException(409, f"subject code {body.code!r} exists")
-        row = catalog.add_subject(**body.model_dump())
-        audit(who, "subject_created", subject_id=row.id)
+        body = _form(SubjectIn, {"code": code, "sex": sex, "age_years": age_years,
+                                 "mass_kg": mass_kg, "height_m": height_m})
+        actions.add_subject(body, who)
         return HTMLResponse(subjects_html(who))
 
     @app.get("/ui/subject-options", include_in_schema=False, response_class=HTMLResponse)
@@ -157,44 +149,30 @@ def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore
             for s in catalog.subjects()))
 
     @app.post("/ui/runs", include_in_schema=False, response_class=HTMLResponse)
-    def ui_start_run(test: str = Form(...), subject_id: int = Form(..., ge=1),
-                     averages: int = Form(..., ge=2, le=600),
-                     record_s: float = Form(..., ge=2.0, le=100.0),
+    def ui_start_run(test: str = Form(...), subject_id: int = Form(...),
+                     averages: int = Form(...), record_s: float = Form(...),
                      who: Principal = operator) -> HTMLResponse:
-        if test not in TEST_NAMES:
-            raise HTTPException(422, f"no test {test!r}")
-        if catalog.subject(subject_id) is None:
-            raise HTTPException(404, f"no subject {subject_id}")
-        try:
-            row = mgr.submit(test, subject_id, {"averages": averages, "record_s": record_s},
-                             trail=lambda rid: [a.to_dict() for a in catalog.audit(rid)])
-        except (Busy, PreconditionFailed) as exc:
-            raise HTTPException(409, str(exc)) from exc
-        except ValueError as exc:
-            raise HTTPException(422, str(exc)) from exc
-        audit(who, "run_started", subject_id=subject_id, run_id=row.id)
+        actions.start_run(_form(RunIn, {"test": test, "subject_id": subject_id,
+                                        "averages": averages, "record_s": record_s}), who)
         return HTMLResponse(run_html(who))
 
     @app.post("/ui/abort", include_in_schema=False, response_class=HTMLResponse)
     def ui_abort(who: Principal = operator) -> HTMLResponse:
         run_id = mgr.current_run()
-        if run_id is None or not mgr.abort(run_id):
+        if run_id is None:
             raise HTTPException(409, "no run is in progress")
-        audit(who, "run_aborted", run_id=run_id)
+        actions.abort(run_id, who)
         return HTMLResponse(run_html(who))
 
     @app.post("/ui/runs/{run_id}/confirm", include_in_schema=False,
               response_class=HTMLResponse)
     def ui_confirm(run_id: int, who: Principal = operator) -> HTMLResponse:
-        if not mgr.confirm(run_id):
-            raise HTTPException(409, f"run {run_id} is not waiting for a confirmation")
-        audit(who, "step_confirmed", run_id=run_id)
+        actions.confirm(run_id, who)
         return HTMLResponse(run_html(who))
 
     @app.post("/ui/estop", include_in_schema=False, response_class=HTMLResponse)
     def ui_estop(who: Principal = viewer) -> HTMLResponse:
-        aborted = mgr.estop()
-        audit(who, "estop", run_id=aborted)
+        actions.estop(who)
         return HTMLResponse(run_html(who))
 
     @app.get("/ui/subjects/{subject_id}/decomposition", include_in_schema=False)
@@ -247,6 +225,15 @@ def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore
 
         return StreamingResponse(events(), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-store"})
+
+
+def _form(model: type[BaseModel], data: dict[str, Any]) -> Any:
+    """A form validated by the API's own body model; 422 names the fields."""
+    try:
+        return model.model_validate(data, strict=False)
+    except ValidationError as exc:
+        raise HTTPException(422, [{"loc": ["form", *map(str, e["loc"])], "msg": e["msg"]}
+                                  for e in exc.errors(include_url=False)]) from exc
 
 
 def _can_act(who: Principal) -> bool:

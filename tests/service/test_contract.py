@@ -25,7 +25,9 @@ def test_schemathesis_finds_nothing(live, role, examples):
     summary = out.stdout[out.stdout.rfind("SUMMARY"):]
     print(summary)
     assert out.returncode == 0, out.stdout[-6000:] + out.stderr[-2000:]
-    assert "Tested: 16" in summary or "Tested:" in summary
+    n_operations = sum(len(ops) for ops in live.client().get("/openapi.json").json()[
+        "paths"].values())
+    assert f"Tested: {n_operations}" in summary, summary  # every operation, none skipped
     for phase in ("Coverage", "Fuzzing", "Stateful"):
         assert f"✅ {phase}" in summary, summary
 

@@ -1,0 +1,83 @@
+"""What an operator can do, once: the API's routes and the control-room page both call these,
+so a check, an error or an audit entry cannot differ between the two.
+
+Each action raises :class:`fastapi.HTTPException` with the status the API documents (404 no
+such subject or run, 409 busy or not in that state, 422 settings the test cannot run with) and
+records who did it in the catalog's audit trail.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import HTTPException
+
+from bench.service.auth import Principal
+from bench.service.catalog import Catalog, RunRow, SubjectRow
+from bench.service.manager import Busy, PreconditionFailed, RunManager
+from bench.service.schemas import RunIn, SubjectIn
+
+__all__ = ["Actions"]
+
+
+class Actions:
+    def __init__(self, catalog: Catalog, manager: RunManager) -> None:
+        self.catalog, self.mgr = catalog, manager
+
+    def _audit(self, who: Principal, action: str, *, subject_id: int | None = None,
+               run_id: int | None = None) -> None:
+        self.catalog.add_audit(token_id=who.token_id, role=who.role, label=who.label,
+                               action=action, subject_id=subject_id, run_id=run_id)
+
+    def trail(self, run_id: int) -> list[dict[str, Any]]:
+        """Who did what to a run, oldest first."""
+        return [a.to_dict() for a in self.catalog.audit(run_id)]
+
+    def subject(self, subject_id: int) -> SubjectRow:
+        row = self.catalog.subject(subject_id)
+        if row is None:
+            raise HTTPException(404, f"no subject {subject_id}")
+        return row
+
+    def run(self, run_id: int) -> RunRow:
+        row = self.catalog.run(run_id)
+        if row is None:
+            raise HTTPException(404, f"no run {run_id}")
+        return row
+
+    def add_subject(self, body: SubjectIn, who: Principal) -> SubjectRow:
+        if self.catalog.subject_by_code(body.code) is not None:
+            raise HTTPException(409, f"subject code {body.code!r} exists")
+        row = self.catalog.add_subject(**body.model_dump())
+        self._audit(who, "subject_created", subject_id=row.id)
+        return row
+
+    def start_run(self, body: RunIn, who: Principal) -> RunRow:
+        self.subject(body.subject_id)
+        try:
+            row = self.mgr.submit(body.test, body.subject_id,
+                                  body.model_dump(exclude={"test", "subject_id"}),
+                                  trail=self.trail)
+        except (Busy, PreconditionFailed) as exc:
+            raise HTTPException(409, str(exc)) from exc
+        except ValueError as exc:  # a combination of settings the test cannot run with
+            raise HTTPException(422, [{"loc": ["body"], "msg": str(exc)}]) from exc
+        self._audit(who, "run_started", subject_id=body.subject_id, run_id=row.id)
+        return row
+
+    def confirm(self, run_id: int, who: Principal) -> None:
+        self.run(run_id)
+        if not self.mgr.confirm(run_id):
+            raise HTTPException(409, f"run {run_id} is not waiting for a confirmation")
+        self._audit(who, "step_confirmed", run_id=run_id)
+
+    def abort(self, run_id: int, who: Principal) -> None:
+        self.run(run_id)
+        if not self.mgr.abort(run_id):
+            raise HTTPException(409, f"run {run_id} is not running")
+        self._audit(who, "run_aborted", run_id=run_id)
+
+    def estop(self, who: Principal) -> int | None:
+        aborted = self.mgr.estop()
+        self._audit(who, "estop", run_id=aborted)
+        return aborted
