@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 import signal
-import threading
+import time
 
 from sim_hw.control import ControlServer
 from sim_hw.model.linear import PhysicalSetup
@@ -43,8 +43,11 @@ class StandaloneRig:
 def serve(config: SimRigConfig, *, mode: Mode, can_port: int, mavlink_port: int,
           control_port: int, setup: PhysicalSetup | None = None) -> None:
     """Run until SIGINT/SIGTERM (see module docstring)."""
-    stop = threading.Event()
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    # A signal handler runs between two bytecodes of the main thread, possibly while that thread
+    # holds an Event's internal lock, so it only appends to a list: Event.set() could deadlock.
+    received: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, _frame: received.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
     rig = StandaloneRig(config, mode=mode, can_port=can_port, mavlink_port=mavlink_port,
                         control_port=control_port, setup=setup)
     print(
@@ -53,7 +56,8 @@ def serve(config: SimRigConfig, *, mode: Mode, can_port: int, mavlink_port: int,
         flush=True,
     )
     try:
-        while not stop.wait(0.2):
+        while not received:
+            time.sleep(0.1)
             if not rig.runner.alive:
                 raise RuntimeError(f"rig runner stopped: {rig.runner.error!r}")
     finally:
