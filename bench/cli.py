@@ -243,14 +243,19 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes):
                         realism=realism == "on", yes=yes), subject
 
 
-def _definitions(tests, averages, record_s, overlap, level, fs_hz: float = 512.0):
+def _definitions(tests, averages, record_s, overlap, level, signal=None, lines=None,
+                 precision_db=None, precision_deg=None, fs_hz: float = 512.0):
     """The tests' definitions with the command line's settings; a combination that cannot
     run is refused here, before any rig is touched (exit 2, naming the option)."""
     from protocols.definition import load_definition
 
+    if lines is not None and signal is None:
+        signal = "multisine"
     try:
-        defs = {t: load_definition(t).with_acquisition(averages=averages, record_s=record_s,
-                                                       overlap=overlap).with_level(level)
+        defs = {t: load_definition(t).with_acquisition(
+                    averages=averages, record_s=record_s, overlap=overlap,
+                    precision_db=precision_db, precision_deg=precision_deg,
+                ).with_excitation(level_rms=level, signal=signal, lines=lines)
                 for t in tests}
         problem = next((p for d in defs.values() if (p := d.problem_at(fs_hz))), None)
         if problem:
@@ -301,6 +306,14 @@ _AVG = typer.Option(None, "--averages", min=2, help="Welch averages (default 60)
 _REC = typer.Option(None, "--record-s", min=1.0, help="record length, s (default 10)")
 _OVL = typer.Option(None, "--overlap", min=0.0, max=0.9, help="segment overlap (default 0)")
 _LEVEL = typer.Option(None, "--level", min=0.0, help="excitation rms (N or m/s²)")
+_SIGNAL = typer.Option(None, "--signal", help="random (the paper's protocol, default) or "
+                       "multisine (periodic, one period per record)")
+_LINES = typer.Option(None, "--lines", help="multisine lines: all or random-odd (distortion "
+                      "measured on the unexcited lines)")
+_PREC = typer.Option(None, "--precision-db", min=0.01, max=20.0, help="stop once every line's "
+                     "95 %% gain bound is within ±dB (--averages is the ceiling)")
+_PREC_DEG = typer.Option(None, "--precision-deg", min=0.01, max=90.0,
+                         help="… and its 95 %% phase bound within ±degrees")
 _SEED = typer.Option(0, "--seed", help="random seed (excitation and simulated rig)")
 _REAL = typer.Option("off", "--realism", help="simulated pilot remnant/variability/friction")
 _YES = typer.Option(False, "--yes", help="external rig: confirm every operator step")
@@ -311,8 +324,10 @@ _OUT = typer.Option("out", "--out", help="output folder")
 def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
              sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: str = _CFG,
              pilot: str = _PILOT, averages: int = _AVG, record_s: float = _REC,
-             overlap: float = _OVL, level: float = _LEVEL, seed: int = _SEED,
-             realism: str = _REAL, yes: bool = _YES, out: str = _OUT) -> None:
+             overlap: float = _OVL, level: float = _LEVEL, signal: str = _SIGNAL,
+             lines: str = _LINES, precision_db: float = _PREC, precision_deg: float = _PREC_DEG,
+             seed: int = _SEED, realism: str = _REAL, yes: bool = _YES,
+             out: str = _OUT) -> None:
     """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json."""
     import time
 
@@ -321,7 +336,8 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
 
     if test not in TEST_NAMES:
         raise typer.BadParameter(f"one of {', '.join(TEST_NAMES)}", param_hint="TEST")
-    definition = _definitions([test], averages, record_s, overlap, level)[test]
+    definition = _definitions([test], averages, record_s, overlap, level, signal, lines,
+                              precision_db, precision_deg)[test]
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes)
     run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{test}"
     with session:
@@ -329,6 +345,11 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
                             on_event=_progress_printer())
         result = runner.run(definition, subject.model_dump(), run_id)
     console.print(f"{test}: {result.state} {result.reason}".rstrip())
+    if result.frf is not None:
+        crest = "-" if result.crest_factor is None else f"{result.crest_factor:.2f}"
+        console.print(f"estimator {result.frf.estimator}, {result.frf.n_averages} averages "
+                      f"(stopped on {result.stop_reason}), crest factor of "
+                      f"{definition.control.channel} {crest}")
     console.print(f"recording: {result.recording}")
     if result.frf_path:
         console.print(f"FRF: {result.frf_path}")
@@ -339,23 +360,26 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
 @app.command("campaign")
 def campaign(sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: str = _CFG,
              pilot: str = _PILOT, averages: int = _AVG, record_s: float = _REC,
-             overlap: float = _OVL, level: float = _LEVEL, seed: int = _SEED,
-             realism: str = _REAL, yes: bool = _YES, out: str = _OUT) -> None:
+             overlap: float = _OVL, level: float = _LEVEL, signal: str = _SIGNAL,
+             lines: str = _LINES, precision_db: float = _PREC, precision_deg: float = _PREC_DEG,
+             seed: int = _SEED, realism: str = _REAL, yes: bool = _YES,
+             out: str = _OUT) -> None:
     """Run CD, FDFT, B2FOL and BDFT, decompose H_BDFT, write decomposition.json and report.html."""
     import time
 
     from protocols.campaign import run_campaign
     from protocols.definition import TEST_NAMES
+    from protocols.drives import frf_lines_hz
     from protocols.runner import TestRunner
 
-    definitions = _definitions(TEST_NAMES, averages, record_s, overlap, level)
+    definitions = _definitions(TEST_NAMES, averages, record_s, overlap, level, signal, lines,
+                               precision_db, precision_deg)
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes)
     t0 = time.perf_counter()
     with session:
         runner = TestRunner(session.rig, session.operator, out, seed=seed,
                             on_event=_progress_printer())
-        grid = np.round(np.arange(0.5, 7.5 + 1e-9, 1.0 / definitions["cd"].acquisition.record_s
-                                  ), 10)
+        grid = frf_lines_hz(definitions["cd"], session.rig.config.fs_hz)
         result = run_campaign(runner, definitions, subject.model_dump(),
                               run_prefix=time.strftime("%Y%m%d-%H%M%S"),
                               on_test=lambda t: console.print(f"[bold cyan]{t.upper()}[/]"),

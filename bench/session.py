@@ -63,9 +63,12 @@ class Session:
 def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
                  can_url: str | None = None, mavlink_url: str | None = None,
                  config_path: str | None = None, subject: Subject = Subject(),
-                 seed: int = 0, realism: bool = False, yes: bool = False,
+                 seed: int = 0, realism: bool | RealismParams = False, yes: bool = False,
                  ask=None) -> Session:
-    """Open the embedded simulated rig (``sim``) or connect to an external one."""
+    """Open the embedded simulated rig (``sim``) or connect to an external one.
+
+    ``realism``: ``True`` for :data:`REALISM_ON`, or the simulated rig's own realism settings.
+    """
     cfg = load_rig_config(config_path) if config_path else RigConfig()
     if sim is None:
         if can_url:
@@ -74,7 +77,8 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
         rig = RigConnection.open(cfg, simulated_time=False)
         operator: Operator = AutoConfirmOperator() if yes else TerminalOperator(ask)
         return Session(rig, operator, subject)
-    physics = RigPhysics(subject=subject, realism=REALISM_ON if realism else RealismParams())
+    physics = RigPhysics(subject=subject, realism=(realism if isinstance(realism, RealismParams)
+                                                 else REALISM_ON if realism else RealismParams()))
     channel = f"bench-sim-{next(_channels)}"
     port = free_loopback_port()
     embedded = EmbeddedSimRig(SimRigConfig(physics=physics, seed=seed), channel=channel,

@@ -41,7 +41,11 @@ class Excitation(_Model):
     level_rms: float = Field(gt=0)
     start_db: float = Field(-12.0, le=0)
     ramp_frames: int = Field(2, ge=0, le=10)
-    crest_factor: float = Field(3.5, ge=1.5, le=10)
+    crest_factor: float = Field(3.5, ge=1.5, le=10, description="random: clipping level")
+    signal: Literal["random", "multisine"] = "random"
+    lines: Literal["all", "random-odd"] = Field(
+        "all", description="multisine: every band line, or odd lines with one per group of "
+                           "four left out (even and left-out lines measure distortion)")
 
 
 class Control(_Model):
@@ -62,6 +66,12 @@ class Acquisition(_Model):
     record_s: float = Field(10.0, gt=0)
     overlap: float = Field(0.0, ge=0, lt=1)
     window: str = "hann"
+    precision_db: float | None = Field(
+        None, gt=0, le=20, description="stop once every line's 95 % gain bound is within ±dB")
+    precision_deg: float | None = Field(
+        None, gt=0, le=90, description="… and its 95 % phase bound within ±degrees")
+    min_averages: int = Field(
+        6, ge=3, description="averages (periods) before precision may stop the acquisition")
 
 
 class FrfChannels(_Model):
@@ -103,6 +113,11 @@ class TestDefinition(_Model):
             raise ValueError("a shaker test controls stinger_force, a platform test seat_accel")
         if self.excitation.kind == "shaker" and not self.setup.shaker_attached:
             raise ValueError("a shaker test needs the stinger attached")
+        if self.acquisition.precision_deg is not None and self.acquisition.precision_db is None:
+            raise ValueError("acquisition.precision_deg needs acquisition.precision_db")
+        if self.excitation.signal == "random" and self.excitation.lines != "all":
+            raise ValueError("excitation.lines applies to a multisine: set excitation.signal "
+                             "to 'multisine' or lines to 'all'")
         lo = self.excitation.band_hz[0]
         for what, option, length_s in (("acquisition.record_s", "--record-s",
                                         self.acquisition.record_s),
@@ -150,10 +165,18 @@ class TestDefinition(_Model):
                                        for e in exc.errors(include_url=False))) from None
 
     def with_level(self, level_rms: float | None) -> TestDefinition:
-        if level_rms is None:
-            return self
-        return self.model_copy(update={"excitation": self.excitation.model_copy(
-            update={"level_rms": level_rms})})
+        return self.with_excitation(level_rms=level_rms)
+
+    def with_excitation(self, **changes) -> TestDefinition:
+        """The same test with other excitation settings (level_rms, signal, lines); ``None``
+        keeps a setting. Raises ``ValueError`` like :meth:`with_acquisition`."""
+        exc = {**self.excitation.model_dump(),
+               **{k: v for k, v in changes.items() if v is not None}}
+        try:
+            return TestDefinition.model_validate({**self.model_dump(), "excitation": exc})
+        except ValidationError as exc_:
+            raise ValueError("; ".join(e["msg"].removeprefix("Value error, ")
+                                       for e in exc_.errors(include_url=False))) from None
 
 
 def definition_text(name: str) -> str:

@@ -26,14 +26,16 @@ from numpy.typing import NDArray
 from scipy.linalg import expm
 
 from bench import __version__
-from bench.analysis.frf import FRF, Channel, WelchAccumulator
+from bench.analysis.frf import FRF, Channel, WelchAccumulator, within_precision
+from bench.analysis.multisine import crest_factor
+from bench.analysis.periodic import PeriodicAccumulator, PeriodicFRF
 from drivers.platform import HeaveProfile, PlatformError, check_envelope
 from drivers.rig import RigConnection
 from drivers.shaker import ShakerError
 from drivers.streams import CHANNELS, Block, Gap
-from protocols.control import ControlStatus, RandomController
-from protocols.definition import TestDefinition
-from protocols.excitation import RandomSynth
+from protocols.control import ControlStatus
+from protocols.definition import Acquisition, TestDefinition
+from protocols.drives import DriveLoop, MultisineDrive, drive_for
 from protocols.operator import Operator
 from protocols.recording import RunRecorder
 
@@ -65,6 +67,8 @@ class RunResult:
     started_at: str = ""
     k_abort: int | None = None
     k_excitation_off: int | None = None
+    stop_reason: str = ""
+    crest_factor: float | None = None  # of the controlled channel while acquiring
 
     def run_doc(self, subject: dict[str, Any]) -> dict[str, Any]:
         return {"id": self.run_id, "test": self.test, "subject": subject,
@@ -237,17 +241,16 @@ class TestRunner:
         rng = np.random.default_rng(self.seed)
         limits = rig.config.limits
         is_shaker = d.excitation.kind == "shaker"
-        frame_n = int(round(d.control.frame_s * fs))
-        synth = RandomSynth(fs, d.control.frame_s, d.excitation.band_hz,
-                            d.excitation.crest_factor, rng)
-        drive_peak = min(limits.drive_v, d.limits.drive_v or limits.drive_v)
-        rms_limit = (min(limits.drive_rms_v, drive_peak / d.excitation.crest_factor)
-                     if is_shaker else limits.heave_accel_m_s2 / d.excitation.crest_factor)
-        controller = RandomController(fs, synth.freq_hz, d.excitation, d.control, rms_limit)
-        self._ctl_freq_hz = np.round(controller.freq_hz, 6).tolist()
+        drive_peak = (min(limits.drive_v, d.limits.drive_v or limits.drive_v) if is_shaker
+                      else limits.heave_accel_m_s2)
+        loop = drive_for(d, fs, rng, drive_peak_limit=drive_peak,
+                         drive_rms_limit=(min(limits.drive_rms_v, drive_peak
+                                              / d.excitation.crest_factor) if is_shaker
+                                          else drive_peak / d.excitation.crest_factor))
+        frame_n = loop.frame_n
+        self._ctl_freq_hz = np.round(loop.freq_hz, 6).tolist()
         self._ctl_bands_db = {"tolerance_db": d.control.tolerance_db,
                               "abort_db": d.control.abort_db}
-        synth.set_psd(controller.drive_psd)
 
         # a few heartbeats first: the module accepts enable only from a live host
         rig.health.feed()
@@ -274,7 +277,7 @@ class TestRunner:
             n = upto - self._drive_written
             if n <= 0:
                 return
-            samples = synth.take(n)
+            samples = loop.take(n)
             if is_shaker:
                 rig.shaker.write(self._drive_written, samples)
             else:
@@ -292,10 +295,7 @@ class TestRunner:
         clock.add_hook(write_ahead)
         self._hook = write_ahead
         acq = d.acquisition
-        frf_acc = WelchAccumulator(fs, acq.record_s, acq.overlap, acq.window,
-                                   band_hz=d.excitation.band_hz,
-                                   input=Channel(d.frf.input, CHANNELS[d.frf.input][0]),
-                                   output=Channel(d.frf.output, CHANNELS[d.frf.output][0]))
+        frf_acc = _estimator_for(d, fs, loop)
         control_ch = d.control.channel
         ctl_values: list[NDArray] = []
         ctl_k_next = k_start
@@ -303,7 +303,8 @@ class TestRunner:
         phase = "ramping"
         self._state(phase)
         acquiring_from: int | None = None
-        estimated = 0  # averages in the last estimate event
+        crest = _CrestMeter(frame_n)
+        estimated = 0  # periods or averages in the last estimate event
         while True:
             rig.health.feed()
             clock.advance(clock.step_n)
@@ -328,6 +329,7 @@ class TestRunner:
                     use = ks >= acquiring_from
                     if np.any(use):
                         frf_acc.add(item.data[d.frf.input][use], item.data[d.frf.output][use])
+                        crest.add(item.data[control_ch][use])
             # control frames: drive and measured control, both from k_start on
             have = sum(v.size for v in ctl_values)
             while have >= (frames_done + 1) * frame_n and \
@@ -336,18 +338,18 @@ class TestRunner:
                 all_drive = np.concatenate(drive)
                 ctl_values, drive[:] = [all_ctl], [all_drive]
                 lo, hi = frames_done * frame_n, (frames_done + 1) * frame_n
-                status = controller.frame_done(all_drive[lo:hi], all_ctl[lo:hi])
-                synth.set_psd(controller.drive_psd)
+                status = loop.frame_done(all_drive[lo:hi], all_ctl[lo:hi])
                 frames_done += 1
                 self._control(status, phase)
                 if status.abort and phase == "acquiring":
                     raise Abort(f"control outside its abort band: max line error "
                                 f"{status.max_error_db:.1f} dB, rms {status.rms_error_db:+.1f} dB")
                 if phase in ("ramping", "converging"):
-                    if controller.at_full_level:
+                    if loop.at_full_level:
                         phase = "converging" if phase == "ramping" else phase
                     if status.converged:
                         phase = "acquiring"
+                        loop.hold()
                         acquiring_from = k_start + frames_done * frame_n
                         self._state(phase, f"converged after {frames_done} control frames")
                     elif frames_done >= d.control.max_converge_frames + d.excitation.ramp_frames:
@@ -358,13 +360,18 @@ class TestRunner:
                                "averages": frf_acc.n_averages, "of": acq.averages,
                                "coherence": self._coherence(frf_acc),
                                "rig_s_left": (acq.averages - frf_acc.n_averages) * acq.record_s})
-                if frf_acc.n_averages > estimated:
-                    estimated = frf_acc.n_averages
-                    self.on_event({"type": "estimate", **estimate_summary(frf_acc.result())})
-                if frf_acc.n_averages >= acq.averages:
-                    break
+                received = getattr(frf_acc, "n_periods", frf_acc.n_averages)
+                if received > estimated:
+                    estimated = received
+                    estimate = frf_acc.result()
+                    self.on_event({"type": "estimate", **estimate_summary(estimate)})
+                    stop = _stop_reason(estimate, acq)
+                    if stop is not None:
+                        self._result.stop_reason = stop
+                        break
         self._result.frf = frf_acc.result()
-        self._state("ramping_down", "acquisition complete")
+        self._result.crest_factor = crest.value
+        self._state("ramping_down", f"acquisition complete: {self._result.stop_reason}")
 
     def _coherence(self, acc: WelchAccumulator) -> float | None:
         if acc.n_averages == 0:
@@ -460,7 +467,9 @@ class TestRunner:
         self._drain()
         doc = result.run_doc(subject)
         if result.frf is not None:
-            frf_doc = result.frf.to_dict() | {"run": doc}
+            frf_doc = result.frf.to_dict() | {
+                "crest_factor": result.crest_factor, "stop_reason": result.stop_reason,
+                "run": doc}
             rec.write("/frf", self.rig.clock.k, frf_doc)
             result.frf_path = self.out_dir / f"{result.run_id}.frf.json"
             result.frf_path.write_text(json.dumps(frf_doc))
@@ -481,6 +490,52 @@ def estimate_summary(frf: FRF) -> dict[str, Any]:
             "phase_ci95_deg": np.nan_to_num(frf.phase_ci95_deg, nan=180.0).tolist(),
             "coherence": frf.coherence.tolist(), "input": frf.input.name,
             "output": frf.output[0].name, "unit": f"{frf.output[0].unit}/({frf.input.unit})"}
+
+
+def _estimator_for(d: TestDefinition, fs_hz: float, loop: DriveLoop
+                   ) -> WelchAccumulator | PeriodicAccumulator:
+    """Welch for random excitation, the periodic estimator on the multisine's lines."""
+    channels = {"input": Channel(d.frf.input, CHANNELS[d.frf.input][0]),
+                "output": Channel(d.frf.output, CHANNELS[d.frf.output][0])}
+    acq = d.acquisition
+    if isinstance(loop, MultisineDrive):
+        return PeriodicAccumulator(fs_hz, acq.record_s, loop.excited, loop.unexcited,
+                                   **channels)
+    return WelchAccumulator(fs_hz, acq.record_s, acq.overlap, acq.window,
+                            band_hz=d.excitation.band_hz, **channels)
+
+
+def _stop_reason(frf: FRF | PeriodicFRF, acq: Acquisition) -> str | None:
+    """Why the acquisition stops after this estimate (None: it goes on)."""
+    if frf.n_averages >= acq.averages:
+        return f"averages: {frf.n_averages} of {acq.averages}"
+    if acq.precision_db is not None and frf.n_averages >= acq.min_averages and \
+            within_precision(frf, acq.precision_db, acq.precision_deg):
+        phase = "" if acq.precision_deg is None else f" and ±{acq.precision_deg:g}°"
+        return (f"precision: every line within ±{acq.precision_db:g} dB{phase} (95 %) "
+                f"after {frf.n_averages} averages")
+    return None
+
+
+class _CrestMeter:
+    """Crest factor of the controlled channel, per whole frame, averaged over frames."""
+
+    def __init__(self, frame_n: int) -> None:
+        self.frame_n = frame_n
+        self._pending: list[NDArray] = []
+        self._values: list[float] = []
+
+    def add(self, samples: NDArray[np.float64]) -> None:
+        self._pending.append(samples)
+        data = np.concatenate(self._pending)
+        whole = data.size // self.frame_n
+        for i in range(whole):
+            self._values.append(crest_factor(data[i * self.frame_n:(i + 1) * self.frame_n]))
+        self._pending = [data[whole * self.frame_n:]]
+
+    @property
+    def value(self) -> float | None:
+        return float(np.mean(self._values)) if self._values else None
 
 
 def _num(x: float) -> float | None:

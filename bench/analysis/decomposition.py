@@ -41,7 +41,7 @@ def _as_frf_array(
     h: FrfLike, name: str, freq_hz: NDArray[np.float64] | None
 ) -> tuple[NDArray[np.complex128], NDArray[np.float64] | None]:
     """An FRF's complex values (``hv`` of an estimate) and the grid it carries, if any."""
-    if isinstance(h, FRF):
+    if hasattr(h, "hv"):  # an estimate, Welch (FRF) or periodic
         if h.n_outputs != 1:
             raise ValueError(f"{name}: expected a single-output FRF, got {h.n_outputs} outputs")
         values, grid = h.hv, h.freq_hz

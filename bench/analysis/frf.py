@@ -18,11 +18,14 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal, stats
+
+if TYPE_CHECKING:
+    from bench.analysis.periodic import PeriodicFRF
 
 __all__ = [
     "FRF",
@@ -31,6 +34,7 @@ __all__ = [
     "effective_averages",
     "estimate",
     "goodman_radius",
+    "within_precision",
 ]
 
 #: Default excitation band of the bench, Hz (both ends are lines of the estimate).
@@ -138,6 +142,8 @@ class FRF:
     input: Channel = field(default_factory=lambda: Channel("x"))
     output: tuple[Channel, ...] = field(default_factory=lambda: (Channel("y"),))
 
+    estimator = "welch"
+
     @property
     def n_outputs(self) -> int:
         return 1 if self.gyy.ndim == 1 else self.gyy.shape[0]
@@ -219,6 +225,7 @@ class FRF:
             )
         lo, hi = self.gain_ci95
         return {
+            "estimator": "welch",
             "freq_hz": self.freq_hz.tolist(),
             "hv": _complex_to_dict(self.hv),
             "h1": _complex_to_dict(self.h1),
@@ -237,6 +244,8 @@ class FRF:
             "gxx": self.gxx.tolist(),
             "gyy": self.gyy.tolist(),
             "gxy": _complex_to_dict(self.gxy),
+            "periods_discarded": 0,
+            "distortion_db": None,
         }
 
     def to_json(self) -> str:
@@ -252,14 +261,22 @@ class FRF:
         return json.dumps(self.to_dict(), allow_nan=True)
 
     @classmethod
-    def from_json(cls, text: str) -> FRF:
-        """Rebuild an FRF written by :meth:`to_json`; ``ValueError`` says which key is wrong."""
+    def from_json(cls, text: str) -> FRF | PeriodicFRF:
+        """Rebuild an FRF written by :meth:`to_json` or by the periodic estimator's
+        ``to_json`` (``"estimator": "periodic"``); ``ValueError`` says which key is wrong."""
         try:
             doc = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ValueError(f"FRF JSON is not valid JSON: {exc}") from exc
         if not isinstance(doc, dict):
             raise ValueError("FRF JSON: top level must be an object")
+        estimator = doc.get("estimator", "welch")
+        if estimator == "periodic":
+            from bench.analysis.periodic import PeriodicFRF
+
+            return PeriodicFRF.from_dict(doc)
+        if estimator != "welch":
+            raise ValueError(f"FRF JSON: unknown estimator {estimator!r} ('welch' or 'periodic')")
         required = ("freq_hz", "gxx", "gyy", "gxy", "n_averages", "fs_hz", "record_s")
         missing = [k for k in required if k not in doc]
         if missing:
@@ -288,6 +305,20 @@ class FRF:
             input=Channel(**doc.get("input", {"name": "x"})),
             output=(Channel(**doc.get("output", {"name": "y"})),),
         )
+
+
+def within_precision(frf: FRF | PeriodicFRF, gain_db: float, phase_deg: float | None = None
+                     ) -> bool:
+    """Whether every line's 95 % gain bounds lie within ``±gain_db`` of the estimate (and its
+    phase bound within ``±phase_deg``); works for any estimate with ``gain_ci95``."""
+    gain = np.abs(frf.hv)
+    lo, hi = frf.gain_ci95
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ok = bool(np.all((lo > 0) & (20 * np.log10(hi / gain) <= gain_db)
+                         & (20 * np.log10(gain / lo) <= gain_db)))
+    if phase_deg is not None:
+        ok = ok and bool(np.all(frf.phase_ci95_deg <= phase_deg))
+    return ok
 
 
 def _as_channels(output: Channel | Sequence[Channel] | None, n_outputs: int) -> tuple[Channel, ...]:

@@ -1,0 +1,212 @@
+"""Drive loops: what the actuator is sent and how it is corrected, frame by frame.
+
+A drive loop is the one thing that differs between random and periodic excitation during a run:
+it synthesises the drive (:meth:`DriveLoop.take`), digests each control frame of played drive
+and measured control channel (:meth:`DriveLoop.frame_done`) and is frozen for the acquisition
+when the signal must stay as it is (:meth:`DriveLoop.hold`). The runner does the rest.
+
+- :class:`RandomDrive`: band-limited random noise whose PSD the random controller corrects
+  (frames of ``control.frame_s``).
+- :class:`MultisineDrive`: a periodic multisine of period ``acquisition.record_s`` whose
+  complex amplitude per excited line is corrected toward a low-crest-factor target on the
+  *controlled* signal, one period per control frame; held fixed while acquiring, so every
+  acquired period is the same periodic steady state.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bench.analysis.multisine import (band_lines, crest_factor, low_crest_phases, multisine_lines,
+                                      synthesize)
+from protocols.control import ControlStatus, RandomController
+from protocols.definition import TestDefinition
+from protocols.excitation import RandomSynth
+
+__all__ = ["DriveLoop", "MultisineDrive", "RandomDrive", "drive_for", "frf_lines_hz"]
+
+#: Seed of the random-odd line draw: the same for every test, so a campaign's FRFs share lines.
+LINE_SET_SEED = 1
+_FORGET = 0.5
+
+
+class DriveLoop(Protocol):
+    frame_n: int  #: samples per control frame
+    freq_hz: NDArray[np.float64]  #: lines the control reports errors on
+
+    def take(self, n: int) -> NDArray[np.float64]: ...
+    def frame_done(self, drive: NDArray[np.float64], control: NDArray[np.float64]
+                   ) -> ControlStatus: ...
+    def hold(self) -> None: ...
+    @property
+    def at_full_level(self) -> bool: ...
+
+
+class RandomDrive:
+    """Random synthesiser and random controller; the control goes on while acquiring."""
+
+    def __init__(self, d: TestDefinition, fs_hz: float, rng: np.random.Generator,
+                 drive_rms_limit: float) -> None:
+        self.synth = RandomSynth(fs_hz, d.control.frame_s, d.excitation.band_hz,
+                                 d.excitation.crest_factor, rng)
+        self.controller = RandomController(fs_hz, self.synth.freq_hz, d.excitation, d.control,
+                                           drive_rms_limit)
+        self.synth.set_psd(self.controller.drive_psd)
+        self.frame_n = int(round(d.control.frame_s * fs_hz))
+        self.freq_hz = self.controller.freq_hz
+
+    @property
+    def at_full_level(self) -> bool:
+        return self.controller.at_full_level
+
+    def take(self, n: int) -> NDArray[np.float64]:
+        return self.synth.take(n)
+
+    def frame_done(self, drive: NDArray[np.float64], control: NDArray[np.float64]
+                   ) -> ControlStatus:
+        status = self.controller.frame_done(drive, control)
+        self.synth.set_psd(self.controller.drive_psd)
+        return status
+
+    def hold(self) -> None:
+        """Random excitation is stationary whatever the control does: nothing to freeze."""
+
+
+class MultisineDrive:
+    """A periodic multisine, controlled per excited line on the periodic steady state.
+
+    Target on the controlled channel: ``T``, amplitude ``level_rms·sqrt(2/K)`` on each of the
+    ``K`` excited lines (rms ``level_rms`` over the band, like the random target), phases from
+    :func:`~bench.analysis.multisine.low_crest_phases`. Period ``q`` is synthesised as
+    ``g_q·D`` — ``D`` the full-level drive spectrum, ``g_q`` the ramp gain, rising from
+    ``start_db`` over ``ramp_frames`` periods. Each measured period ``p`` (played spectrum
+    ``S_p`` known) adds to a least-squares estimate ``Ĥ = Σ w C_p S_p* / Σ w |S_p|²`` whose
+    older periods are weighted down by ``_FORGET`` each (their transients are the largest);
+    then ``D ← D·(T/(Ĥ D))^α`` (``α`` the relaxation, the magnitude step limited to twice
+    ``max_step_db``). The update is absolute, so the one-period lag between measuring and
+    playing (the drive is written ahead) never corrects twice. Each period's error is against
+    the level it was played at. The drive's peak is held below ``drive_peak_limit``.
+    """
+
+    def __init__(self, d: TestDefinition, fs_hz: float, drive_peak_limit: float) -> None:
+        exc, ctl = d.excitation, d.control
+        self.n = int(round(d.acquisition.record_s * fs_hz))
+        self.frame_n = self.n
+        self.excited, self.unexcited = multisine_lines(self.n, fs_hz, exc.band_hz, exc.lines,
+                                                       seed=LINE_SET_SEED)
+        self.freq_hz = self.excited * fs_hz / self.n
+        amplitude = exc.level_rms * np.sqrt(2.0 / self.excited.size)
+        phases = low_crest_phases(self.n, self.excited, np.ones(self.excited.size))
+        self.target = amplitude * np.exp(1j * phases)
+        self.design_crest_factor = crest_factor(synthesize(self.n, self.excited, self.target))
+        self.ctl = ctl
+        self.start_db = exc.start_db
+        self.ramp_periods = max(exc.ramp_frames, 1)
+        self.drive_peak_limit = drive_peak_limit
+        self.drive = self.target / ctl.initial_gain  # full-level drive spectrum D
+        self._played: list[tuple[NDArray[np.complex128], float]] = []  # (S_q, g_q)
+        self._buffer = np.zeros(0)
+        self.frames = 0
+        self.held = False
+        self._last_full = False
+        self._cs = np.zeros(self.excited.size, dtype=complex)
+        self._ss = np.zeros(self.excited.size)
+
+    def level_db(self, period: int) -> float:
+        """Ramp level of period ``period``, dB re the target (0 from ``ramp_frames`` on)."""
+        return min(0.0, self.start_db * (1.0 - period / self.ramp_periods))
+
+    def _limited(self, spectrum: NDArray[np.complex128]) -> NDArray[np.complex128]:
+        peak = float(np.max(np.abs(synthesize(self.n, self.excited, spectrum))))
+        return spectrum * (self.drive_peak_limit / peak) if peak > self.drive_peak_limit \
+            else spectrum
+
+    @property
+    def at_full_level(self) -> bool:
+        """Whether the last period measured was played at full level."""
+        return self._last_full
+
+    def take(self, n: int) -> NDArray[np.float64]:
+        """The next ``n`` drive samples; whole periods are synthesised as they are needed."""
+        parts = [self._buffer]
+        have = self._buffer.size
+        while have < n:
+            q = len(self._played)
+            if self.held and self._played:
+                spectrum, gain = self._played[-1]
+            else:
+                gain = 10 ** (self.level_db(q) / 20)
+                spectrum = self._limited(gain * self.drive)
+            self._played.append((spectrum, gain))
+            parts.append(synthesize(self.n, self.excited, spectrum))
+            have += self.n
+        stream = np.concatenate(parts)
+        self._buffer = stream[n:]
+        return stream[:n]
+
+    def line_spectrum(self, period: NDArray[np.float64]) -> NDArray[np.complex128]:
+        """Amplitude spectrum of one period on the excited lines."""
+        return np.fft.rfft(period)[self.excited] * (2.0 / self.n)
+
+    def frame_done(self, drive: NDArray[np.float64], control: NDArray[np.float64]
+                   ) -> ControlStatus:
+        """Digest period ``frames`` (its played drive is known here; ``drive`` is unused)."""
+        measured = self.line_spectrum(control)
+        played, gain = self._played[self.frames]
+        self.frames += 1
+        wanted = self.target * gain
+        with np.errstate(divide="ignore"):
+            error_db = 20 * np.log10(np.abs(measured) / np.abs(wanted))
+        rms_error_db = float(10 * np.log10(np.sum(np.abs(measured) ** 2)
+                                           / np.sum(np.abs(wanted) ** 2)))
+        max_err = float(np.max(np.abs(error_db)))
+        full = self._last_full = gain >= 1.0 - 1e-12
+        status = ControlStatus(
+            frame=self.frames, level_db=float(20 * np.log10(gain)), max_error_db=max_err,
+            rms_error_db=rms_error_db,
+            drive_rms=float(np.sqrt(np.sum(np.abs(played) ** 2) / 2.0)),
+            converged=full and max_err <= self.ctl.tolerance_db,
+            warn=full and max_err > self.ctl.warn_db,
+            abort=full and (max_err > self.ctl.abort_db
+                            or abs(rms_error_db) > self.ctl.rms_abort_db),
+            error_db=error_db,
+        )
+        self._cs = _FORGET * self._cs + measured * np.conj(played)
+        self._ss = _FORGET * self._ss + np.abs(played) ** 2
+        if self.held:
+            return status
+        h = self._cs / self._ss
+        alpha = self.ctl.relaxation
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(np.abs(h) > 0, self.target / (h * self.drive), 1.0)
+        step_db = np.clip(alpha * 20 * np.log10(np.abs(ratio)), -2 * self.ctl.max_step_db,
+                          2 * self.ctl.max_step_db)
+        self.drive = self.drive * 10 ** (step_db / 20) * np.exp(1j * alpha * np.angle(ratio))
+        return status
+
+    def hold(self) -> None:
+        """Stop correcting: every period from now on repeats the last one synthesised."""
+        self.held = True
+
+
+def drive_for(d: TestDefinition, fs_hz: float, rng: np.random.Generator, *,
+              drive_peak_limit: float, drive_rms_limit: float) -> DriveLoop:
+    """The drive loop the definition's ``excitation.signal`` asks for."""
+    if d.excitation.signal == "multisine":
+        return MultisineDrive(d, fs_hz, drive_peak_limit)
+    return RandomDrive(d, fs_hz, rng, drive_rms_limit)
+
+
+def frf_lines_hz(d: TestDefinition, fs_hz: float) -> NDArray[np.float64]:
+    """The lines the test's FRF will have: the band's lines of ``record_s`` for random
+    excitation, the excited lines of the multisine otherwise."""
+    n = int(round(d.acquisition.record_s * fs_hz))
+    if d.excitation.signal == "multisine":
+        lines, _ = multisine_lines(n, fs_hz, d.excitation.band_hz, d.excitation.lines,
+                                   seed=LINE_SET_SEED)
+    else:
+        lines = band_lines(n, fs_hz, d.excitation.band_hz)
+    return lines * fs_hz / n
