@@ -182,9 +182,13 @@ class RunManager:
             safety = self.session.rig.layer.safety
             if safety is not None and safety.estop:
                 raise PreconditionFailed("precondition failed: e-stop released")
+            signal = params.get("signal") or ("multisine" if params.get("lines") else None)
             definition = load_definition(test).with_acquisition(
                 averages=params.get("averages"), record_s=params.get("record_s"),
-                overlap=params.get("overlap")).with_level(params.get("level"))
+                overlap=params.get("overlap"), precision_db=params.get("precision_db"),
+                precision_deg=params.get("precision_deg"),
+            ).with_excitation(level_rms=params.get("level"), signal=signal,
+                              lines=params.get("lines"))
             problem = definition.problem_at(self.session.rig.config.fs_hz)
             if problem:
                 raise ValueError(problem)
@@ -240,8 +244,13 @@ class RunManager:
             return
         summary = {}
         if result.frf is not None:
-            summary = {"n_averages": result.frf.n_averages,
-                       "median_coherence": float(np.median(result.frf.coherence))}
+            frf = result.frf
+            summary = {"n_averages": frf.n_averages,
+                       "median_coherence": float(np.median(frf.coherence)),
+                       "estimator": frf.estimator,
+                       "periods_discarded": getattr(frf, "periods_discarded", 0),
+                       "stop_reason": result.stop_reason, "crest_factor": result.crest_factor,
+                       "distortion_db": getattr(frf, "distortion_level_db", None)}
         self.catalog.update_run(
             run_id, state=result.state, reason=result.reason, summary=summary,
             recording=str(result.recording) if result.recording else None,

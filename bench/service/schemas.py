@@ -113,6 +113,14 @@ class RunIn(BaseModel):
         "number of samples at any rig rate the bench supports)"))
     overlap: float | None = Field(None, ge=0.0, le=0.9)
     level: float | None = Field(None, gt=0.0, le=20.0)
+    signal: Literal["random", "multisine"] | None = Field(
+        None, description="random (the paper's protocol, the default) or a periodic multisine")
+    lines: Literal["all", "random-odd"] | None = Field(
+        None, description="multisine lines; random-odd measures distortion (implies multisine)")
+    precision_db: float | None = Field(None, ge=0.01, le=20.0, description=(
+        "stop once every line's 95 % gain bound is within ±dB; averages is the ceiling"))
+    precision_deg: float | None = Field(None, ge=0.01, le=90.0, description=(
+        "and its 95 % phase bound within ±degrees (needs precision_db)"))
 
 
 class RunParams(_Out):
@@ -120,6 +128,10 @@ class RunParams(_Out):
     record_s: float | None = None
     overlap: float | None = None
     level: float | None = None
+    signal: str | None = None
+    lines: str | None = None
+    precision_db: float | None = None
+    precision_deg: float | None = None
 
 
 class RunProgress(BaseModel):
@@ -143,6 +155,13 @@ class RunProgress(BaseModel):
 class RunSummary(_Out):
     n_averages: int | None = None
     median_coherence: float | None = None
+    estimator: Literal["welch", "periodic"] | None = None
+    periods_discarded: int | None = None
+    stop_reason: str | None = None
+    crest_factor: float | None = Field(None, description="of the controlled channel")
+    distortion_db: float | None = Field(
+        None, description="power mean of the output on unexcited lines against the excited "
+                          "lines, dB (random-odd multisine only)")
 
 
 class AuditEntry(_Out):
@@ -235,6 +254,12 @@ class FrfOut(BaseModel):
     n_averages: int
     fs_hz: float
     record_s: float
+    estimator: Literal["welch", "periodic"] = "welch"
+    periods_discarded: int = 0
+    stop_reason: str | None = None
+    crest_factor: float | None = None
+    distortion_db: list[float | None] | None = Field(
+        None, description="per unexcited line (distortion_freq_hz), dB; null for random")
 
 
 class Decomposition(BaseModel):

@@ -124,3 +124,22 @@ def test_decomposition_and_report_after_four_tests(live):
     assert adm[0] < 0
     html = op.get(f"/subjects/{sid}/report")
     assert html.status_code == 200 and html.text.count("data:image/png") == 5
+
+
+def test_multisine_run_with_precision_through_the_api(live):
+    op = live.client("operator")
+    sid = op.post("/subjects", json=SUBJECT).json()["id"]
+    bad = op.post("/runs", json={"test": "b2fol", "subject_id": sid, "precision_deg": 5.0})
+    assert bad.status_code == 422 and "precision_db" in json.dumps(bad.json())
+    r = op.post("/runs", json={"test": "b2fol", "subject_id": sid, "lines": "random-odd",
+                               "averages": 10, "precision_db": 1.0})
+    assert r.status_code == 202, r.json()
+    run = wait_state(op, r.json()["id"], {"done", "aborted", "failed"})
+    assert run["state"] == "done", run["reason"]
+    summary = run["summary"]
+    assert summary["estimator"] == "periodic" and summary["n_averages"] < 10
+    assert summary["stop_reason"].startswith("precision")
+    assert summary["crest_factor"] <= 1.6 and summary["distortion_db"] < -40
+    frf = op.get(f"/runs/{run['id']}/frf").json()
+    assert frf["estimator"] == "periodic" and len(frf["freq_hz"]) == 27
+    assert len(frf["distortion_db"]) == 44 and frf["stop_reason"] == summary["stop_reason"]
