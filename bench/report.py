@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["bode_png", "write_report"]
+__all__ = ["bode_png", "distortion_png", "write_report"]
 
 
 def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit: str) -> str:
@@ -65,6 +65,48 @@ def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit
     return base64.b64encode(buf.getvalue()).decode()
 
 
+def distortion_png(runs: dict[str, Any]) -> str | None:
+    """Output level per line of each random-odd multisine run, excited and unexcited lines,
+    dB against the excited lines' rms; None when no run has unexcited lines."""
+    frfs = {t: r.frf for t, r in runs.items() if getattr(r.frf, "y_unexcited", np.zeros(0)).size}
+    if not frfs:
+        return None
+    fig, axes = plt.subplots(len(frfs), 1, figsize=(7.5, 1.9 * len(frfs) + 0.6), sharex=True,
+                             squeeze=False)
+    for ax, (test, frf) in zip(axes[:, 0], frfs.items()):
+        ref = np.sqrt(np.mean(np.abs(frf.y_mean) ** 2))
+        ax.plot(frf.freq_hz, 20 * np.log10(np.abs(frf.y_mean) / ref), "o", ms=3,
+                label="excited lines")
+        ax.plot(frf.distortion_freq_hz, frf.distortion_db, "x", ms=4, color="tab:red",
+                label=f"unexcited lines (level {frf.distortion_level_db:.0f} dB)")
+        ax.set_ylabel(f"{test.upper()}: {frf.output[0].name}\n[dB]", fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="lower left")
+    axes[0, 0].set_title("Output per line: nonlinear distortion and noise on unexcited lines")
+    axes[-1, 0].set_xlabel("frequency [Hz]")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+def _runs_table(runs: dict[str, Any]) -> str:
+    def cell(v: Any, fmt: str = "{}") -> str:
+        return "–" if v is None else html.escape(fmt.format(v))
+
+    rows = "".join(
+        f"<tr><td>{t.upper()}</td><td>{html.escape(r.run_id)}</td><td>{r.state}</td>"
+        f"<td>{r.frf.estimator}</td><td>{r.frf.n_averages}</td>"
+        f"<td>{getattr(r.frf, 'periods_discarded', 0)}</td>"
+        f"<td>{cell(r.stop_reason)}</td><td>{cell(r.crest_factor, '{:.2f}')}</td>"
+        f"<td>{cell(getattr(r.frf, 'distortion_level_db', None), '{:.1f}')}</td></tr>"
+        for t, r in runs.items())
+    return ("<table><tr><th>test</th><th>run</th><th>outcome</th><th>estimator</th>"
+            "<th>averages</th><th>periods discarded</th><th>stopped on</th>"
+            "<th>crest factor (controlled)</th><th>distortion dB</th></tr>" + rows + "</table>")
+
+
 def _measured(label: str, frf) -> dict[str, Any]:
     lo, hi = frf.gain_ci95
     return {"label": label, "h": frf.hv, "coherence": frf.coherence, "lo": lo, "hi": hi,
@@ -106,8 +148,10 @@ def write_report(result, subject: dict[str, Any], path: Path,
         f"<td>{b.rms_phase_deg:.1f}</td><td>{b.n_flagged}/{b.n_lines}</td></tr>"
         for name, b in cmp.bands.items())
     subj = ", ".join(f"{html.escape(str(k))}={html.escape(str(v))}" for k, v in subject.items())
-    runs_html = "".join(f"<li>{t.upper()}: {html.escape(r.run_id)} — {r.state}, "
-                        f"{r.frf.n_averages} averages</li>" for t, r in runs.items())
+    runs_html = _runs_table(runs)
+    distortion = distortion_png(runs)
+    if distortion is not None:
+        figures.append(("Nonlinear distortion (random-odd multisine)", distortion))
     imgs = "".join(f'<h2>{html.escape(t)}</h2><img alt="{html.escape(t)}" '
                    f'src="data:image/png;base64,{png}">' for t, png in figures)
     path.write_text(f"""<!doctype html>
@@ -116,7 +160,7 @@ def write_report(result, subject: dict[str, Any], path: Path,
 table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:.2em .6em}}</style>
 </head><body>
 <h1>Biodynamic feedthrough campaign</h1>
-<p>Subject: {subj}</p><ul>{runs_html}</ul>
+<p>Subject: {subj}</p>{runs_html}
 <h2>Reconstructed against direct H_BDFT</h2>
 <table><tr><th>band</th><th>max |Δ| dB</th><th>rms dB</th><th>max |Δ| °</th><th>rms °</th>
 <th>low-coherence lines</th></tr>{rows}</table>

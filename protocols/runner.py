@@ -66,6 +66,7 @@ class RunResult:
     frf_path: Path | None = None
     started_at: str = ""
     k_abort: int | None = None
+    k_excitation_on: int | None = None
     k_excitation_off: int | None = None
     stop_reason: str = ""
     crest_factor: float | None = None  # of the controlled channel while acquiring
@@ -262,7 +263,7 @@ class TestRunner:
         self._excitation_started = True
         self._excitation_on = True
         k_start = clock.k + clock.seconds(0.05)
-        self._k_start = k_start
+        self._result.k_excitation_on = k_start
         drive: list[NDArray] = []
         self._drive_written = k_start
         self._fading = None

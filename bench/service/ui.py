@@ -151,9 +151,17 @@ def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore
     @app.post("/ui/runs", include_in_schema=False, response_class=HTMLResponse)
     def ui_start_run(test: str = Form(...), subject_id: int = Form(...),
                      averages: int = Form(...), record_s: float = Form(...),
+                     signal: str = Form("random"), precision_db: str = Form(""),
                      who: Principal = operator) -> HTMLResponse:
-        actions.start_run(_form(RunIn, {"test": test, "subject_id": subject_id,
-                                        "averages": averages, "record_s": record_s}), who)
+        fields = {"test": test, "subject_id": subject_id, "averages": averages,
+                  "record_s": record_s}
+        if signal == "random-odd":
+            fields["lines"] = "random-odd"
+        elif signal:
+            fields["signal"] = signal
+        if precision_db.strip():  # blank: every average; else validated like the API's
+            fields["precision_db"] = precision_db
+        actions.start_run(_form(RunIn, fields), who)
         return HTMLResponse(run_html(who))
 
     @app.post("/ui/abort", include_in_schema=False, response_class=HTMLResponse)

@@ -1,0 +1,104 @@
+"""Benchmark: the pilot's time on the rig, paper protocol against multisine with precision stopping.
+
+On the simulated rig with realism on (remnant, per-test variability, lever friction), for each
+seed, the same subject goes through CD, FDFT, B2FOL and BDFT twice or more:
+
+- ``paper``: random excitation, 60 × 10 s Hann records (the source paper's protocol);
+- ``multisine ±X dB``: periodic multisine on every band line, one 10 s period per average,
+  stopping once every line's 95 % gain bound is within ±X dB (60 periods at most).
+
+Both at the same rms level per test (the definition's ``level_rms``: the pilot feels the same
+stimulus). Pilot time is the excitation time of FDFT + B2FOL + BDFT — the pilot holds the grip
+in those — from the excitation's start to its ramp-down's end, ramp, control and transient
+periods included. Errors are those of H_ADM (from CD and FDFT) and of the direct H_BDFT against
+the exact model with the pilot the simulated rig drew for *that* run, as the 90th percentile
+(and the median) over the band's lines of |error| in dB and in degrees.
+Run: ``python -m benchmarks.pilot_time [--seeds 1 2] [--precision-db 0.5 0.3]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import numpy as np
+
+from bench.analysis.decomposition import decompose
+from bench.analysis.lever import LeverParams
+from bench.session import open_session
+from protocols.definition import TEST_NAMES, load_definition
+from protocols.runner import TestRunner
+from sim_hw.model.exact import exact_frfs
+
+PILOT_TESTS = ("fdft", "b2fol", "bdft")
+
+
+def _errors(estimate: np.ndarray, exact: np.ndarray) -> tuple[float, float, float, float]:
+    db = np.abs(20 * np.log10(np.abs(estimate / exact)))
+    deg = np.abs(np.degrees(np.angle(estimate / exact)))
+    return (float(np.percentile(db, 90)), float(np.median(db)),
+            float(np.percentile(deg, 90)), float(np.median(deg)))
+
+
+def one_protocol(seed: int, precision_db: float | None, out: str) -> dict:
+    """One subject through the four tests; pilot time and errors."""
+    defs = {}
+    for t in TEST_NAMES:
+        d = load_definition(t)
+        if precision_db is not None:
+            d = d.with_excitation(signal="multisine").with_acquisition(precision_db=precision_db)
+        defs[t] = d
+    frfs, pilots, pilot_s = {}, {}, 0.0
+    with open_session(sim="fast", seed=seed, realism=True) as session:
+        runner = TestRunner(session.rig, session.operator, out, seed=seed)
+        fs = session.rig.config.fs_hz
+        for t in TEST_NAMES:
+            run = runner.run(defs[t], {"code": "BENCH"}, f"s{seed}-{precision_db}-{t}")
+            if run.state != "done":
+                raise RuntimeError(f"{t} (seed {seed}): {run.state} {run.reason}")
+            frfs[t] = run.frf
+            pilots[t] = session.sim.rig.pilot  # drawn when the hand went on the grip
+            if t in PILOT_TESTS:
+                pilot_s += (run.k_excitation_off - run.k_excitation_on) / fs
+        physics = session.physics
+    f = frfs["bdft"].freq_hz
+    d = decompose(frfs["cd"], frfs["fdft"], frfs["b2fol"], LeverParams().h_cdft)
+    adm_exact = exact_frfs(f, physics, pilots["fdft"])["h_adm"]
+    bdft_exact = exact_frfs(f, physics, pilots["bdft"])["h_bdft"]
+    return {"pilot_s": pilot_s, "adm": _errors(d.h_adm, adm_exact),
+            "bdft": _errors(frfs["bdft"].hv, bdft_exact),
+            "averages": {t: frfs[t].n_averages for t in TEST_NAMES}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--precision-db", type=float, nargs="+", default=[0.5, 0.3])
+    args = ap.parse_args()
+    out = tempfile.mkdtemp(prefix="bdft-pilot-time-")
+    protocols = [("paper (random 60 × 10 s)", None)] + [
+        (f"multisine ±{p:g} dB", p) for p in args.precision_db]
+    rows = {name: [] for name, _ in protocols}
+    t0 = time.perf_counter()
+    for seed in args.seeds:
+        for name, precision in protocols:
+            rows[name].append(one_protocol(seed, precision, out))
+    print(f"pilot time and errors, realism on, seeds {args.seeds} "
+          f"({time.perf_counter() - t0:.0f} s wall)")
+    head = (f"{'protocol':<26}{'pilot s':>9}{'ratio':>7}  {'H_ADM p90 dB':>12}{'°':>6}"
+            f"{'med dB':>8}{'°':>6}  {'H_BDFT p90 dB':>13}{'°':>6}{'med dB':>8}{'°':>6}"
+            "  averages cd/fdft/b2fol/bdft")
+    print(head)
+    paper_s = np.mean([r["pilot_s"] for r in rows[protocols[0][0]]])
+    for name, _ in protocols:
+        for seed, r in zip(args.seeds, rows[name]):
+            a, b = r["adm"], r["bdft"]
+            avg = "/".join(str(r["averages"][t]) for t in TEST_NAMES)
+            print(f"{name + f' s{seed}':<26}{r['pilot_s']:>9.0f}{r['pilot_s'] / paper_s:>7.3f}  "
+                  f"{a[0]:>12.3f}{a[2]:>6.2f}{a[1]:>8.3f}{a[3]:>6.2f}  "
+                  f"{b[0]:>13.3f}{b[2]:>6.2f}{b[1]:>8.3f}{b[3]:>6.2f}  {avg}")
+
+
+if __name__ == "__main__":
+    main()
