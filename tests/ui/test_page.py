@@ -72,6 +72,24 @@ def test_operator_runs_a_cd_test_and_watches_it_live(page_as, server, tmp_path):
     page.wait_for_function("document.getElementById('bode-title').textContent.includes('final')")
 
 
+def test_a_random_odd_multisine_run_with_precision_from_the_form(page_as, server):
+    page = page_as("operator")
+    _add_subject(page, "S03")
+    page.select_option("#start-test", "b2fol")
+    page.select_option("#start-subject", label="S03")
+    page.fill("#start-averages", "12")
+    page.select_option("#start-signal", "random-odd")
+    page.fill("#start-precision", "1.0")
+    page.click("#start")
+    page.wait_for_selector("#run-state.state-done", timeout=60_000)
+    row = page.locator("#runs-table tr", has_text="B2FOL").first
+    result = row.locator("td.run-result").inner_text()
+    assert result.startswith("periodic, 6 averages") and "crest 1." in result, result
+    assert "distortion" in result and "precision: every line within ±1 dB" in result, result
+    frf = page.request.get(server.url + row.locator("a.dl-frf").get_attribute("href")).json()
+    assert frf["estimator"] == "periodic" and len(frf["freq_hz"]) == 27
+
+
 def test_abort_from_the_page_turns_the_excitation_off(page_as, server, tmp_path):
     page = page_as("operator", 1920, 1080)
     _add_subject(page, "S02")
