@@ -8,6 +8,10 @@ ramps the excitation down (it is off within 300 ms of rig time of the cause: abo
 every 0.1 s step and the ramp lasts 0.1 s), closes the recording so it stays readable, and
 records the reason.
 
+What is played and how it is corrected is the drive loop's business (random or multisine,
+``protocols/drives.py``); the estimator follows it (Welch or periodic). Acquisition stops at
+``averages`` or, with ``precision_db``, as soon as every line's 95 % bounds are that tight.
+
 The runner only knows the drivers and the run's clock; whether the rig is simulated is the
 clock's business (and the operator's, who may be the simulated one).
 """
