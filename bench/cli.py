@@ -244,18 +244,18 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes):
 
 
 def _definitions(tests, averages, record_s, overlap, level, signal=None, lines=None,
-                 precision_db=None, precision_deg=None, fs_hz: float = 512.0):
+                 precision_db=None, precision_deg=None, match=None, fs_hz: float = 512.0):
     """The tests' definitions with the command line's settings; a combination that cannot
     run is refused here, before any rig is touched (exit 2, naming the option)."""
     from protocols.definition import load_definition
 
-    if lines is not None and signal is None:
+    if (lines is not None or match is not None) and signal is None:
         signal = "multisine"
     try:
         defs = {t: load_definition(t).with_acquisition(
                     averages=averages, record_s=record_s, overlap=overlap,
                     precision_db=precision_db, precision_deg=precision_deg,
-                ).with_excitation(level_rms=level, signal=signal, lines=lines)
+                ).with_excitation(level_rms=level, signal=signal, lines=lines, match=match)
                 for t in tests}
         problem = next((p for d in defs.values() if (p := d.problem_at(fs_hz))), None)
         if problem:
@@ -310,6 +310,8 @@ _SIGNAL = typer.Option(None, "--signal", help="random (the paper's protocol, def
                        "multisine (periodic, one period per record)")
 _LINES = typer.Option(None, "--lines", help="multisine lines: all or random-odd (distortion "
                       "measured on the unexcited lines)")
+_MATCH = typer.Option(None, "--match", help="multisine level: rms (the random test's, default) "
+                      "or peak (its peak: higher rms, same actuator and envelope peaks)")
 _PREC = typer.Option(None, "--precision-db", min=0.01, max=20.0, help="stop once every line's "
                      "95 %% gain bound is within ±dB (--averages is the ceiling)")
 _PREC_DEG = typer.Option(None, "--precision-deg", min=0.01, max=90.0,
@@ -325,9 +327,9 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
              sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: str = _CFG,
              pilot: str = _PILOT, averages: int = _AVG, record_s: float = _REC,
              overlap: float = _OVL, level: float = _LEVEL, signal: str = _SIGNAL,
-             lines: str = _LINES, precision_db: float = _PREC, precision_deg: float = _PREC_DEG,
-             seed: int = _SEED, realism: str = _REAL, yes: bool = _YES,
-             out: str = _OUT) -> None:
+             lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
+             precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
+             yes: bool = _YES, out: str = _OUT) -> None:
     """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json."""
     import time
 
@@ -337,7 +339,7 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
     if test not in TEST_NAMES:
         raise typer.BadParameter(f"one of {', '.join(TEST_NAMES)}", param_hint="TEST")
     definition = _definitions([test], averages, record_s, overlap, level, signal, lines,
-                              precision_db, precision_deg)[test]
+                              precision_db, precision_deg, match)[test]
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes)
     run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{test}"
     with session:
@@ -361,9 +363,9 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
 def campaign(sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: str = _CFG,
              pilot: str = _PILOT, averages: int = _AVG, record_s: float = _REC,
              overlap: float = _OVL, level: float = _LEVEL, signal: str = _SIGNAL,
-             lines: str = _LINES, precision_db: float = _PREC, precision_deg: float = _PREC_DEG,
-             seed: int = _SEED, realism: str = _REAL, yes: bool = _YES,
-             out: str = _OUT) -> None:
+             lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
+             precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
+             yes: bool = _YES, out: str = _OUT) -> None:
     """Run CD, FDFT, B2FOL and BDFT, decompose H_BDFT, write decomposition.json and report.html."""
     import time
 
@@ -373,7 +375,7 @@ def campaign(sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: 
     from protocols.runner import TestRunner
 
     definitions = _definitions(TEST_NAMES, averages, record_s, overlap, level, signal, lines,
-                               precision_db, precision_deg)
+                               precision_db, precision_deg, match)
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes)
     t0 = time.perf_counter()
     with session:

@@ -13,7 +13,11 @@ in those — from the excitation's start to its ramp-down's end, ramp, control a
 periods included. Errors are those of H_ADM (from CD and FDFT) and of the direct H_BDFT against
 the exact model with the pilot the simulated rig drew for *that* run, as the 90th percentile
 (and the median) over the band's lines of |error| in dB and in degrees.
-Run: ``python -m benchmarks.pilot_time [--seeds 1 2] [--precision-db 0.5 0.3]``.
+With ``--peak-precision-db`` the multisine also runs at the random test's *peak* (higher rms,
+the same actuator and envelope peaks) in the pilot's tests, on rows of its own (CD stays at
+equal rms: at equal peak its free lever passes the 8° angle limit).
+Run: ``python -m benchmarks.pilot_time [--seeds 1 2] [--precision-db 0.5 0.3]
+[--peak-precision-db 0.5]``.
 """
 
 from __future__ import annotations
@@ -41,20 +45,23 @@ def _errors(estimate: np.ndarray, exact: np.ndarray) -> tuple[float, float, floa
             float(np.percentile(deg, 90)), float(np.median(deg)))
 
 
-def one_protocol(seed: int, precision_db: float | None, out: str) -> dict:
-    """One subject through the four tests; pilot time and errors."""
+def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "rms") -> dict:
+    """One subject through the four tests; pilot time and errors. ``precision_db`` None is the
+    paper's protocol, else a multisine at the random test's ``match`` (rms or peak)."""
     defs = {}
     for t in TEST_NAMES:
         d = load_definition(t)
         if precision_db is not None:
-            d = d.with_excitation(signal="multisine").with_acquisition(precision_db=precision_db)
+            # CD at equal rms always: at its random test's peak the free lever passes 8°
+            d = d.with_excitation(signal="multisine", match="rms" if t == "cd" else match
+                                  ).with_acquisition(precision_db=precision_db)
         defs[t] = d
     frfs, pilots, pilot_s = {}, {}, 0.0
     with open_session(sim="fast", seed=seed, realism=True) as session:
         runner = TestRunner(session.rig, session.operator, out, seed=seed)
         fs = session.rig.config.fs_hz
         for t in TEST_NAMES:
-            run = runner.run(defs[t], {"code": "BENCH"}, f"s{seed}-{precision_db}-{t}")
+            run = runner.run(defs[t], {"code": "BENCH"}, f"s{seed}-{precision_db}-{match}-{t}")
             if run.state != "done":
                 raise RuntimeError(f"{t} (seed {seed}): {run.state} {run.reason}")
             frfs[t] = run.frf
@@ -74,16 +81,19 @@ def one_protocol(seed: int, precision_db: float | None, out: str) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--precision-db", type=float, nargs="+", default=[0.5, 0.3])
+    ap.add_argument("--precision-db", type=float, nargs="+", default=[0.5])
+    ap.add_argument("--peak-precision-db", type=float, nargs="*", default=[0.5],
+                    help="also at equal peak (higher rms), its own rows")
     args = ap.parse_args()
     out = tempfile.mkdtemp(prefix="bdft-pilot-time-")
-    protocols = [("paper (random 60 × 10 s)", None)] + [
-        (f"multisine ±{p:g} dB", p) for p in args.precision_db]
-    rows = {name: [] for name, _ in protocols}
+    protocols = ([("paper (random 60 × 10 s)", None, "rms")]
+                 + [(f"multisine ±{p:g} dB", p, "rms") for p in args.precision_db]
+                 + [(f"multisine ±{p:g} dB, peak", p, "peak") for p in args.peak_precision_db])
+    rows = {name: [] for name, _, _ in protocols}
     t0 = time.perf_counter()
     for seed in args.seeds:
-        for name, precision in protocols:
-            rows[name].append(one_protocol(seed, precision, out))
+        for name, precision, match in protocols:
+            rows[name].append(one_protocol(seed, precision, out, match))
     print(f"pilot time and errors, realism on, seeds {args.seeds} "
           f"({time.perf_counter() - t0:.0f} s wall)")
     head = (f"{'protocol':<26}{'pilot s':>9}{'ratio':>7}  {'H_ADM p90 dB':>12}{'°':>6}"
@@ -91,7 +101,7 @@ def main() -> None:
             "  averages cd/fdft/b2fol/bdft")
     print(head)
     paper_s = np.mean([r["pilot_s"] for r in rows[protocols[0][0]]])
-    for name, _ in protocols:
+    for name, _, _ in protocols:
         for seed, r in zip(args.seeds, rows[name]):
             a, b = r["adm"], r["bdft"]
             avg = "/".join(str(r["averages"][t]) for t in TEST_NAMES)

@@ -43,6 +43,9 @@ class Excitation(_Model):
     ramp_frames: int = Field(2, ge=0, le=10)
     crest_factor: float = Field(3.5, ge=1.5, le=10, description="random: clipping level")
     signal: Literal["random", "multisine"] = "random"
+    match: Literal["rms", "peak"] = Field(
+        "rms", description="multisine level: the random test's rms (the pilot feels the same "
+                           "stimulus) or its peak, crest_factor × level_rms (higher rms)")
     lines: Literal["all", "random-odd"] = Field(
         "all", description="multisine: every band line, or odd lines with one per group of "
                            "four left out (even and left-out lines measure distortion)")
@@ -115,6 +118,8 @@ class TestDefinition(_Model):
             raise ValueError("a shaker test needs the stinger attached")
         if self.acquisition.precision_deg is not None and self.acquisition.precision_db is None:
             raise ValueError("acquisition.precision_deg needs acquisition.precision_db")
+        if self.excitation.signal == "random" and self.excitation.match != "rms":
+            raise ValueError("excitation.match = 'peak' applies to a multisine")
         if self.excitation.signal == "random" and self.excitation.lines != "all":
             raise ValueError("excitation.lines applies to a multisine: set excitation.signal "
                              "to 'multisine' or lines to 'all'")

@@ -79,8 +79,9 @@ class MultisineDrive:
     """A periodic multisine, controlled per excited line on the periodic steady state.
 
     Target on the controlled channel: ``T``, amplitude ``level_rms·sqrt(2/K)`` on each of the
-    ``K`` excited lines (rms ``level_rms`` over the band, like the random target), phases from
-    :func:`~bench.analysis.multisine.low_crest_phases`. Period ``q`` is synthesised as
+    ``K`` excited lines (rms ``level_rms`` over the band, like the random target; with
+    ``match = "peak"`` the rms is raised by ``crest_factor / design crest factor`` so that the
+    peak is the random test's), phases from :func:`~bench.analysis.multisine.low_crest_phases`. Period ``q`` is synthesised as
     ``g_q·D`` — ``D`` the full-level drive spectrum, ``g_q`` the ramp gain, rising from
     ``start_db`` over ``ramp_frames`` periods. Each measured period ``p`` (played spectrum
     ``S_p`` known) adds to a least-squares estimate ``Ĥ = Σ w C_p S_p* / Σ w |S_p|²`` whose
@@ -98,10 +99,12 @@ class MultisineDrive:
         self.excited, self.unexcited = multisine_lines(self.n, fs_hz, exc.band_hz, exc.lines,
                                                        seed=LINE_SET_SEED)
         self.freq_hz = self.excited * fs_hz / self.n
-        amplitude = exc.level_rms * np.sqrt(2.0 / self.excited.size)
         phases = low_crest_phases(self.n, self.excited, np.ones(self.excited.size))
-        self.target = amplitude * np.exp(1j * phases)
-        self.design_crest_factor = crest_factor(synthesize(self.n, self.excited, self.target))
+        shape = np.exp(1j * phases)
+        self.design_crest_factor = crest_factor(synthesize(self.n, self.excited, shape))
+        level_rms = exc.level_rms * (exc.crest_factor / self.design_crest_factor
+                                     if exc.match == "peak" else 1.0)
+        self.target = level_rms * np.sqrt(2.0 / self.excited.size) * shape
         self.ctl = ctl
         self.start_db = exc.start_db
         self.ramp_periods = max(exc.ramp_frames, 1)

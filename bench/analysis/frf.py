@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import signal, stats
 
 if TYPE_CHECKING:
+    from bench.analysis.mimo import MimoFRF
     from bench.analysis.periodic import PeriodicFRF
 
 __all__ = [
@@ -261,9 +262,10 @@ class FRF:
         return json.dumps(self.to_dict(), allow_nan=True)
 
     @classmethod
-    def from_json(cls, text: str) -> FRF | PeriodicFRF:
-        """Rebuild an FRF written by :meth:`to_json` or by the periodic estimator's
-        ``to_json`` (``"estimator": "periodic"``); ``ValueError`` says which key is wrong."""
+    def from_json(cls, text: str) -> FRF | PeriodicFRF | MimoFRF:
+        """Rebuild an FRF written by :meth:`to_json`, or by the periodic or two-input
+        estimators' ``to_json`` (``"estimator"``: ``"periodic"``, ``"mimo-periodic"``);
+        ``ValueError`` says which key is wrong."""
         try:
             doc = json.loads(text)
         except json.JSONDecodeError as exc:
@@ -275,8 +277,13 @@ class FRF:
             from bench.analysis.periodic import PeriodicFRF
 
             return PeriodicFRF.from_dict(doc)
+        if estimator == "mimo-periodic":
+            from bench.analysis.mimo import MimoFRF
+
+            return MimoFRF.from_dict(doc)
         if estimator != "welch":
-            raise ValueError(f"FRF JSON: unknown estimator {estimator!r} ('welch' or 'periodic')")
+            raise ValueError(f"FRF JSON: unknown estimator {estimator!r} ('welch', 'periodic' "
+                             "or 'mimo-periodic')")
         required = ("freq_hz", "gxx", "gyy", "gxy", "n_averages", "fs_hz", "record_s")
         missing = [k for k in required if k not in doc]
         if missing:

@@ -182,13 +182,14 @@ class RunManager:
             safety = self.session.rig.layer.safety
             if safety is not None and safety.estop:
                 raise PreconditionFailed("precondition failed: e-stop released")
-            signal = params.get("signal") or ("multisine" if params.get("lines") else None)
+            signal = params.get("signal") or (
+                "multisine" if params.get("lines") or params.get("match") else None)
             definition = load_definition(test).with_acquisition(
                 averages=params.get("averages"), record_s=params.get("record_s"),
                 overlap=params.get("overlap"), precision_db=params.get("precision_db"),
                 precision_deg=params.get("precision_deg"),
             ).with_excitation(level_rms=params.get("level"), signal=signal,
-                              lines=params.get("lines"))
+                              lines=params.get("lines"), match=params.get("match"))
             problem = definition.problem_at(self.session.rig.config.fs_hz)
             if problem:
                 raise ValueError(problem)

@@ -117,6 +117,9 @@ class RunIn(BaseModel):
         None, description="random (the paper's protocol, the default) or a periodic multisine")
     lines: Literal["all", "random-odd"] | None = Field(
         None, description="multisine lines; random-odd measures distortion (implies multisine)")
+    match: Literal["rms", "peak"] | None = Field(
+        None, description="multisine level: the random test's rms or its peak (implies "
+                          "multisine)")
     precision_db: float | None = Field(None, ge=0.01, le=20.0, description=(
         "stop once every line's 95 % gain bound is within ±dB; averages is the ceiling"))
     precision_deg: float | None = Field(None, ge=0.01, le=90.0, description=(
@@ -130,6 +133,7 @@ class RunParams(_Out):
     level: float | None = None
     signal: str | None = None
     lines: str | None = None
+    match: str | None = None
     precision_db: float | None = None
     precision_deg: float | None = None
 

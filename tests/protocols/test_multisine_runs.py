@@ -91,3 +91,17 @@ def test_random_odd_lines_see_lever_friction_as_distortion(tmp_path):
 def test_lines_without_multisine_are_refused():
     with pytest.raises(ValueError, match="excitation.lines applies to a multisine"):
         load_definition("cd").with_excitation(lines="random-odd")
+
+
+def test_random_excitation_stops_on_precision_too(tmp_path):
+    with open_session(sim="fast", seed=3) as session:
+        d = load_definition("fdft").with_acquisition(averages=40, precision_db=1.5)
+        run = TestRunner(session.rig, session.operator, tmp_path, seed=1).run(
+            d, {"code": "S01"}, "random-precision")
+    assert run.state == "done", run.reason
+    assert run.frf.estimator == "welch" and 6 <= run.frf.n_averages < 40
+    assert run.stop_reason.startswith("precision: every line within ±1.5 dB")
+    gain = np.abs(run.frf.hv)
+    lo, hi = run.frf.gain_ci95
+    assert np.all(20 * np.log10(hi / gain) <= 1.5) and np.all(20 * np.log10(gain / lo) <= 1.5)
+    assert json.loads(run.frf_path.read_text())["distortion_db"] is None

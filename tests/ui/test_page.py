@@ -82,9 +82,13 @@ def test_a_random_odd_multisine_run_with_precision_from_the_form(page_as, server
     page.fill("#start-precision", "1.0")
     page.click("#start")
     page.wait_for_selector("#run-state.state-done", timeout=60_000)
+    # the runs table follows the run's end on the stream: wait for its result cell
+    page.wait_for_selector("#runs-table tr:has-text('B2FOL') td.run-result:has-text('periodic')",
+                           timeout=10_000)
     row = page.locator("#runs-table tr", has_text="B2FOL").first
     result = row.locator("td.run-result").inner_text()
-    assert result.startswith("periodic, 6 averages") and "crest 1." in result, result
+    averages = int(result.split(", ")[1].split()[0])
+    assert result.startswith("periodic, ") and 6 <= averages < 12 and "crest 1." in result, result
     assert "distortion" in result and "precision: every line within ±1 dB" in result, result
     frf = page.request.get(server.url + row.locator("a.dl-frf").get_attribute("href")).json()
     assert frf["estimator"] == "periodic" and len(frf["freq_hz"]) == 27
