@@ -9,9 +9,13 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-__all__ = ["TEST_NAMES", "TestDefinition", "load_definition"]
+__all__ = ["ALL_TESTS", "COMBINED_TEST", "TEST_NAMES", "TestDefinition", "load_definition"]
 
+#: The paper's four tests: a separate campaign runs them in this order.
 TEST_NAMES = ("cd", "fdft", "b2fol", "bdft")
+#: FDFT and BDFT in one run, both actuators at once (a combined campaign: cd, b2fol, fdbt).
+COMBINED_TEST = "fdbt"
+ALL_TESTS = (*TEST_NAMES, COMBINED_TEST)
 
 
 class _Model(BaseModel):
@@ -90,9 +94,22 @@ class Limits(_Model):
 
 
 class TestMeta(_Model):
-    name: Literal["cd", "fdft", "b2fol", "bdft"]
+    name: Literal["cd", "fdft", "b2fol", "bdft", "fdbt"]
     title: str
     frf_name: str
+
+
+class SecondExcitation(_Model):
+    """A second actuator exciting at the same time, with its own control and FRF (the combined
+    test). Both excitations are multisines on the same lines in alternating experiments of
+    ``block_periods`` periods; this one is negated in every second block."""
+
+    frf_name: str
+    block_periods: int = Field(3, ge=2, le=20)
+    settle_periods: int = Field(1, ge=1, le=19, description="discarded after each switch")
+    excitation: Excitation
+    control: Control
+    frf: FrfChannels
 
 
 class TestDefinition(_Model):
@@ -109,11 +126,39 @@ class TestDefinition(_Model):
     acquisition: Acquisition
     frf: FrfChannels
     limits: Limits
+    second: SecondExcitation | None = None
+
+    @property
+    def parts(self) -> tuple[tuple[Excitation, Control, FrfChannels, str], ...]:
+        """(excitation, control, FRF channels, FRF name) of each actuator, the first first."""
+        first = ((self.excitation, self.control, self.frf, self.test.frf_name),)
+        if self.second is None:
+            return first
+        s = self.second
+        return (*first, (s.excitation, s.control, s.frf, s.frf_name))
 
     @model_validator(mode="after")
     def _consistent(self) -> TestDefinition:
-        if (self.excitation.kind == "shaker") != (self.control.channel == "stinger_force"):
-            raise ValueError("a shaker test controls stinger_force, a platform test seat_accel")
+        for exc, ctl, _, _ in self.parts:
+            if (exc.kind == "shaker") != (ctl.channel == "stinger_force"):
+                raise ValueError("a shaker excitation controls stinger_force, a platform one "
+                                 "seat_accel")
+        if self.second is not None:
+            s = self.second
+            if s.excitation.kind == self.excitation.kind:
+                raise ValueError("second.excitation must use the other actuator")
+            if "random" in (self.excitation.signal, s.excitation.signal):
+                raise ValueError("a combined test excites with multisines only: set "
+                                 "excitation.signal and second.excitation.signal to "
+                                 "'multisine'")
+            if (s.excitation.band_hz != self.excitation.band_hz
+                    or s.excitation.lines != self.excitation.lines):
+                raise ValueError("both excitations of a combined test need the same band and "
+                                 "lines")
+            if s.settle_periods >= s.block_periods:
+                raise ValueError("second.settle_periods must be fewer than block_periods")
+            if s.frf.output != self.frf.output:
+                raise ValueError("both FRFs of a combined test share one output")
         if self.excitation.kind == "shaker" and not self.setup.shaker_attached:
             raise ValueError("a shaker test needs the stinger attached")
         if self.acquisition.precision_deg is not None and self.acquisition.precision_db is None:
@@ -175,25 +220,29 @@ class TestDefinition(_Model):
     def with_excitation(self, **changes) -> TestDefinition:
         """The same test with other excitation settings (level_rms, signal, lines); ``None``
         keeps a setting. Raises ``ValueError`` like :meth:`with_acquisition`."""
-        exc = {**self.excitation.model_dump(),
-               **{k: v for k, v in changes.items() if v is not None}}
+        given = {k: v for k, v in changes.items() if v is not None}
+        doc = {**self.model_dump(), "excitation": {**self.excitation.model_dump(), **given}}
+        if self.second is not None:  # the level is the first's; the signal is shared
+            shared = {k: v for k, v in given.items() if k != "level_rms"}
+            doc["second"] = {**doc["second"], "excitation": {
+                **self.second.excitation.model_dump(), **shared}}
         try:
-            return TestDefinition.model_validate({**self.model_dump(), "excitation": exc})
+            return TestDefinition.model_validate(doc)
         except ValidationError as exc_:
             raise ValueError("; ".join(e["msg"].removeprefix("Value error, ")
                                        for e in exc_.errors(include_url=False))) from None
 
 
 def definition_text(name: str) -> str:
-    if name not in TEST_NAMES:
-        raise ValueError(f"unknown test {name!r}; one of {', '.join(TEST_NAMES)}")
+    if name not in ALL_TESTS:
+        raise ValueError(f"unknown test {name!r}; one of {', '.join(ALL_TESTS)}")
     return resources.files("protocols").joinpath("definitions", f"{name}.toml").read_text()
 
 
 def load_definition(name_or_path: str | Path) -> TestDefinition:
-    """A built-in test by name (cd, fdft, b2fol, bdft) or a definition file."""
+    """A built-in test by name (cd, fdft, b2fol, bdft, fdbt) or a definition file."""
     source = str(name_or_path)
-    text = definition_text(source) if source in TEST_NAMES else Path(source).read_text()
+    text = definition_text(source) if source in ALL_TESTS else Path(source).read_text()
     try:
         return TestDefinition.model_validate(tomllib.loads(text))
     except tomllib.TOMLDecodeError as exc:

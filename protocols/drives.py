@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from bench.analysis.multisine import (band_lines, crest_factor, low_crest_phases, multisine_lines,
                                       synthesize)
 from protocols.control import ControlStatus, RandomController
-from protocols.definition import TestDefinition
+from protocols.definition import Control, Excitation, TestDefinition
 from protocols.excitation import RandomSynth
 
 __all__ = ["DriveLoop", "MultisineDrive", "RandomDrive", "drive_for", "frf_lines_hz"]
@@ -48,14 +48,14 @@ class DriveLoop(Protocol):
 class RandomDrive:
     """Random synthesiser and random controller; the control goes on while acquiring."""
 
-    def __init__(self, d: TestDefinition, fs_hz: float, rng: np.random.Generator,
-                 drive_rms_limit: float) -> None:
-        self.synth = RandomSynth(fs_hz, d.control.frame_s, d.excitation.band_hz,
-                                 d.excitation.crest_factor, rng)
-        self.controller = RandomController(fs_hz, self.synth.freq_hz, d.excitation, d.control,
+    def __init__(self, excitation: Excitation, control: Control, fs_hz: float,
+                 rng: np.random.Generator, drive_rms_limit: float) -> None:
+        self.synth = RandomSynth(fs_hz, control.frame_s, excitation.band_hz,
+                                 excitation.crest_factor, rng)
+        self.controller = RandomController(fs_hz, self.synth.freq_hz, excitation, control,
                                            drive_rms_limit)
         self.synth.set_psd(self.controller.drive_psd)
-        self.frame_n = int(round(d.control.frame_s * fs_hz))
+        self.frame_n = int(round(control.frame_s * fs_hz))
         self.freq_hz = self.controller.freq_hz
 
     @property
@@ -81,20 +81,32 @@ class MultisineDrive:
     Target on the controlled channel: ``T``, amplitude ``level_rms·sqrt(2/K)`` on each of the
     ``K`` excited lines (rms ``level_rms`` over the band, like the random target; with
     ``match = "peak"`` the rms is raised by ``crest_factor / design crest factor`` so that the
-    peak is the random test's), phases from :func:`~bench.analysis.multisine.low_crest_phases`. Period ``q`` is synthesised as
-    ``g_q·D`` — ``D`` the full-level drive spectrum, ``g_q`` the ramp gain, rising from
-    ``start_db`` over ``ramp_frames`` periods. Each measured period ``p`` (played spectrum
-    ``S_p`` known) adds to a least-squares estimate ``Ĥ = Σ w C_p S_p* / Σ w |S_p|²`` whose
-    older periods are weighted down by ``_FORGET`` each (their transients are the largest);
-    then ``D ← D·(T/(Ĥ D))^α`` (``α`` the relaxation, the magnitude step limited to twice
-    ``max_step_db``). The update is absolute, so the one-period lag between measuring and
-    playing (the drive is written ahead) never corrects twice. Each period's error is against
-    the level it was played at. The drive's peak is held below ``drive_peak_limit``.
+    peak is the random test's), phases from :func:`~bench.analysis.multisine.low_crest_phases`.
+    Period ``q`` is synthesised as ``g_q·D`` — ``D`` the full-level drive spectrum, ``g_q`` the
+    ramp gain, rising from ``start_db`` over ``ramp_frames`` periods. Each measured period ``p``
+    (played spectrum ``S_p`` known) adds to a least-squares estimate
+    ``Ĥ = Σ w C_p S_p* / Σ w |S_p|²`` whose older periods are weighted down by ``_FORGET`` each
+    (their transients are the largest); then ``D ← D·(T/(Ĥ D))^α`` (``α`` the relaxation, the
+    magnitude step limited to twice ``max_step_db``). The update is absolute, so the one-period
+    lag between measuring and playing (the drive is written ahead) never corrects twice. Each
+    period's error is against the level it was played at. The drive's peak is held below
+    ``drive_peak_limit``.
+
+    Experiments (the combined test): with ``signs`` of length 2 and ``block_periods`` E, period
+    ``q`` belongs to experiment ``e = (q // E) % 2`` and plays ``signs[e]·g_q·D``. The first
+    ``settle_periods`` of a block follow a switch: they are not used. The controlled quantity is the mean
+    over the two experiments of the latest sign-corrected spectra ``signs[e]·C`` — the other
+    actuator, whose signs differ, cancels from it, so each loop controls its own actuator's
+    part of the channel and neither fights the other.
     """
 
-    def __init__(self, d: TestDefinition, fs_hz: float, drive_peak_limit: float) -> None:
-        exc, ctl = d.excitation, d.control
-        self.n = int(round(d.acquisition.record_s * fs_hz))
+    def __init__(self, excitation: Excitation, control: Control, record_s: float,
+                 fs_hz: float, drive_peak_limit: float, *, signs: tuple[float, ...] = (1.0,),
+                 block_periods: int = 0, settle_periods: int = 1) -> None:
+        exc, ctl = excitation, control
+        if len(signs) > 1 and not 1 <= settle_periods < block_periods:
+            raise ValueError("alternating experiments need 1 ≤ settle_periods < block_periods")
+        self.n = int(round(record_s * fs_hz))
         self.frame_n = self.n
         self.excited, self.unexcited = multisine_lines(self.n, fs_hz, exc.band_hz, exc.lines,
                                                        seed=LINE_SET_SEED)
@@ -109,14 +121,27 @@ class MultisineDrive:
         self.start_db = exc.start_db
         self.ramp_periods = max(exc.ramp_frames, 1)
         self.drive_peak_limit = drive_peak_limit
+        self.signs = tuple(float(x) for x in signs)
+        self.block_periods = block_periods
+        self.settle_periods = settle_periods
         self.drive = self.target / ctl.initial_gain  # full-level drive spectrum D
-        self._played: list[tuple[NDArray[np.complex128], float]] = []  # (S_q, g_q)
+        # per experiment: the latest steady (sign-corrected measured, unsigned played, gain)
+        self._latest: list[tuple[NDArray, NDArray, float] | None] = [None] * len(self.signs)
+        self._cs = np.zeros(self.excited.size, dtype=complex)
+        self._ss = np.zeros(self.excited.size)
+        self._played: list[tuple[NDArray[np.complex128], float]] = []  # (unsigned S_q, g_q)
         self._buffer = np.zeros(0)
         self.frames = 0
         self.held = False
         self._last_full = False
-        self._cs = np.zeros(self.excited.size, dtype=complex)
-        self._ss = np.zeros(self.excited.size)
+
+    def experiment(self, period: int) -> int:
+        return (period // self.block_periods) % len(self.signs) if len(self.signs) > 1 else 0
+
+    def is_transient(self, period: int) -> bool:
+        """Whether ``period`` is one of a block's first ``settle_periods`` after a switch."""
+        return (len(self.signs) > 1 and period >= self.block_periods
+                and period % self.block_periods < self.settle_periods)
 
     def level_db(self, period: int) -> float:
         """Ramp level of period ``period``, dB re the target (0 from ``ramp_frames`` on)."""
@@ -144,7 +169,8 @@ class MultisineDrive:
                 gain = 10 ** (self.level_db(q) / 20)
                 spectrum = self._limited(gain * self.drive)
             self._played.append((spectrum, gain))
-            parts.append(synthesize(self.n, self.excited, spectrum))
+            parts.append(synthesize(self.n, self.excited, self.signs[self.experiment(q)]
+                                    * spectrum))
             have += self.n
         stream = np.concatenate(parts)
         self._buffer = stream[n:]
@@ -157,9 +183,20 @@ class MultisineDrive:
     def frame_done(self, drive: NDArray[np.float64], control: NDArray[np.float64]
                    ) -> ControlStatus:
         """Digest period ``frames`` (its played drive is known here; ``drive`` is unused)."""
-        measured = self.line_spectrum(control)
-        played, gain = self._played[self.frames]
+        p = self.frames
         self.frames += 1
+        played, gain = self._played[p]
+        e = self.experiment(p)
+        transient = self.is_transient(p)
+        if not transient:
+            self._latest[e] = (self.signs[e] * self.line_spectrum(control), played, gain)
+        ready = all(x is not None for x in self._latest)
+        if ready:  # the mean over experiments of the latest steady periods
+            measured = np.mean([x[0] for x in self._latest], axis=0)
+            played_mean = np.mean([x[1] for x in self._latest], axis=0)
+            gain = min(x[2] for x in self._latest)
+        else:
+            measured, played_mean = self.signs[e] * self.line_spectrum(control), played
         wanted = self.target * gain
         with np.errstate(divide="ignore"):
             error_db = 20 * np.log10(np.abs(measured) / np.abs(wanted))
@@ -167,18 +204,21 @@ class MultisineDrive:
                                            / np.sum(np.abs(wanted) ** 2)))
         max_err = float(np.max(np.abs(error_db)))
         full = self._last_full = gain >= 1.0 - 1e-12
+        steady = full and ready and not transient
         status = ControlStatus(
             frame=self.frames, level_db=float(20 * np.log10(gain)), max_error_db=max_err,
             rms_error_db=rms_error_db,
             drive_rms=float(np.sqrt(np.sum(np.abs(played) ** 2) / 2.0)),
-            converged=full and max_err <= self.ctl.tolerance_db,
-            warn=full and max_err > self.ctl.warn_db,
-            abort=full and (max_err > self.ctl.abort_db
-                            or abs(rms_error_db) > self.ctl.rms_abort_db),
+            converged=steady and max_err <= self.ctl.tolerance_db,
+            warn=steady and max_err > self.ctl.warn_db,
+            abort=steady and (max_err > self.ctl.abort_db
+                              or abs(rms_error_db) > self.ctl.rms_abort_db),
             error_db=error_db,
         )
-        self._cs = _FORGET * self._cs + measured * np.conj(played)
-        self._ss = _FORGET * self._ss + np.abs(played) ** 2
+        if transient or not ready:
+            return status
+        self._cs = _FORGET * self._cs + measured * np.conj(played_mean)
+        self._ss = _FORGET * self._ss + np.abs(played_mean) ** 2
         if self.held:
             return status
         h = self._cs / self._ss
@@ -191,16 +231,20 @@ class MultisineDrive:
         return status
 
     def hold(self) -> None:
-        """Stop correcting: every period from now on repeats the last one synthesised."""
+        """Stop correcting: every period from now on repeats the last one's drive."""
         self.held = True
 
 
-def drive_for(d: TestDefinition, fs_hz: float, rng: np.random.Generator, *,
-              drive_peak_limit: float, drive_rms_limit: float) -> DriveLoop:
-    """The drive loop the definition's ``excitation.signal`` asks for."""
-    if d.excitation.signal == "multisine":
-        return MultisineDrive(d, fs_hz, drive_peak_limit)
-    return RandomDrive(d, fs_hz, rng, drive_rms_limit)
+def drive_for(excitation: Excitation, control: Control, record_s: float, fs_hz: float,
+              rng: np.random.Generator, *, drive_peak_limit: float, drive_rms_limit: float,
+              signs: tuple[float, ...] = (1.0,), block_periods: int = 0,
+              settle_periods: int = 1) -> DriveLoop:
+    """The drive loop ``excitation.signal`` asks for (``signs``: a multisine's experiments)."""
+    if excitation.signal == "multisine":
+        return MultisineDrive(excitation, control, record_s, fs_hz, drive_peak_limit,
+                              signs=signs, block_periods=block_periods,
+                              settle_periods=settle_periods)
+    return RandomDrive(excitation, control, fs_hz, rng, drive_rms_limit)
 
 
 def frf_lines_hz(d: TestDefinition, fs_hz: float) -> NDArray[np.float64]:

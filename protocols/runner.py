@@ -27,16 +27,17 @@ from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm
 
 from bench import __version__
 from bench.analysis.frf import FRF, Channel, WelchAccumulator, within_precision
+from bench.analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
 from bench.analysis.multisine import crest_factor
 from bench.analysis.periodic import PeriodicAccumulator, PeriodicFRF
-from drivers.platform import HeaveProfile, PlatformError, check_envelope
+from drivers.platform import PlatformError
 from drivers.rig import RigConnection
 from drivers.shaker import ShakerError
 from drivers.streams import CHANNELS, Block, Gap
+from protocols.actuators import Actuator, actuator_for, drive_peak_limits
 from protocols.control import ControlStatus
 from protocols.definition import Acquisition, TestDefinition
 from protocols.drives import DriveLoop, MultisineDrive, drive_for
@@ -48,10 +49,7 @@ __all__ = ["RIG_LOCK", "Abort", "RunResult", "TestRunner", "estimate_summary"]
 #: One run at a time on the rig.
 RIG_LOCK = threading.Lock()
 
-_DRIVE_LEAD_S = 0.5  # drive written this far ahead of the play position
-_SETPOINT_LEAD_S = 0.3
 _RAMP_DOWN_S = 0.1
-_WASHOUT_HZ = 0.05  # heave command washout: keeps the platform centred below the band
 
 
 class Abort(Exception):
@@ -73,37 +71,15 @@ class RunResult:
     k_excitation_on: int | None = None
     k_excitation_off: int | None = None
     stop_reason: str = ""
-    crest_factor: float | None = None  # of the controlled channel while acquiring
+    crest_factor: float | None = None  # of the (first) controlled channel while acquiring
+    crest_factors: dict[str, float | None] = field(default_factory=dict)  # per channel
+    frfs: dict[str, Any] = field(default_factory=dict)  # FRF name → estimate, the first first
+    frf_paths: dict[str, Path] = field(default_factory=dict)
 
     def run_doc(self, subject: dict[str, Any]) -> dict[str, Any]:
         return {"id": self.run_id, "test": self.test, "subject": subject,
                 "started_at": self.started_at, "outcome": self.state, "reason": self.reason,
                 "software": __version__}
-
-
-class _Washout:
-    """Heave command → consistent (z, z', z'') through ``1/(s² + 2ζω s + ω²)`` (exactly
-    discretised per sample), so low-frequency drift of the integrated command is washed out."""
-
-    def __init__(self, fs_hz: float) -> None:
-        w, zeta = 2 * np.pi * _WASHOUT_HZ, 0.7
-        self.a = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
-        self.dt = 1.0 / fs_hz
-        big = np.zeros((3, 3))
-        big[:2, :2], big[1, 2] = self.a, 1.0
-        e = expm(big * self.dt)
-        self.phi, self.gam = e[:2, :2], e[:2, 2]
-        self.x = np.zeros(2)
-
-    def run(self, accel: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
-        z, v = np.empty(accel.size), np.empty(accel.size)
-        x = self.x
-        for i, a in enumerate(accel):
-            z[i], v[i] = x
-            x = self.phi @ x + self.gam * a
-        self.x = x
-        a_cmd = accel + self.a[1, 0] * z + self.a[1, 1] * v
-        return z, v, a_cmd
 
 
 class TestRunner:
@@ -146,7 +122,7 @@ class TestRunner:
         self._extra_checks = extra_checks
         self._excitation_on = False
         self._excitation_started = False
-        self._drive = (0, [])
+        self._actuators: list[Actuator] = []
         self._drive_written = 0
         try:
             self._describe(rec, definition, subject)
@@ -244,151 +220,138 @@ class TestRunner:
     def _excite(self, d: TestDefinition) -> None:
         rig, clock, fs = self.rig, self.rig.clock, self.fs
         rng = np.random.default_rng(self.seed)
-        limits = rig.config.limits
-        is_shaker = d.excitation.kind == "shaker"
-        drive_peak = (min(limits.drive_v, d.limits.drive_v or limits.drive_v) if is_shaker
-                      else limits.heave_accel_m_s2)
-        loop = drive_for(d, fs, rng, drive_peak_limit=drive_peak,
-                         drive_rms_limit=(min(limits.drive_rms_v, drive_peak
-                                              / d.excitation.crest_factor) if is_shaker
-                                          else drive_peak / d.excitation.crest_factor))
-        frame_n = loop.frame_n
-        self._ctl_freq_hz = np.round(loop.freq_hz, 6).tolist()
-        self._ctl_bands_db = {"tolerance_db": d.control.tolerance_db,
-                              "abort_db": d.control.abort_db}
+        acq = d.acquisition
+        combined = d.second is not None
+        parts: list[_Excited] = []
+        for i, (exc, ctl, _, _) in enumerate(d.parts):
+            peak, rms = drive_peak_limits(d, exc, rig)
+            signs = ((1.0, 1.0) if i == 0 else (1.0, -1.0)) if combined else (1.0,)
+            loop = drive_for(exc, ctl, acq.record_s, fs, rng, drive_peak_limit=peak,
+                             drive_rms_limit=rms, signs=signs,
+                             block_periods=d.second.block_periods if combined else 0,
+                             settle_periods=d.second.settle_periods if combined else 1)
+            parts.append(_Excited(actuator_for(exc, rig), loop, ctl.channel))
+        frame_n = parts[0].loop.frame_n
+        if any(p.loop.frame_n != frame_n for p in parts):
+            raise Abort("the excitations' control frames differ")  # definitions prevent it
+        self._ctl_meta = [{"freq_hz": np.round(p.loop.freq_hz, 6).tolist(),
+                           "tolerance_db": ctl.tolerance_db, "abort_db": ctl.abort_db}
+                          for p, (_, ctl, _, _) in zip(parts, d.parts)]
 
         # a few heartbeats first: the module accepts enable only from a live host
         rig.health.feed()
         clock.advance(clock.seconds(0.3))
-        if is_shaker:
-            rig.shaker.enable()
-        else:
-            rig.platform.engage(clock)
         self._excitation_started = True
+        # the platform first: engaging takes rig time, and an enabled shaker must be fed at once
+        for part in sorted(parts, key=lambda p: p.actuator.kind == "shaker"):
+            part.actuator.start()
+            self._actuators.append(part.actuator)
         self._excitation_on = True
         k_start = clock.k + clock.seconds(0.05)
         self._result.k_excitation_on = k_start
-        drive: list[NDArray] = []
         self._drive_written = k_start
-        self._fading = None
-        washout = _Washout(fs) if not is_shaker else None
-        self._drive = (k_start, drive)
 
         def write_ahead(k_from: int, k_to: int) -> None:
             if not self._excitation_on:
                 return
-            lead = clock.seconds(_DRIVE_LEAD_S if is_shaker else _SETPOINT_LEAD_S)
-            upto = k_to + lead
+            upto = k_to + clock.seconds(max(p.actuator.lead_s for p in parts))
             n = upto - self._drive_written
             if n <= 0:
                 return
-            samples = loop.take(n)
-            if is_shaker:
-                rig.shaker.write(self._drive_written, samples)
-            else:
-                z, v, a = washout.run(samples)
-                p = HeaveProfile(self._drive_written, z, v, a)
-                check_envelope(p, limits)
-                samples = a
-                rig.platform.send_setpoints(p, self._drive_written, upto)
-            self._rec.write("/drive", self._drive_written, {
-                "k0": self._drive_written, "kind": "volts" if is_shaker else "heave_accel",
-                "values": np.round(samples, 6).tolist()})
-            drive.append(samples)
+            for part in parts:
+                played = part.actuator.play(self._drive_written, part.loop.take(n), upto)
+                self._rec.write("/drive", self._drive_written, {
+                    "k0": self._drive_written, "kind": part.actuator.drive_kind,
+                    "values": np.round(played, 6).tolist()})
+                part.drive.append(played)
             self._drive_written = upto
 
         clock.add_hook(write_ahead)
         self._hook = write_ahead
-        acq = d.acquisition
-        frf_acc = _estimator_for(d, fs, loop)
-        control_ch = d.control.channel
-        ctl_values: list[NDArray] = []
+        acquisition: _Acquisition | None = None
         ctl_k_next = k_start
         frames_done = 0
         phase = "ramping"
         self._state(phase)
-        acquiring_from: int | None = None
-        crest = _CrestMeter(frame_n)
         estimated = 0  # periods or averages in the last estimate event
         while True:
             rig.health.feed()
             clock.advance(clock.step_n)
-            if not is_shaker:
-                z, vz, az = rig.platform.heave
-                self._rec.write("/platform", clock.k, {
-                    "k": clock.k, "state": rig.platform.state, "heave_m": _num(z),
-                    "heave_vel_m_s": _num(vz), "accel_m_s2": _num(az)})
+            for part in parts:
+                part.actuator.record(self._rec, clock.k)
             self._check_aborts(d)
+            blocks = []
             for item in rig.streams.poll():
                 if isinstance(item, Gap):
                     raise Abort(f"data lost: {item.n} samples from k={item.k0} on "
                                 f"{', '.join(item.missing)}")
                 self._rec.block(item.k0, item.data)
                 self._check_limits(d, item)
+                blocks.append(item)
                 ks = item.k0 + np.arange(item.n)
                 sel = ks >= ctl_k_next
                 if np.any(sel):
-                    ctl_values.append(item.data[control_ch][sel])
+                    for part in parts:
+                        part.control.append(item.data[part.control_channel][sel])
                     ctl_k_next = int(ks[-1]) + 1
-                if acquiring_from is not None:
-                    use = ks >= acquiring_from
-                    if np.any(use):
-                        frf_acc.add(item.data[d.frf.input][use], item.data[d.frf.output][use])
-                        crest.add(item.data[control_ch][use])
-            # control frames: drive and measured control, both from k_start on
-            have = sum(v.size for v in ctl_values)
-            while have >= (frames_done + 1) * frame_n and \
-                    sum(x.size for x in drive) >= (frames_done + 1) * frame_n:
-                all_ctl = np.concatenate(ctl_values)
-                all_drive = np.concatenate(drive)
-                ctl_values, drive[:] = [all_ctl], [all_drive]
-                lo, hi = frames_done * frame_n, (frames_done + 1) * frame_n
-                status = loop.frame_done(all_drive[lo:hi], all_ctl[lo:hi])
+            # control frames: drive and measured control of every part, from k_start on
+            while all(p.has_frame(frames_done, frame_n) for p in parts):
+                statuses = [p.frame(frames_done, frame_n) for p in parts]
                 frames_done += 1
-                self._control(status, phase)
-                if status.abort and phase == "acquiring":
+                for i, status in enumerate(statuses):
+                    self._control(status, phase, i)
+                bad = next((st for st in statuses if st.abort), None)
+                if bad is not None and phase == "acquiring":
                     raise Abort(f"control outside its abort band: max line error "
-                                f"{status.max_error_db:.1f} dB, rms {status.rms_error_db:+.1f} dB")
+                                f"{bad.max_error_db:.1f} dB, rms {bad.rms_error_db:+.1f} dB")
                 if phase in ("ramping", "converging"):
-                    if loop.at_full_level:
+                    if all(p.loop.at_full_level for p in parts):
                         phase = "converging" if phase == "ramping" else phase
-                    if status.converged:
+                    if all(st.converged for st in statuses):
                         phase = "acquiring"
-                        loop.hold()
-                        acquiring_from = k_start + frames_done * frame_n
+                        for part in parts:
+                            part.loop.hold()
+                        acquisition = _acquisition_for(d, fs, parts, k_start, frames_done,
+                                                       frame_n)
                         self._state(phase, f"converged after {frames_done} control frames")
-                    elif frames_done >= d.control.max_converge_frames + d.excitation.ramp_frames:
+                    elif frames_done >= max(c.max_converge_frames for _, c, _, _ in d.parts) \
+                            + d.excitation.ramp_frames:
+                        worst = max(st.max_error_db for st in statuses)
                         raise Abort(f"control did not converge in {frames_done} frames "
-                                    f"(max line error {status.max_error_db:.1f} dB)")
-            if acquiring_from is not None:
+                                    f"(max line error {worst:.1f} dB)")
+            # after the frames: the block that completes the converged frame holds the first
+            # acquired samples, so acquisition starts exactly at its frame boundary
+            if acquisition is not None:
+                for item in blocks:
+                    use = item.k0 + np.arange(item.n) >= acquisition.k0
+                    acquisition.feed(item.data, use)
+                    for part in parts:
+                        part.crest.add(item.data[part.control_channel][use])
                 self.on_event({"type": "progress", "state": phase,
-                               "averages": frf_acc.n_averages, "of": acq.averages,
-                               "coherence": self._coherence(frf_acc),
-                               "rig_s_left": (acq.averages - frf_acc.n_averages) * acq.record_s})
-                received = getattr(frf_acc, "n_periods", frf_acc.n_averages)
-                if received > estimated:
-                    estimated = received
-                    estimate = frf_acc.result()
-                    self.on_event({"type": "estimate", **estimate_summary(estimate)})
-                    stop = _stop_reason(estimate, acq)
+                               "averages": acquisition.n_averages, "of": acq.averages,
+                               "coherence": acquisition.median_coherence(),
+                               "rig_s_left": (acq.averages - acquisition.n_averages)
+                               * acquisition.averages_s})
+                if acquisition.n_received > estimated and acquisition.n_averages > 0:
+                    estimated = acquisition.n_received
+                    estimates = acquisition.result()
+                    self.on_event({"type": "estimate", **estimate_summary(estimates[0])})
+                    stop = _stop_reason(estimates, acq)
                     if stop is not None:
                         self._result.stop_reason = stop
                         break
-        self._result.frf = frf_acc.result()
-        self._result.crest_factor = crest.value
+        estimates = acquisition.result()
+        self._result.frf = estimates[0]
+        self._result.frfs = {name: frf for (_, _, _, name), frf in zip(d.parts, estimates)}
+        self._result.crest_factors = {p.control_channel: p.crest.value for p in parts}
+        self._result.crest_factor = parts[0].crest.value
         self._state("ramping_down", f"acquisition complete: {self._result.stop_reason}")
 
-    def _coherence(self, acc: WelchAccumulator) -> float | None:
-        if acc.n_averages == 0:
-            return None
-        return float(np.median(acc.result().coherence))
-
-    def _control(self, status: ControlStatus, phase: str) -> None:
-        doc = status.to_dict()
+    def _control(self, status: ControlStatus, phase: str, part: int) -> None:
+        doc = status.to_dict() | ({"part": part} if len(self._ctl_meta) > 1 else {})
         self._result.control.append({k: v for k, v in doc.items() if k != "error_db"})
         self._rec.write("/control", self.rig.clock.k, doc)
-        self.on_event({"type": "control", "state": phase, "freq_hz": self._ctl_freq_hz,
-                       **self._ctl_bands_db, **doc})
+        self.on_event({"type": "control", "state": phase, **self._ctl_meta[part], **doc})
 
     def _check_aborts(self, d: TestDefinition) -> None:
         rig = self.rig
@@ -402,16 +365,10 @@ class TestRunner:
                 raise Abort(f"node lost: {name}")
             if h.state == "fault":
                 raise Abort(f"node fault: {name} ({h.error})")
-        if d.excitation.kind == "shaker":
-            st = rig.shaker.status()
-            if st is not None and st.state == "fault":
-                raise Abort(f"shaker module fault: {', '.join(st.interlocks) or 'amplifier'}")
-        else:
-            p = rig.platform
-            if p.link_lost():
-                raise Abort("MAVLink link to the platform lost")
-            if p.state in ("fault", "parking", "parked"):
-                raise Abort(f"platform {p.state}: {p.events[-1] if p.events else ''}")
+        for actuator in self._actuators:
+            reason = actuator.fault()
+            if reason:
+                raise Abort(reason)
         if self._extra_checks is not None:
             reason = self._extra_checks()
             if reason:
@@ -442,27 +399,13 @@ class TestRunner:
         if hook is not None:
             clock.remove_hook(hook)
         n_ramp = clock.seconds(_RAMP_DOWN_S)
-        try:
-            if self._def.excitation.kind == "shaker":
-                # rewrite the queued future: the drive fades to zero over the ramp, then zeros
-                k = clock.k
-                k0, parts = self._drive
-                written = np.concatenate(parts) if parts else np.zeros(0)
-                queued = written[max(k - k0, 0): max(k - k0, 0) + n_ramp]
-                ramp = np.zeros(n_ramp)
-                ramp[: queued.size] = queued * np.linspace(1.0, 0.0, n_ramp)[: queued.size]
-                tail = max(self._drive_written - k - n_ramp, 0) + 3
-                rig.shaker.write(k, np.concatenate([ramp, np.zeros(tail)]))
-                clock.advance(n_ramp)
-                rig.shaker.disable()
-            else:
-                k = clock.k
-                p = HeaveProfile(k, np.zeros(n_ramp + 64), np.zeros(n_ramp + 64),
-                                 np.zeros(n_ramp + 64))
-                rig.platform.send_setpoints(p, k, k + n_ramp + 64)
-                clock.advance(n_ramp)
-                if rig.platform.state in ("engaged", "engaging"):
-                    rig.platform.park(clock)
+        try:  # every actuator fades out over the same ramp, then switches off
+            k = clock.k
+            for actuator in self._actuators:
+                actuator.begin_stop(k, n_ramp, self._drive_written)
+            clock.advance(n_ramp)
+            for actuator in self._actuators:
+                actuator.end_stop()
         except (ShakerError, PlatformError) as exc:
             self._state("ramp_down_error", str(exc))
         self._result.k_excitation_off = clock.k
@@ -471,13 +414,19 @@ class TestRunner:
     def _finish(self, rec: RunRecorder, result: RunResult, subject: dict) -> None:
         self._drain()
         doc = result.run_doc(subject)
-        if result.frf is not None:
-            frf_doc = result.frf.to_dict() | {
-                "crest_factor": result.crest_factor, "stop_reason": result.stop_reason,
+        several = len(result.frfs) > 1
+        for i, (name, frf) in enumerate(result.frfs.items()):
+            frf_doc = frf.to_dict() | {
+                "name": name, "crest_factor": result.crest_factor,
+                "crest_factors": result.crest_factors, "stop_reason": result.stop_reason,
                 "run": doc}
             rec.write("/frf", self.rig.clock.k, frf_doc)
-            result.frf_path = self.out_dir / f"{result.run_id}.frf.json"
-            result.frf_path.write_text(json.dumps(frf_doc))
+            path = self.out_dir / (f"{result.run_id}.{name}.frf.json" if several
+                                   else f"{result.run_id}.frf.json")
+            path.write_text(json.dumps(frf_doc))
+            result.frf_paths[name] = path
+            if i == 0:
+                result.frf_path = path
         rec.metadata("outcome", {"state": result.state, "reason": result.reason})
         if self._trail is not None:
             rec.metadata("audit", {"trail": json.dumps(self._trail())})
@@ -497,28 +446,97 @@ def estimate_summary(frf: FRF) -> dict[str, Any]:
             "output": frf.output[0].name, "unit": f"{frf.output[0].unit}/({frf.input.unit})"}
 
 
-def _estimator_for(d: TestDefinition, fs_hz: float, loop: DriveLoop
-                   ) -> WelchAccumulator | PeriodicAccumulator:
-    """Welch for random excitation, the periodic estimator on the multisine's lines."""
-    channels = {"input": Channel(d.frf.input, CHANNELS[d.frf.input][0]),
-                "output": Channel(d.frf.output, CHANNELS[d.frf.output][0])}
+class _Excited:
+    """One actuator of a run with its drive loop, and the drive and control it has played
+    and measured from the excitation's start (cut into control frames)."""
+
+    def __init__(self, actuator: Actuator, loop: DriveLoop, control_channel: str) -> None:
+        self.actuator, self.loop, self.control_channel = actuator, loop, control_channel
+        self.drive: list[NDArray[np.float64]] = []
+        self.control: list[NDArray[np.float64]] = []
+        self.crest = _CrestMeter(loop.frame_n)
+
+    def has_frame(self, index: int, frame_n: int) -> bool:
+        need = (index + 1) * frame_n
+        return (sum(v.size for v in self.control) >= need
+                and sum(v.size for v in self.drive) >= need)
+
+    def frame(self, index: int, frame_n: int) -> ControlStatus:
+        self.drive[:] = [np.concatenate(self.drive)]
+        self.control[:] = [np.concatenate(self.control)]
+        lo, hi = index * frame_n, (index + 1) * frame_n
+        return self.loop.frame_done(self.drive[0][lo:hi], self.control[0][lo:hi])
+
+
+def _channel(name: str) -> Channel:
+    return Channel(name, CHANNELS[name][0])
+
+
+class _Acquisition:
+    """The run's FRF estimator from the first acquired sample ``k0`` on: Welch for random
+    excitation, periodic for a multisine, two-input periodic for the combined test."""
+
+    def __init__(self, acc: WelchAccumulator | PeriodicAccumulator
+                 | TwoInputPeriodicAccumulator, inputs: tuple[str, ...], output: str,
+                 k0: int, averages_s: float) -> None:
+        self.acc, self.inputs, self.output, self.k0 = acc, inputs, output, k0
+        self.averages_s = averages_s  # rig time per average
+
+    def feed(self, data: dict[str, NDArray[np.float64]], use: NDArray[np.bool_]) -> None:
+        if np.any(use):
+            self.acc.add(*(data[name][use] for name in self.inputs), data[self.output][use])
+
+    @property
+    def n_averages(self) -> int:
+        return self.acc.n_averages
+
+    @property
+    def n_received(self) -> int:
+        """Periods (or Welch segments) received: a new estimate is due when it grows."""
+        return getattr(self.acc, "n_periods", self.acc.n_averages)
+
+    def result(self) -> list[FRF | PeriodicFRF | MimoFRF]:
+        out = self.acc.result()
+        return list(out) if isinstance(out, tuple) else [out]
+
+    def median_coherence(self) -> float | None:
+        if self.acc.n_averages == 0:
+            return None
+        return float(np.median(self.result()[0].coherence))
+
+
+def _acquisition_for(d: TestDefinition, fs_hz: float, parts: list[_Excited], k_start: int,
+                     first_frame: int, frame_n: int) -> _Acquisition:
     acq = d.acquisition
+    k0 = k_start + first_frame * frame_n
+    loop = parts[0].loop
+    if d.second is not None:
+        acc = TwoInputPeriodicAccumulator(
+            fs_hz, acq.record_s, loop.excited, block_periods=d.second.block_periods,
+            settle_periods=d.second.settle_periods, first_period=first_frame,
+            inputs=(_channel(d.frf.input), _channel(d.second.frf.input)),
+            output=_channel(d.frf.output))
+        return _Acquisition(acc, (d.frf.input, d.second.frf.input), d.frf.output, k0,
+                            2 * d.second.block_periods * acq.record_s)
+    channels = {"input": _channel(d.frf.input), "output": _channel(d.frf.output)}
     if isinstance(loop, MultisineDrive):
-        return PeriodicAccumulator(fs_hz, acq.record_s, loop.excited, loop.unexcited,
-                                   **channels)
-    return WelchAccumulator(fs_hz, acq.record_s, acq.overlap, acq.window,
-                            band_hz=d.excitation.band_hz, **channels)
+        acc = PeriodicAccumulator(fs_hz, acq.record_s, loop.excited, loop.unexcited, **channels)
+    else:
+        acc = WelchAccumulator(fs_hz, acq.record_s, acq.overlap, acq.window,
+                               band_hz=d.excitation.band_hz, **channels)
+    return _Acquisition(acc, (d.frf.input,), d.frf.output, k0, acq.record_s)
 
 
-def _stop_reason(frf: FRF | PeriodicFRF, acq: Acquisition) -> str | None:
-    """Why the acquisition stops after this estimate (None: it goes on)."""
-    if frf.n_averages >= acq.averages:
-        return f"averages: {frf.n_averages} of {acq.averages}"
-    if acq.precision_db is not None and frf.n_averages >= acq.min_averages and \
-            within_precision(frf, acq.precision_db, acq.precision_deg):
+def _stop_reason(estimates: list[FRF | PeriodicFRF | MimoFRF], acq: Acquisition) -> str | None:
+    """Why the acquisition stops after these estimates (None: it goes on)."""
+    n = estimates[0].n_averages
+    if n >= acq.averages:
+        return f"averages: {n} of {acq.averages}"
+    if acq.precision_db is not None and n >= acq.min_averages and all(
+            within_precision(frf, acq.precision_db, acq.precision_deg) for frf in estimates):
         phase = "" if acq.precision_deg is None else f" and ±{acq.precision_deg:g}°"
         return (f"precision: every line within ±{acq.precision_db:g} dB{phase} (95 %) "
-                f"after {frf.n_averages} averages")
+                f"after {n} averages")
     return None
 
 
@@ -543,5 +561,4 @@ class _CrestMeter:
         return float(np.mean(self._values)) if self._values else None
 
 
-def _num(x: float) -> float | None:
-    return None if x is None or not np.isfinite(x) else float(x)
+

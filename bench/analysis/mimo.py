@@ -9,8 +9,8 @@ second block (a 2 × 2 Hadamard design), so each line's input matrix over one pa
          [U2(+), U2(−)]],
 
 is well conditioned and ``[H1, H2] = [Y(+), Y(−)] · U⁻¹`` (Dobrowiecki, Schoukens & Guillaume,
-IEEE TIM 55(3), 2006). The first period of every block follows a switch and is a transient: it
-is discarded; the others are averaged into the block's spectra. Every complete (+, −) pair of
+IEEE TIM 55(3), 2006). The first ``settle_periods`` periods of every block follow a switch and
+hold its transient: they are discarded; the others are averaged into the block's spectra. Every complete (+, −) pair of
 blocks gives one estimate of ``(H1, H2)``; their mean is the result, its variance the sample
 variance over pairs divided by their number, and the 95 % circle
 ``r² = σ² · F(2, 2P−2; 0.95)`` as for the periodic estimator. The 2-norm condition number of
@@ -167,24 +167,27 @@ class TwoInputPeriodicAccumulator:
     ----------
     fs_hz, record_s : sample rate and period, s.
     lines : DFT line indices of the period excited in both inputs.
-    block_periods : periods per experiment block (≥ 2: the first is discarded).
+    block_periods : periods per experiment block.
+    settle_periods : periods discarded at the start of every block (the switch's transient).
     first_period : index, in the run's block pattern, of the first period fed; blocks with a
         period before it are incomplete and not used. Block ``b`` is experiment ``b % 2``.
     """
 
     def __init__(self, fs_hz: float, record_s: float, lines: ArrayLike, *, block_periods: int,
-                 first_period: int = 0, max_condition: float = 10.0,
+                 settle_periods: int = 1, first_period: int = 0, max_condition: float = 10.0,
                  inputs: tuple[Channel, Channel] = (Channel("u1"), Channel("u2")),
                  output: Channel = Channel("y")) -> None:
         n = int(round(record_s * fs_hz))
         if n < 2 or abs(n - record_s * fs_hz) > 1e-6 * n:
             raise ValueError(f"record_s={record_s} s at fs_hz={fs_hz} Hz is not a whole number "
                              "of samples")
-        if block_periods < 2:
-            raise ValueError(f"block_periods must be at least 2, got {block_periods}")
+        if not 1 <= settle_periods < block_periods:
+            raise ValueError(f"settle_periods must be in [1, block_periods), got "
+                             f"{settle_periods} of {block_periods}")
         self.fs_hz, self.record_s, self.n = float(fs_hz), float(record_s), n
         self.lines = np.asarray(lines, dtype=int)
         self.block_periods = block_periods
+        self.settle_periods = settle_periods
         self.first_period = first_period
         self.max_condition = max_condition
         self.inputs, self.output = inputs, output
@@ -228,7 +231,7 @@ class TwoInputPeriodicAccumulator:
             i += take
             if self._fill == self.n:
                 spec = np.fft.rfft(self._pending, axis=1)[:, self.lines] * (2.0 / self.n)
-                if self._next % self.block_periods:  # the block's first period is discarded
+                if self._next % self.block_periods >= self.settle_periods:  # else settling
                     self._periods[self._next] = spec
                 self._next += 1
                 self._fill = 0
@@ -237,7 +240,8 @@ class TwoInputPeriodicAccumulator:
 
     def _block(self, b: int) -> NDArray[np.complex128]:
         e = self.block_periods
-        return np.mean([self._periods[q] for q in range(b * e + 1, (b + 1) * e)], axis=0)
+        return np.mean([self._periods[q] for q in range(b * e + self.settle_periods,
+                                                         (b + 1) * e)], axis=0)
 
     def result(self) -> tuple[MimoFRF, MimoFRF]:
         """``(H1, H2)``; ``ValueError`` before the first complete pair of blocks."""
@@ -247,7 +251,7 @@ class TwoInputPeriodicAccumulator:
         blocks = np.array([[self._block(b), self._block(b + 1)] for b in firsts])
         # blocks: pairs × experiment × channel × lines
         h1, h2, cond = solve_pairs(blocks[:, :, 0], blocks[:, :, 1], blocks[:, :, 2])
-        used = len(firsts) * 2 * (self.block_periods - 1)
+        used = len(firsts) * 2 * (self.block_periods - self.settle_periods)
         common = dict(freq_hz=self.freq_hz, condition=cond.max(axis=0),
                       periods_discarded=self.n_periods - used, fs_hz=self.fs_hz,
                       record_s=self.record_s, max_condition=self.max_condition,

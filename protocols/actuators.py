@@ -1,0 +1,172 @@
+"""The two actuators a run can excite, behind one small interface.
+
+An :class:`Actuator` is switched on (:meth:`~Actuator.start`), is given drive samples ahead of
+the play position (:meth:`~Actuator.play`, which returns what it actually commands — for the
+platform the washed-out heave acceleration), reports a fault that must end the run
+(:meth:`~Actuator.fault`), records its telemetry once per step (:meth:`~Actuator.record`) and
+is ramped to zero and switched off in two halves around the ramp's rig time
+(:meth:`~Actuator.begin_stop`, :meth:`~Actuator.end_stop`), so that several actuators ramp down
+together.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import expm
+
+from drivers.platform import HeaveProfile, check_envelope
+from drivers.rig import RigConnection
+from protocols.definition import Excitation, TestDefinition
+
+__all__ = ["Actuator", "PlatformActuator", "ShakerActuator", "actuator_for", "drive_peak_limits"]
+
+_WASHOUT_HZ = 0.05  # heave command washout: keeps the platform centred below the band
+
+
+class Actuator(Protocol):
+    kind: str  #: "shaker" or "platform"
+    drive_kind: str  #: what /drive records: "volts" or "heave_accel"
+    lead_s: float  #: how far ahead of the play position the drive is written
+
+    def start(self) -> None: ...
+    def play(self, k0: int, samples: NDArray[np.float64], upto: int) -> NDArray[np.float64]: ...
+    def fault(self) -> str | None: ...
+    def record(self, rec, k: int) -> None: ...
+    def begin_stop(self, k: int, n_ramp: int, written_upto: int) -> None: ...
+    def end_stop(self) -> None: ...
+
+
+class ShakerActuator:
+    """The inertial shaker: drive volts streamed to the module, faded out on stop."""
+
+    kind = "shaker"
+    drive_kind = "volts"
+    lead_s = 0.5
+
+    def __init__(self, rig: RigConnection) -> None:
+        self.rig = rig
+        self._k0: int | None = None
+        self._parts: list[NDArray[np.float64]] = []
+
+    def start(self) -> None:
+        self.rig.shaker.enable()
+
+    def play(self, k0: int, samples: NDArray[np.float64], upto: int) -> NDArray[np.float64]:
+        if self._k0 is None:
+            self._k0 = k0
+        self.rig.shaker.write(k0, samples)
+        self._parts.append(samples)
+        return samples
+
+    def fault(self) -> str | None:
+        st = self.rig.shaker.status()
+        if st is not None and st.state == "fault":
+            return f"shaker module fault: {', '.join(st.interlocks) or 'amplifier'}"
+        return None
+
+    def record(self, rec, k: int) -> None:
+        """The shaker module's status travels on CAN and is recorded with the blocks."""
+
+    def begin_stop(self, k: int, n_ramp: int, written_upto: int) -> None:
+        """Rewrite the queued future: the drive fades to zero over the ramp, then zeros."""
+        written = np.concatenate(self._parts) if self._parts else np.zeros(0)
+        start = max(k - (self._k0 if self._k0 is not None else k), 0)
+        queued = written[start:start + n_ramp]
+        ramp = np.zeros(n_ramp)
+        ramp[: queued.size] = queued * np.linspace(1.0, 0.0, n_ramp)[: queued.size]
+        tail = max(written_upto - k - n_ramp, 0) + 3
+        self.rig.shaker.write(k, np.concatenate([ramp, np.zeros(tail)]))
+
+    def end_stop(self) -> None:
+        self.rig.shaker.disable()
+
+
+class _Washout:
+    """Heave command → consistent (z, z', z'') through ``1/(s² + 2ζω s + ω²)`` (exactly
+    discretised per sample), so low-frequency drift of the integrated command is washed out."""
+
+    def __init__(self, fs_hz: float) -> None:
+        w, zeta = 2 * np.pi * _WASHOUT_HZ, 0.7
+        self.a = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
+        big = np.zeros((3, 3))
+        big[:2, :2], big[1, 2] = self.a, 1.0
+        e = expm(big / fs_hz)
+        self.phi, self.gam = e[:2, :2], e[:2, 2]
+        self.x = np.zeros(2)
+
+    def run(self, accel: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+        z, v = np.empty(accel.size), np.empty(accel.size)
+        x = self.x
+        for i, a in enumerate(accel):
+            z[i], v[i] = x
+            x = self.phi @ x + self.gam * a
+        self.x = x
+        a_cmd = accel + self.a[1, 0] * z + self.a[1, 1] * v
+        return z, v, a_cmd
+
+
+class PlatformActuator:
+    """The motion platform: heave setpoints (washed out, envelope-checked) over MAVLink."""
+
+    kind = "platform"
+    drive_kind = "heave_accel"
+    lead_s = 0.3
+
+    def __init__(self, rig: RigConnection) -> None:
+        self.rig = rig
+        self.washout = _Washout(rig.config.fs_hz)
+
+    def start(self) -> None:
+        self.rig.platform.engage(self.rig.clock)
+
+    def play(self, k0: int, samples: NDArray[np.float64], upto: int) -> NDArray[np.float64]:
+        z, v, a = self.washout.run(samples)
+        profile = HeaveProfile(k0, z, v, a)
+        check_envelope(profile, self.rig.config.limits)
+        self.rig.platform.send_setpoints(profile, k0, upto)
+        return a
+
+    def fault(self) -> str | None:
+        p = self.rig.platform
+        if p.link_lost():
+            return "MAVLink link to the platform lost"
+        if p.state in ("fault", "parking", "parked"):
+            return f"platform {p.state}: {p.events[-1] if p.events else ''}"
+        return None
+
+    def record(self, rec, k: int) -> None:
+        z, vz, az = self.rig.platform.heave
+        rec.write("/platform", k, {"k": k, "state": self.rig.platform.state,
+                                   "heave_m": _num(z), "heave_vel_m_s": _num(vz),
+                                   "accel_m_s2": _num(az)})
+
+    def begin_stop(self, k: int, n_ramp: int, written_upto: int) -> None:
+        n = n_ramp + 64
+        self.rig.platform.send_setpoints(HeaveProfile(k, np.zeros(n), np.zeros(n), np.zeros(n)),
+                                         k, k + n)
+
+    def end_stop(self) -> None:
+        if self.rig.platform.state in ("engaged", "engaging"):
+            self.rig.platform.park(self.rig.clock)
+
+
+def actuator_for(excitation: Excitation, rig: RigConnection) -> Actuator:
+    return ShakerActuator(rig) if excitation.kind == "shaker" else PlatformActuator(rig)
+
+
+def drive_peak_limits(d: TestDefinition, excitation: Excitation, rig: RigConnection
+                      ) -> tuple[float, float]:
+    """(peak, rms) the drive loop must keep its drive under, for one excitation of ``d``."""
+    limits = rig.config.limits
+    if excitation.kind == "shaker":
+        peak = min(limits.drive_v, d.limits.drive_v or limits.drive_v)
+        return peak, min(limits.drive_rms_v, peak / excitation.crest_factor)
+    peak = limits.heave_accel_m_s2
+    return peak, peak / excitation.crest_factor
+
+
+def _num(x: float) -> float | None:
+    return None if x is None or not np.isfinite(x) else float(x)
