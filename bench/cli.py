@@ -330,14 +330,15 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
              yes: bool = _YES, out: str = _OUT) -> None:
-    """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json."""
+    """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json (the combined fdbt:
+    OUT/<run id>.h_fdft.frf.json and OUT/<run id>.h_bdft.frf.json)."""
     import time
 
-    from protocols.definition import TEST_NAMES
+    from protocols.definition import ALL_TESTS
     from protocols.runner import TestRunner
 
-    if test not in TEST_NAMES:
-        raise typer.BadParameter(f"one of {', '.join(TEST_NAMES)}", param_hint="TEST")
+    if test not in ALL_TESTS:
+        raise typer.BadParameter(f"one of {', '.join(ALL_TESTS)}", param_hint="TEST")
     definition = _definitions([test], averages, record_s, overlap, level, signal, lines,
                               precision_db, precision_deg, match)[test]
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes)
@@ -348,13 +349,13 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
         result = runner.run(definition, subject.model_dump(), run_id)
     console.print(f"{test}: {result.state} {result.reason}".rstrip())
     if result.frf is not None:
-        crest = "-" if result.crest_factor is None else f"{result.crest_factor:.2f}"
+        crests = ", ".join(f"{ch} {'-' if c is None else f'{c:.2f}'}"
+                           for ch, c in result.crest_factors.items())
         console.print(f"estimator {result.frf.estimator}, {result.frf.n_averages} averages "
-                      f"(stopped on {result.stop_reason}), crest factor of "
-                      f"{definition.control.channel} {crest}")
+                      f"(stopped on {result.stop_reason}), crest factor of {crests}")
     console.print(f"recording: {result.recording}")
-    if result.frf_path:
-        console.print(f"FRF: {result.frf_path}")
+    for name, path in result.frf_paths.items():
+        console.print(f"FRF {name}: {path}")
     if result.state != "done":
         raise typer.Exit(1)
 
@@ -365,17 +366,26 @@ def campaign(sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: 
              overlap: float = _OVL, level: float = _LEVEL, signal: str = _SIGNAL,
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
-             yes: bool = _YES, out: str = _OUT) -> None:
-    """Run CD, FDFT, B2FOL and BDFT, decompose H_BDFT, write decomposition.json and report.html."""
+             yes: bool = _YES, out: str = _OUT,
+             combined: bool = typer.Option(False, "--combined", help="CD, B2FOL and fdbt (FDFT "
+                                           "and BDFT in one run, multisines) instead of the "
+                                           "four separate tests")) -> None:
+    """Run CD, FDFT, B2FOL and BDFT (or, --combined, CD, B2FOL and fdbt), decompose H_BDFT,
+    write decomposition.json and report.html."""
     import time
 
-    from protocols.campaign import run_campaign
-    from protocols.definition import TEST_NAMES
+    from protocols.campaign import PROTOCOLS, run_campaign
     from protocols.drives import frf_lines_hz
     from protocols.runner import TestRunner
 
-    definitions = _definitions(TEST_NAMES, averages, record_s, overlap, level, signal, lines,
-                               precision_db, precision_deg, match)
+    protocol = "combined" if combined else "separate"
+    if combined and signal == "random":
+        console.print("[red]cannot run:[/red] the combined campaign measures with multisines: "
+                      "drop --signal random")
+        raise typer.Exit(2)
+    definitions = _definitions(PROTOCOLS[protocol], averages, record_s, overlap, level,
+                               "multisine" if combined else signal, lines, precision_db,
+                               precision_deg, match)
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes)
     t0 = time.perf_counter()
     with session:
@@ -385,7 +395,7 @@ def campaign(sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: 
         result = run_campaign(runner, definitions, subject.model_dump(),
                               run_prefix=time.strftime("%Y%m%d-%H%M%S"),
                               on_test=lambda t: console.print(f"[bold cyan]{t.upper()}[/]"),
-                              exact=session.exact(grid))
+                              exact=session.exact(grid), protocol=protocol)
         rig_s = session.rig.clock.k / session.rig.clock.fs_hz
     for t, r in result.runs.items():
         console.print(f"{t}: {r.state} {r.reason}".rstrip())

@@ -99,7 +99,8 @@ def _runs_table(runs: dict[str, Any]) -> str:
         f"<tr><td>{t.upper()}</td><td>{html.escape(r.run_id)}</td><td>{r.state}</td>"
         f"<td>{r.frf.estimator}</td><td>{r.frf.n_averages}</td>"
         f"<td>{getattr(r.frf, 'periods_discarded', 0)}</td>"
-        f"<td>{cell(r.stop_reason)}</td><td>{cell(r.crest_factor, '{:.2f}')}</td>"
+        f"<td>{cell(r.stop_reason)}</td>"
+        f"<td>{html.escape(', '.join(f'{ch} {c:.2f}' for ch, c in r.crest_factors.items() if c is not None)) or '–'}</td>"
         f"<td>{cell(getattr(r.frf, 'distortion_level_db', None), '{:.1f}')}</td></tr>"
         for t, r in runs.items())
     return ("<table><tr><th>test</th><th>run</th><th>outcome</th><th>estimator</th>"
@@ -117,6 +118,7 @@ def write_report(result, subject: dict[str, Any], path: Path,
                  exact: dict[str, np.ndarray] | None = None) -> Path:
     """Write the HTML report of a complete campaign."""
     runs, d, cmp = result.runs, result.decomposition, result.comparison
+    frfs, ids = result.frfs, result.run_ids
     f = d.freq_hz
     figures = []
     specs = [("cd", "H_CD — lever, pilot off (θ / stinger torque)", "rad/(N m)", "h_cd"),
@@ -125,18 +127,20 @@ def write_report(result, subject: dict[str, Any], path: Path,
              ("b2fol", "H_B2FOL — locked lever (grip torque / seat acceleration)",
               "N m/(m/s²)", "h_b2fol")]
     for test, title, unit, key in specs:
-        curves = [_measured(f"measured Hv ({runs[test].run_id})", runs[test].frf)]
+        curves = [_measured(f"measured ({ids[test]})", frfs[test])]
         if exact is not None:
             curves.append({"label": "model, exact", "h": exact[key], "style": "--", "color": "k"})
         figures.append((title, bode_png(title, f, curves, unit)))
     adm = [{"label": "H_ADM from CD and FDFT (eq. 4)", "h": d.h_adm},
-           {"label": "γ² of CD", "coherence": runs["cd"].frf.coherence, "style": ":"},
-           {"label": "γ² of FDFT", "coherence": runs["fdft"].frf.coherence, "style": "--"}]
+           {"label": "γ² of CD", "coherence": frfs["cd"].coherence, "style": ":"},
+           {"label": "γ² of FDFT", "coherence": frfs["fdft"].coherence, "style": "--"}]
     if exact is not None:
         adm.append({"label": "model, exact", "h": exact["h_adm"], "style": "--", "color": "k"})
     figures.append(("H_ADM — pilot admittance", bode_png("H_ADM — pilot admittance", f, adm,
                                                          "rad/(N m)")))
-    bdft = [_measured("direct (BDFT test)", runs["bdft"].frf),
+    direct = "direct (fdbt, the same run as H_FDFT)" if result.protocol == "combined" \
+        else "direct (BDFT test)"
+    bdft = [_measured(direct, frfs["bdft"]),
             {"label": "reconstructed (eq. 2)", "h": d.h_bdft, "style": "-."}]
     if exact is not None:
         bdft.append({"label": "model, exact", "h": exact["h_bdft"], "style": "--", "color": "k"})
@@ -160,7 +164,8 @@ def write_report(result, subject: dict[str, Any], path: Path,
 table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:.2em .6em}}</style>
 </head><body>
 <h1>Biodynamic feedthrough campaign</h1>
-<p>Subject: {subj}</p>{runs_html}
+<p>Subject: {subj}. Protocol: {result.protocol}
+({", ".join(t.upper() for t in runs)}).</p>{runs_html}
 <h2>Reconstructed against direct H_BDFT</h2>
 <table><tr><th>band</th><th>max |Δ| dB</th><th>rms dB</th><th>max |Δ| °</th><th>rms °</th>
 <th>low-coherence lines</th></tr>{rows}</table>

@@ -1,6 +1,12 @@
-"""A campaign: the four tests of one subject in order, then the decomposition.
+"""A campaign: the tests of one subject in order, then the decomposition.
 
-Writes the four runs (``<id>.mcap``, ``<id>.frf.json``), ``decomposition.json`` and
+Two protocols give the four FRFs the decomposition needs (H_CD, H_FDFT, H_B2FOL, H_BDFT):
+
+- ``separate`` (the paper's): CD, FDFT, B2FOL, BDFT, one run each;
+- ``combined``: CD, B2FOL and ``fdbt``, whose one run gives H_FDFT and the direct H_BDFT in
+  the same neuromuscular state — two runs with the pilot's hand on the grip instead of three.
+
+Writes the runs (``<id>.mcap``, FRF JSON), ``decomposition.json`` (with its ``protocol``) and
 ``report.html`` into the output folder.
 """
 
@@ -15,10 +21,19 @@ import numpy as np
 
 from bench.analysis.decomposition import Comparison, Decomposition, compare, decompose
 from bench.analysis.lever import LeverParams
-from protocols.definition import TEST_NAMES, TestDefinition
+from protocols.definition import COMBINED_TEST, TEST_NAMES, TestDefinition
 from protocols.runner import RunResult, TestRunner
 
-__all__ = ["CampaignResult", "decompose_runs", "decomposition_document", "run_campaign"]
+__all__ = ["PROTOCOLS", "CampaignResult", "decompose_runs", "decomposition_document",
+           "run_campaign"]
+
+#: The tests each campaign protocol runs, in order.
+PROTOCOLS: dict[str, tuple[str, ...]] = {"separate": TEST_NAMES,
+                                         "combined": ("cd", "b2fol", COMBINED_TEST)}
+#: Where each FRF of the decomposition comes from: (test, FRF name in that run).
+_SOURCES = {"separate": {t: (t, f"h_{t}") for t in TEST_NAMES},
+            "combined": {"cd": ("cd", "h_cd"), "fdft": (COMBINED_TEST, "h_fdft"),
+                         "b2fol": ("b2fol", "h_b2fol"), "bdft": (COMBINED_TEST, "h_bdft")}}
 
 _BAND_KEYS = {"0.5-4 Hz": "0.5-4", "4-7.5 Hz": "4-7.5", "0.5-7.5 Hz": "0.5-7.5"}
 
@@ -26,6 +41,7 @@ _BAND_KEYS = {"0.5-4 Hz": "0.5-4", "4-7.5 Hz": "4-7.5", "0.5-7.5 Hz": "0.5-7.5"}
 @dataclass
 class CampaignResult:
     runs: dict[str, RunResult] = field(default_factory=dict)
+    protocol: str = "separate"
     decomposition: Decomposition | None = None
     comparison: Comparison | None = None
     decomposition_path: Path | None = None
@@ -34,7 +50,22 @@ class CampaignResult:
     @property
     def complete(self) -> bool:
         return all(self.runs.get(t) is not None and self.runs[t].state == "done"
-                   for t in TEST_NAMES)
+                   for t in PROTOCOLS[self.protocol])
+
+    @property
+    def frfs(self) -> dict[str, Any]:
+        """The four FRFs by the separate test that defines each (cd, fdft, b2fol, bdft)."""
+        out = {}
+        for role, (test, name) in _SOURCES[self.protocol].items():
+            run = self.runs[test]
+            out[role] = run.frfs.get(name, run.frf) if run.frfs else run.frf
+        return out
+
+    @property
+    def run_ids(self) -> dict[str, str]:
+        """The run each of the four FRFs comes from."""
+        return {role: self.runs[test].run_id
+                for role, (test, _) in _SOURCES[self.protocol].items()}
 
 
 def _c(z: np.ndarray) -> dict[str, list[float]]:
@@ -44,24 +75,25 @@ def _c(z: np.ndarray) -> dict[str, list[float]]:
 def decomposition_document(result: CampaignResult) -> dict[str, Any]:
     d, cmp = result.decomposition, result.comparison
     assert d is not None and cmp is not None
-    runs = result.runs
+    frfs = result.frfs
     return {
+        "protocol": result.protocol,
         "freq_hz": d.freq_hz.tolist(),
         "h_cd": _c(d.h_cd), "h_fdft": _c(d.h_fdft), "h_b2fol": _c(d.h_b2fol),
         "h_cdft": _c(d.h_cdft), "h_adm": _c(d.h_adm),
-        "h_bdft_direct": _c(runs["bdft"].frf.hv), "h_bdft_reconstructed": _c(d.h_bdft),
-        "coherence": {t: runs[t].frf.coherence.tolist() for t in TEST_NAMES},
+        "h_bdft_direct": _c(frfs["bdft"].hv), "h_bdft_reconstructed": _c(d.h_bdft),
+        "coherence": {t: frfs[t].coherence.tolist() for t in TEST_NAMES},
         "errors": {_BAND_KEYS[name]: {"max_db": b.max_abs_mag_db, "rms_db": b.rms_mag_db,
                                       "max_deg": b.max_abs_phase_deg,
                                       "rms_deg": b.rms_phase_deg}
                    for name, b in cmp.bands.items()},
-        "runs": {t: runs[t].run_id for t in TEST_NAMES},
+        "runs": result.run_ids,
     }
 
 
 def decompose_runs(result: CampaignResult, lever: LeverParams = LeverParams()) -> None:
     """Fill ``result.decomposition`` and ``result.comparison`` from its four done runs."""
-    frf = {t: result.runs[t].frf for t in TEST_NAMES}
+    frf = result.frfs
     result.decomposition = decompose(frf["cd"], frf["fdft"], frf["b2fol"], lever.h_cdft)
     result.comparison = compare(frf["bdft"], result.decomposition.h_bdft,
                                 frf["bdft"].freq_hz, frf["bdft"].coherence)
@@ -70,11 +102,15 @@ def decompose_runs(result: CampaignResult, lever: LeverParams = LeverParams()) -
 def run_campaign(runner: TestRunner, definitions: dict[str, TestDefinition],
                  subject: dict[str, Any], *, lever: LeverParams = LeverParams(),
                  run_prefix: str = "run", on_test: Callable[[str], None] | None = None,
-                 exact: dict[str, np.ndarray] | None = None) -> CampaignResult:
-    """Run CD, FDFT, B2FOL, BDFT; stop at the first that does not finish; decompose."""
-    result = CampaignResult()
+                 exact: dict[str, np.ndarray] | None = None,
+                 protocol: str = "separate") -> CampaignResult:
+    """Run the protocol's tests (:data:`PROTOCOLS`); stop at the first that does not finish;
+    decompose."""
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown campaign protocol {protocol!r}: one of {', '.join(PROTOCOLS)}")
+    result = CampaignResult(protocol=protocol)
     out = runner.out_dir
-    for test in TEST_NAMES:
+    for test in PROTOCOLS[protocol]:
         if on_test:
             on_test(test)
         run = runner.run(definitions[test], subject, f"{run_prefix}-{test}")
