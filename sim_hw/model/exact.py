@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
 from sim_hw.model.params import PilotParams, RigPhysics
 
-__all__ = ["FRF_NAMES", "exact_frf", "exact_frfs"]
+__all__ = ["FRF_NAMES", "exact_combined", "exact_frf", "exact_frfs"]
 
 FRF_NAMES = ("h_cd", "h_fdft", "h_b2fol", "h_adm", "h_cdft", "h_bdft")
 
@@ -71,3 +71,26 @@ def exact_frf(
     if key not in FRF_NAMES:
         raise ValueError(f"unknown FRF {test!r}; expected one of {FRF_NAMES}")
     return exact_frfs(freq_hz, physics, pilot)[key]
+
+
+def exact_combined(
+    freq_hz: ArrayLike, physics: RigPhysics = RigPhysics(), pilot: PilotParams | None = None
+) -> dict[str, NDArray[np.complex128]]:
+    """What the combined fdbt set-up (hand on the grip, lever free, stinger attached, seat
+    moving) gives per line: the lever angle as ``θ = H_T·T + H_a·a`` over the *measured*
+    stinger torque ``T`` and seat acceleration ``a``, solved from the model's responses to
+    the drive and to the heave command. ``{"h_fdft": H_T, "h_bdft": H_a}``; the load cell at
+    the crank makes them the FDFT test's H_FDFT and the bare-lever (stinger-off) H_BDFT."""
+    f = np.asarray(freq_hz, dtype=float)
+    if np.any(f <= 0):
+        raise ValueError("exact FRFs are defined for positive frequencies only")
+    r = physics.shaker.r_crank_m
+    setup = PhysicalSetup(hand_on_grip=True, lever_locked=False, shaker_attached=True)
+    by_drive = _response(physics, setup, pilot, f, "drive")
+    by_heave = _response(physics, setup, pilot, f, "heave")
+    # per line: [θ_d, θ_h] = [H_T, H_a] · [[T_d, T_h], [a_d, a_h]]
+    u = np.array([[r * by_drive["stinger_force_n"], r * by_heave["stinger_force_n"]],
+                  [by_drive["seat_accel_m_s2"], by_heave["seat_accel_m_s2"]]])
+    y = np.array([by_drive["theta_rad"], by_heave["theta_rad"]])
+    h = np.einsum("jf,fjk->kf", y, np.linalg.inv(np.moveaxis(u, -1, 0)))
+    return {"h_fdft": h[0], "h_bdft": h[1]}
