@@ -8,9 +8,9 @@ seed, the same subject goes through CD, FDFT, B2FOL and BDFT twice or more:
   stopping once every line's 95 % gain bound is within ±X dB (60 periods at most).
 
 Both at the same rms level per test (the definition's ``level_rms``: the pilot feels the same
-stimulus). Pilot time is the excitation time of FDFT + B2FOL + BDFT — the pilot holds the grip
-in those — from the excitation's start to its ramp-down's end, ramp, control and transient
-periods included. Errors are those of H_ADM (from CD and FDFT) and of the direct H_BDFT against
+stimulus). Pilot time is the excitation time of the tests in which the pilot holds the grip
+(FDFT + B2FOL + BDFT; combined: B2FOL + fdbt), from the excitation's start to its ramp-down's
+end, ramp, control and transient periods included. Errors are those of H_ADM (from CD and FDFT) and of the direct H_BDFT against
 the exact model with the pilot the simulated rig drew for *that* run, as the 90th percentile
 (and the median) over the band's lines of |error| in dB and in degrees.
 With ``--peak-precision-db`` the multisine also runs at the random test's *peak* (higher rms,
@@ -35,7 +35,6 @@ from protocols.definition import TEST_NAMES, load_definition
 from protocols.runner import TestRunner
 from sim_hw.model.exact import exact_frfs
 
-PILOT_TESTS = ("fdft", "b2fol", "bdft")
 
 
 def _errors(estimate: np.ndarray, exact: np.ndarray) -> tuple[float, float, float, float]:
@@ -45,11 +44,14 @@ def _errors(estimate: np.ndarray, exact: np.ndarray) -> tuple[float, float, floa
             float(np.percentile(deg, 90)), float(np.median(deg)))
 
 
-def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "rms") -> dict:
-    """One subject through the four tests; pilot time and errors. ``precision_db`` None is the
-    paper's protocol, else a multisine at the random test's ``match`` (rms or peak)."""
+def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "rms",
+                 combined: bool = False) -> dict:
+    """One subject through a campaign's tests; pilot time and errors. ``precision_db`` None is
+    the paper's protocol, else multisines at the random test's ``match`` (rms or peak);
+    ``combined``: CD, B2FOL and fdbt instead of the four separate tests."""
+    tests = ("cd", "b2fol", "fdbt") if combined else TEST_NAMES
     defs = {}
-    for t in TEST_NAMES:
+    for t in tests:
         d = load_definition(t)
         if precision_db is not None:
             # CD at equal rms always: at its random test's peak the free lever passes 8°
@@ -60,13 +62,15 @@ def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "
     with open_session(sim="fast", seed=seed, realism=True) as session:
         runner = TestRunner(session.rig, session.operator, out, seed=seed)
         fs = session.rig.config.fs_hz
-        for t in TEST_NAMES:
-            run = runner.run(defs[t], {"code": "BENCH"}, f"s{seed}-{precision_db}-{match}-{t}")
+        for t in tests:
+            run = runner.run(defs[t], {"code": "BENCH"},
+                             f"s{seed}-{precision_db}-{match}-{combined}-{t}")
             if run.state != "done":
                 raise RuntimeError(f"{t} (seed {seed}): {run.state} {run.reason}")
-            frfs[t] = run.frf
-            pilots[t] = session.sim.rig.pilot  # drawn when the hand went on the grip
-            if t in PILOT_TESTS:
+            for name, frf in run.frfs.items():  # fdbt gives h_fdft and h_bdft
+                frfs[name.removeprefix("h_")] = frf
+                pilots[name.removeprefix("h_")] = session.sim.rig.pilot  # drawn at hand-on
+            if t != "cd":
                 pilot_s += (run.k_excitation_off - run.k_excitation_on) / fs
         physics = session.physics
     f = frfs["bdft"].freq_hz
@@ -84,16 +88,21 @@ def main() -> None:
     ap.add_argument("--precision-db", type=float, nargs="+", default=[0.5])
     ap.add_argument("--peak-precision-db", type=float, nargs="*", default=[0.5],
                     help="also at equal peak (higher rms), its own rows")
+    ap.add_argument("--combined-precision-db", type=float, nargs="*", default=[0.5],
+                    help="the combined campaign (CD, B2FOL, fdbt) at equal peak, its own rows")
     args = ap.parse_args()
     out = tempfile.mkdtemp(prefix="bdft-pilot-time-")
-    protocols = ([("paper (random 60 × 10 s)", None, "rms")]
-                 + [(f"multisine ±{p:g} dB", p, "rms") for p in args.precision_db]
-                 + [(f"multisine ±{p:g} dB, peak", p, "peak") for p in args.peak_precision_db])
-    rows = {name: [] for name, _, _ in protocols}
+    protocols = ([("paper (random 60 × 10 s)", None, "rms", False)]
+                 + [(f"multisine ±{p:g} dB", p, "rms", False) for p in args.precision_db]
+                 + [(f"multisine ±{p:g} dB, peak", p, "peak", False)
+                    for p in args.peak_precision_db]
+                 + [(f"combined ±{p:g} dB, peak", p, "peak", True)
+                    for p in args.combined_precision_db])
+    rows = {name: [] for name, *_ in protocols}
     t0 = time.perf_counter()
     for seed in args.seeds:
-        for name, precision, match in protocols:
-            rows[name].append(one_protocol(seed, precision, out, match))
+        for name, precision, match, combined in protocols:
+            rows[name].append(one_protocol(seed, precision, out, match, combined))
     print(f"pilot time and errors, realism on, seeds {args.seeds} "
           f"({time.perf_counter() - t0:.0f} s wall)")
     head = (f"{'protocol':<26}{'pilot s':>9}{'ratio':>7}  {'H_ADM p90 dB':>12}{'°':>6}"
@@ -101,7 +110,7 @@ def main() -> None:
             "  averages cd/fdft/b2fol/bdft")
     print(head)
     paper_s = np.mean([r["pilot_s"] for r in rows[protocols[0][0]]])
-    for name, _, _ in protocols:
+    for name, *_ in protocols:
         for seed, r in zip(args.seeds, rows[name]):
             a, b = r["adm"], r["bdft"]
             avg = "/".join(str(r["averages"][t]) for t in TEST_NAMES)

@@ -34,8 +34,8 @@ from bench.service.config import ServiceConfig
 from bench.service.actions import Actions
 from bench.service.manager import RunManager, frf_document
 from bench.service.schemas import (Aborting, Confirmed, Created, Decomposition, ErrorItem,
-                                   ErrorOut, EstopOut, FrfOut, Health, Id, RigStatus, RunIn,
-                                   RunOut, SSE_EVENT_SCHEMA, SubjectIn, SubjectOut,
+                                   ErrorOut, EstopOut, FrfName, FrfOut, Health, Id, RigStatus,
+                                   RunIn, RunOut, SSE_EVENT_SCHEMA, SubjectIn, SubjectOut,
                                    error_responses)
 
 __all__ = ["MAX_BODY_BYTES", "SESSION_COOKIE", "create_app"]
@@ -255,10 +255,12 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
     _READY = {**_ID, **error_responses(409)}
 
     @app.get("/runs/{run_id}/frf", responses=_READY, operation_id="run_frf")
-    def run_frf(run_id: Id, who: Principal = viewer) -> FrfOut:
-        doc = frf_document(_run(run_id))
+    def run_frf(run_id: Id, name: FrfName | None = None, who: Principal = viewer) -> FrfOut:
+        """The run's FRF; the combined fdbt test has two: ``name`` h_fdft (the default, its
+        first) or h_bdft."""
+        doc = frf_document(_run(run_id), name)
         if doc is None:
-            raise HTTPException(409, f"run {run_id} has no FRF (yet)")
+            raise HTTPException(409, f"run {run_id} has no FRF{f' {name}' if name else ''} (yet)")
         return FrfOut.model_validate(doc)
 
     @app.get("/runs/{run_id}/recording", response_class=_Unbound, operation_id="recording",

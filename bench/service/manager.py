@@ -23,8 +23,9 @@ from bench.analysis.frf import FRF
 from bench.service.catalog import Catalog, RunRow
 from bench.service.config import ServiceConfig
 from bench.session import Session, open_session
-from protocols.campaign import CampaignResult, decompose_runs, decomposition_document
-from protocols.definition import TEST_NAMES, load_definition
+from protocols.campaign import (PROTOCOLS, CampaignResult, decompose_runs,
+                                decomposition_document)
+from protocols.definition import load_definition
 from protocols.recording import recover
 from protocols.runner import RIG_LOCK, RunResult, TestRunner
 from sim_hw.model.params import Subject
@@ -251,7 +252,8 @@ class RunManager:
                        "estimator": frf.estimator,
                        "periods_discarded": getattr(frf, "periods_discarded", 0),
                        "stop_reason": result.stop_reason, "crest_factor": result.crest_factor,
-                       "distortion_db": getattr(frf, "distortion_level_db", None)}
+                       "distortion_db": getattr(frf, "distortion_level_db", None),
+                       "frfs": list(result.frf_paths)}
         self.catalog.update_run(
             run_id, state=result.state, reason=result.reason, summary=summary,
             recording=str(result.recording) if result.recording else None,
@@ -308,7 +310,7 @@ class RunManager:
 
     def decomposition_ready(self, subject_id: int) -> bool:
         done = {r.test for r in self.catalog.runs(subject_id) if r.state == "done"}
-        return set(TEST_NAMES) <= done
+        return any(set(tests) <= done for tests in PROTOCOLS.values())
 
     def exact_decomposition(self, freq_hz: list[float]) -> dict[str, dict] | None:
         """The simulated rig's exact H_ADM and H_BDFT on ``freq_hz`` (None on a real rig)."""
@@ -346,21 +348,31 @@ class RunManager:
             "current_run": self._current["id"] if self.busy else None,
         }
 
-    def latest_frfs(self, subject_id: int) -> dict[str, FRF]:
-        out: dict[str, FRF] = {}
+    def latest_runs(self, subject_id: int) -> dict[str, RunResult]:
+        """The subject's latest done run of each test, with its FRF(s) read back."""
+        out: dict[str, RunResult] = {}
         for row in self.catalog.runs(subject_id):
-            if row.state == "done" and row.frf_path and Path(row.frf_path).exists():
-                out[row.test] = FRF.from_json(Path(row.frf_path).read_text())
+            if row.state != "done":
+                continue
+            names = (row.summary or {}).get("frfs") or [f"h_{row.test}"]
+            files = {name: _frf_file(row, name) for name in names}
+            if not all(p is not None and p.exists() for p in files.values()):
+                continue
+            frfs = {name: FRF.from_json(Path(p).read_text()) for name, p in files.items()}
+            out[row.test] = RunResult(f"run-{row.id}-{row.test}", row.test, "done",
+                                      frf=next(iter(frfs.values())), frfs=frfs)
         return out
 
     def decomposition(self, subject_id: int) -> CampaignResult | None:
-        frfs = self.latest_frfs(subject_id)
-        if set(frfs) != set(TEST_NAMES):
-            return None
-        result = CampaignResult(runs={t: RunResult(f"{t}", t, "done", frf=f)
-                                      for t, f in frfs.items()})
-        decompose_runs(result)
-        return result
+        """The decomposition of the subject's latest runs: the four separate tests if all are
+        done, else the combined protocol's three; None if neither is complete."""
+        runs = self.latest_runs(subject_id)
+        for protocol, tests in PROTOCOLS.items():
+            if set(tests) <= set(runs):
+                result = CampaignResult(runs={t: runs[t] for t in tests}, protocol=protocol)
+                decompose_runs(result)
+                return result
+        return None
 
     def decomposition_document(self, subject_id: int) -> dict | None:
         result = self.decomposition(subject_id)
@@ -386,7 +398,24 @@ def _now() -> dt.datetime:
     return dt.datetime.now(dt.timezone.utc)
 
 
-def frf_document(row: RunRow) -> dict[str, Any] | None:
-    if not row.frf_path or not Path(row.frf_path).exists():
+def frf_document(row: RunRow, name: str | None = None) -> dict[str, Any] | None:
+    """The run's FRF JSON: its first FRF, or the one called ``name`` (the combined test has
+    h_fdft and h_bdft); None when there is none (yet)."""
+    path = _frf_file(row, name)
+    if path is None or not path.exists():
         return None
-    return json.loads(Path(row.frf_path).read_text())
+    return json.loads(path.read_text())
+
+
+def _frf_file(row: RunRow, name: str | None = None) -> Path | None:
+    """The file of the run's FRF ``name`` (None: its first): a run with several FRFs writes
+    ``<run>.<name>.frf.json`` beside the first."""
+    if not row.frf_path:
+        return None
+    first = Path(row.frf_path)
+    names = (row.summary or {}).get("frfs") or []
+    if name is None or (len(names) <= 1 and name == f"h_{row.test}"):
+        return first
+    if name not in names:
+        return None
+    return first.with_name(f"{first.name.split('.')[0]}.{name}.frf.json")

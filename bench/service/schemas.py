@@ -12,16 +12,20 @@ from typing import Annotated, Any, Literal
 from fastapi import Path
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema
 
-from protocols.definition import TEST_NAMES
+from protocols.definition import ALL_TESTS
 
 __all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "Confirmed", "Created", "Decomposition",
-           "ErrorItem", "ErrorOut", "EstopOut", "FrfOut", "Health", "Id", "RigStatus",
+           "ErrorItem", "ErrorOut", "EstopOut", "FrfName", "FrfOut", "Health", "Id", "RigStatus",
            "RunIn", "RunOut", "SubjectIn", "SubjectOut", "error_responses"]
 
 MAX_ID = 2**53 - 1  # exact in every JSON parser (a float beyond it is ambiguous)
 #: A path id: a positive integer up to 2⁵³ − 1 (anything else is 422, never a database error).
 Id = Annotated[int, Path(ge=1, le=MAX_ID)]
-TestName = Literal[TEST_NAMES]  # type: ignore[valid-type]
+TestName = Literal[ALL_TESTS]  # type: ignore[valid-type]
+#: FRF names a run can have (``h_<test>``; the combined fdbt: h_fdft and h_bdft).
+FrfName = Literal["h_cd", "h_fdft", "h_b2fol", "h_bdft"]
+#: How an FRF was estimated (``FRF.from_json`` reads each).
+Estimator = Literal["welch", "periodic", "mimo-periodic"]
 
 
 def _integral(value: object) -> object:
@@ -159,13 +163,15 @@ class RunProgress(BaseModel):
 class RunSummary(_Out):
     n_averages: int | None = None
     median_coherence: float | None = None
-    estimator: Literal["welch", "periodic"] | None = None
+    estimator: Estimator | None = None
     periods_discarded: int | None = None
     stop_reason: str | None = None
     crest_factor: float | None = Field(None, description="of the controlled channel")
     distortion_db: float | None = Field(
         None, description="power mean of the output on unexcited lines against the excited "
                           "lines, dB (random-odd multisine only)")
+    frfs: list[FrfName] | None = Field(
+        None, description="the run's FRFs (GET /runs/{id}/frf?name=…), the first the default")
 
 
 class AuditEntry(_Out):
@@ -258,7 +264,7 @@ class FrfOut(BaseModel):
     n_averages: int
     fs_hz: float
     record_s: float
-    estimator: Literal["welch", "periodic"] = "welch"
+    estimator: Estimator = "welch"
     periods_discarded: int = 0
     stop_reason: str | None = None
     crest_factor: float | None = None

@@ -27,7 +27,7 @@ from bench.service.auth import ROLES, Principal, TokenStore
 from bench.service.catalog import Catalog
 from bench.service.manager import DROP, RunManager
 from bench.service.schemas import RunIn, SubjectIn
-from protocols.definition import TEST_NAMES, load_definition
+from protocols.definition import ALL_TESTS, load_definition
 
 __all__ = ["mount_ui"]
 
@@ -108,7 +108,7 @@ def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore
             return HTMLResponse(render("signin.html", error=request.query_params.get("e")))
         subjects = [s.to_dict() for s in catalog.subjects()]
         return HTMLResponse(render(
-            "index.html", who=who, can_act=_can_act(who), tests=TEST_NAMES,
+            "index.html", who=who, can_act=_can_act(who), tests=ALL_TESTS,
             subjects=subjects, rig=rig_html(), run=run_html(who), runs=runs_html(who),
             subject_panel=subjects_html(who), simulated=mgr.session.sim is not None))
 
@@ -129,7 +129,7 @@ def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore
 
     @app.get("/ui/checklist/{test}", include_in_schema=False, response_class=HTMLResponse)
     def checklist(test: str, who: Principal = viewer) -> HTMLResponse:
-        if test not in TEST_NAMES:
+        if test not in ALL_TESTS:
             raise HTTPException(404, f"no test {test!r}")
         return HTMLResponse(render("_checklist.html", d=load_definition(test)))
 

@@ -143,3 +143,19 @@ def test_multisine_run_with_precision_through_the_api(live):
     frf = op.get(f"/runs/{run['id']}/frf").json()
     assert frf["estimator"] == "periodic" and len(frf["freq_hz"]) == 27
     assert len(frf["distortion_db"]) == 44 and frf["stop_reason"] == summary["stop_reason"]
+
+
+def test_the_combined_test_through_the_api_gives_both_frfs(live):
+    op = live.client("operator")
+    sid = op.post("/subjects", json=SUBJECT).json()["id"]
+    r = op.post("/runs", json={"test": "fdbt", "subject_id": sid, "averages": 2})
+    assert r.status_code == 202, r.json()
+    run = wait_state(op, r.json()["id"], {"done", "aborted", "failed"})
+    assert run["state"] == "done", run["reason"]
+    assert run["summary"]["frfs"] == ["h_fdft", "h_bdft"]
+    first = op.get(f"/runs/{run['id']}/frf").json()
+    bdft = op.get(f"/runs/{run['id']}/frf", params={"name": "h_bdft"}).json()
+    assert first["name"] == "h_fdft" and bdft["name"] == "h_bdft"
+    assert first["input"]["name"] == "stinger_torque" and bdft["input"]["name"] == "seat_accel"
+    assert bdft["estimator"] == "mimo-periodic" and bdft["n_averages"] == 2
+    assert op.get(f"/runs/{run['id']}/frf", params={"name": "h_cd"}).status_code == 409
