@@ -118,6 +118,7 @@ class PlatformActuator:
     def __init__(self, rig: RigConnection) -> None:
         self.rig = rig
         self.washout = _Washout(rig.config.fs_hz)
+        self._sent: list[tuple[int, NDArray, NDArray, NDArray]] = []  # (k0, z, v, input)
 
     def start(self) -> None:
         self.rig.platform.engage(self.rig.clock)
@@ -127,6 +128,7 @@ class PlatformActuator:
         profile = HeaveProfile(k0, z, v, a)
         check_envelope(profile, self.rig.config.limits)
         self.rig.platform.send_setpoints(profile, k0, upto)
+        self._sent = [*self._sent[-8:], (k0, z, v, samples)]  # the queued future and a little
         return a
 
     def fault(self) -> str | None:
@@ -144,9 +146,22 @@ class PlatformActuator:
                                    "accel_m_s2": _num(az)})
 
     def begin_stop(self, k: int, n_ramp: int, written_upto: int) -> None:
+        """Rewrite the queued future from ``k``: the commanded acceleration fades to zero over
+        the ramp through the same washout, from the heave and velocity the platform is at, so
+        the setpoints stay continuous (no position step); parking then moves it smoothly."""
         n = n_ramp + 64
-        self.rig.platform.send_setpoints(HeaveProfile(k, np.zeros(n), np.zeros(n), np.zeros(n)),
-                                         k, k + n)
+        washout = _Washout(self.rig.config.fs_hz)
+        queued = np.zeros(n)
+        for k0, z, v, accel in self._sent:
+            if k0 <= k < k0 + z.size:
+                washout.x = np.array([z[k - k0], v[k - k0]])
+            lo, hi = max(k, k0), min(k + n, k0 + accel.size)
+            if hi > lo:
+                queued[lo - k:hi - k] = accel[lo - k0:hi - k0]
+        queued[:n_ramp] *= np.linspace(1.0, 0.0, n_ramp)
+        queued[n_ramp:] = 0.0
+        z, v, a = washout.run(queued)
+        self.rig.platform.send_setpoints(HeaveProfile(k, z, v, a), k, k + n)
 
     def end_stop(self) -> None:
         if self.rig.platform.state in ("engaged", "engaging"):

@@ -113,6 +113,8 @@ class MultisineDrive:
         self.freq_hz = self.excited * fs_hz / self.n
         phases = low_crest_phases(self.n, self.excited, np.ones(self.excited.size))
         shape = np.exp(1j * phases)
+        if len(set(signs)) > 1:  # negated at block boundaries: start each period near rest
+            shape = _start_near_rest(self.n, self.excited, shape)
         self.design_crest_factor = crest_factor(synthesize(self.n, self.excited, shape))
         level_rms = exc.level_rms * (exc.crest_factor / self.design_crest_factor
                                      if exc.match == "peak" else 1.0)
@@ -233,6 +235,20 @@ class MultisineDrive:
     def hold(self) -> None:
         """Stop correcting: every period from now on repeats the last one's drive."""
         self.held = True
+
+
+def _start_near_rest(n: int, lines: NDArray[np.int64], shape: NDArray[np.complex128]
+                     ) -> NDArray[np.complex128]:
+    """The same multisine delayed so that its period starts where its double integral (the
+    platform's heave for an acceleration) and single integral are nearest to zero, in units
+    of the lowest line: a negation at a period boundary then leaves the heave servo and its
+    washout almost nothing to catch up (no heave excursion, a small transient). A delay
+    changes the phases only, not the crest factor."""
+    w = lines / lines[0]  # angular frequencies relative to the lowest line
+    position = synthesize(n, lines, -shape / w**2)
+    velocity = synthesize(n, lines, -1j * shape / w)
+    k0 = int(np.argmin(position**2 + velocity**2))
+    return shape * np.exp(2j * np.pi * lines * k0 / n)
 
 
 def drive_for(excitation: Excitation, control: Control, record_s: float, fs_hz: float,
