@@ -24,6 +24,7 @@ from protocols.definition import Excitation, TestDefinition
 __all__ = ["Actuator", "PlatformActuator", "ShakerActuator", "actuator_for", "drive_peak_limits"]
 
 _WASHOUT_HZ = 0.05  # heave command washout: keeps the platform centred below the band
+_PARK_WAIT_S = 15.0  # longest a park move takes (0.2 m at the platform's parking speed)
 
 
 class Actuator(Protocol):
@@ -164,8 +165,12 @@ class PlatformActuator:
         self.rig.platform.send_setpoints(HeaveProfile(k, z, v, a), k, k + n)
 
     def end_stop(self) -> None:
-        if self.rig.platform.state in ("engaged", "engaging"):
-            self.rig.platform.park(self.rig.clock)
+        """Park, and wait until parked: the next step (freeing the lever, a hand off the grip)
+        must not happen while the seat still moves."""
+        p = self.rig.platform
+        if p.state in ("engaged", "engaging"):
+            p.park(self.rig.clock)
+        self.rig.clock.wait_until(lambda: p.state in ("parked", "fault", "off"), _PARK_WAIT_S)
 
 
 def actuator_for(excitation: Excitation, rig: RigConnection) -> Actuator:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
-from protocols.definition import TEST_NAMES, load_definition
+from protocols.definition import ALL_TESTS, load_definition
 
 __all__ = ["checklist_markdown", "render_all"]
 
@@ -23,16 +23,31 @@ def checklist_markdown(test: str) -> str:
     lines += [f"- [ ] {s.text}" for s in d.steps]
     lines += ["", "## Checked by the service on the SAFETY frame", ""]
     lines += [f"- {name}: {'yes' if want else 'no'}" for name, want in checks]
-    e, a = d.excitation, d.acquisition
-    unit = "N rms stinger force" if e.kind == "shaker" else "m/s² rms seat acceleration"
-    lines += ["", "## Run", "",
-              f"- Excitation: band-limited random, {e.band_hz[0]}–{e.band_hz[1]} Hz, "
-              f"{e.level_rms} {unit}, ramp from {e.start_db} dB",
-              f"- Control: {d.control.channel}, ±{d.control.tolerance_db} dB to start, "
-              f"abort outside ±{d.control.abort_db} dB per line",
-              f"- Acquisition: {a.averages} averages of {a.record_s} s, overlap {a.overlap}, "
-              f"{a.window} window",
-              f"- FRF: {d.frf.input} → {d.frf.output}",
+    a = d.acquisition
+    lines += ["", "## Run", ""]
+    for e, ctl, frf, name in d.parts:
+        unit = "N rms stinger force" if e.kind == "shaker" else "m/s² rms seat acceleration"
+        signal = ("band-limited random" if e.signal == "random"
+                  else f"periodic multisine ({e.lines} lines)")
+        lines += [f"- Excitation ({e.kind}): {signal}, {e.band_hz[0]}–{e.band_hz[1]} Hz, "
+                  f"{e.level_rms} {unit}, ramp from {e.start_db} dB",
+                  f"- Control: {ctl.channel}, ±{ctl.tolerance_db} dB to start, "
+                  f"abort outside ±{ctl.abort_db} dB per line",
+                  f"- FRF {name}: {frf.input} → {frf.output}"]
+    if d.second is not None:
+        lines.append(f"- Experiments: blocks of {d.second.block_periods} periods, the seat's "
+                     f"multisine negated in every second one, {d.second.settle_periods} "
+                     "settling after each switch")
+    if d.second is not None:
+        acquisition = f"{a.averages} pairs of experiments, periods of {a.record_s} s"
+    elif d.excitation.signal == "multisine":
+        acquisition = f"{a.averages} periods of {a.record_s} s (whole periods, no window)"
+    else:
+        acquisition = (f"{a.averages} averages of {a.record_s} s, overlap {a.overlap}, "
+                       f"{a.window} window")
+    if a.precision_db is not None:
+        acquisition += f", or fewer once every line is within ±{a.precision_db:g} dB (95 %)"
+    lines += [f"- Acquisition: {acquisition}",
               f"- Limits: lever ±{d.limits.lever_angle_deg}°"
               + (f", stinger ±{d.limits.stinger_force_n} N" if d.limits.stinger_force_n else "")
               + (f", seat ±{d.limits.seat_accel_m_s2} m/s²" if d.limits.seat_accel_m_s2
@@ -45,7 +60,7 @@ def render_all(out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for test in TEST_NAMES:
+    for test in ALL_TESTS:
         md = checklist_markdown(test)
         (out / f"{test}.md").write_text(md, encoding="utf-8")
         body = []

@@ -404,11 +404,13 @@ class TestRunner:
             for actuator in self._actuators:
                 actuator.begin_stop(k, n_ramp, self._drive_written)
             clock.advance(n_ramp)
+            self._result.k_excitation_off = clock.k
             for actuator in self._actuators:
                 actuator.end_stop()
         except (ShakerError, PlatformError) as exc:
             self._state("ramp_down_error", str(exc))
-        self._result.k_excitation_off = clock.k
+        if self._result.k_excitation_off is None:
+            self._result.k_excitation_off = clock.k
         self._excitation_started = False
 
     def _finish(self, rec: RunRecorder, result: RunResult, subject: dict) -> None:

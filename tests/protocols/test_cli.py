@@ -17,8 +17,12 @@ def test_protocol_show_and_render(tmp_path):
     r = CliRunner().invoke(app, ["protocol", "render", "--out", str(tmp_path)])
     assert r.exit_code == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
-        f"{t}.{ext}" for t in ("cd", "fdft", "b2fol", "bdft") for ext in ("md", "html"))
+        f"{t}.{ext}" for t in ("cd", "fdft", "b2fol", "bdft", "fdbt") for ext in ("md", "html"))
     assert "&#9744;" in (tmp_path / "cd.html").read_text()
+    combined = (tmp_path / "fdbt.md").read_text()
+    assert "Excitation (shaker): periodic multisine" in combined
+    assert "Excitation (platform): periodic multisine" in combined
+    assert "blocks of 4 periods" in combined and "FRF h_bdft: seat_accel → theta_cd" in combined
 
 
 def test_run_then_recover_a_truncated_copy(tmp_path):

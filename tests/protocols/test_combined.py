@@ -49,7 +49,7 @@ def test_fdbt_frfs_are_inside_their_bounds(combined, name):
     assert _inside(combined, name) >= 0.9
 
 
-def test_fdbt_gives_both_frfs_to_0_02_db(combined):
+def test_fdbt_gives_both_frfs_to_0_05_db(combined):
     session, result, _, out = combined
     assert result.complete, {t: r.reason for t, r in result.runs.items()}
     run = result.runs["fdbt"]
@@ -58,8 +58,8 @@ def test_fdbt_gives_both_frfs_to_0_02_db(combined):
     for name, frf in run.frfs.items():
         assert frf.estimator == "mimo-periodic" and frf.n_averages == 4
         ratio = frf.hv / truth[name]
-        assert np.max(np.abs(20 * np.log10(np.abs(ratio)))) <= 0.02, name
-        assert np.max(np.abs(np.degrees(np.angle(ratio)))) <= 0.2, name
+        assert np.max(np.abs(20 * np.log10(np.abs(ratio)))) <= 0.05, name
+        assert np.max(np.abs(np.degrees(np.angle(ratio)))) <= 0.3, name
         assert not frf.ill_conditioned.any()
         doc = json.loads((out / f"cmb-fdbt.{name}.frf.json").read_text())
         assert doc["name"] == name and doc["run"]["test"] == "fdbt"

@@ -117,7 +117,8 @@ def test_decomposition_and_report_after_four_tests(live):
     sid = op.post("/subjects", json=SUBJECT).json()["id"]
     for test in ("cd", "fdft", "b2fol", "bdft"):
         run_id = op.post("/runs", json={"test": test, "subject_id": sid, **SHORT}).json()["id"]
-        assert wait_state(op, run_id, {"done", "aborted", "failed"})["state"] == "done"
+        run = wait_state(op, run_id, {"done", "aborted", "failed"})
+        assert run["state"] == "done", (test, run["reason"])
     doc = op.get(f"/subjects/{sid}/decomposition").json()
     assert set(doc["errors"]) == {"0.5-4", "4-7.5", "0.5-7.5"}
     adm = np.array(doc["h_adm"]["re"])
