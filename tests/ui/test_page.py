@@ -72,33 +72,13 @@ def test_operator_runs_a_cd_test_and_watches_it_live(page_as, server, tmp_path):
     page.wait_for_function("document.getElementById('bode-title').textContent.includes('final')")
 
 
-def test_a_random_odd_multisine_run_with_precision_from_the_form(page_as, server):
-    page = page_as("operator")
-    _add_subject(page, "S03")
-    page.select_option("#start-test", "b2fol")
-    page.select_option("#start-subject", label="S03")
-    page.fill("#start-averages", "12")
-    page.select_option("#start-signal", "random-odd")
-    page.fill("#start-precision", "1.0")
-    page.click("#start")
-    page.wait_for_selector("#run-state.state-done", timeout=60_000)
-    # the runs table follows the run's end on the stream: wait for its result cell
-    page.wait_for_selector("#runs-table tr:has-text('B2FOL') td.run-result:has-text('periodic')",
-                           timeout=10_000)
-    row = page.locator("#runs-table tr", has_text="B2FOL").first
-    result = row.locator("td.run-result").inner_text()
-    averages = int(result.split(", ")[1].split()[0])
-    assert result.startswith("periodic, ") and 6 <= averages < 12 and "crest 1." in result, result
-    assert "distortion" in result and "precision: every line within ±1 dB" in result, result
-    frf = page.request.get(server.url + row.locator("a.dl-frf").get_attribute("href")).json()
-    assert frf["estimator"] == "periodic" and len(frf["freq_hz"]) == 27
-
-
 def test_abort_from_the_page_turns_the_excitation_off(page_as, server, tmp_path):
     page = page_as("operator", 1920, 1080)
     _add_subject(page, "S02")
+    before = max((r["id"] for r in server.client("viewer").get("/runs").json()), default=0)
     _start(page, "S02", "cd", averages=60, record_s=10.0)
-    page.wait_for_function("document.getElementById('run-id').textContent.includes('#2')")
+    page.wait_for_function(  # the run just started, whatever ran before it
+        f"document.getElementById('run-id').textContent.includes('#{before + 1}')")
     page.wait_for_selector("#run-averages", timeout=60_000)  # acquiring: the shaker drives
     assert "acquiring" in page.inner_text("#run-phase")
     page.screenshot(path=str(tmp_path / "acquiring-1920.png"), full_page=True)
@@ -139,3 +119,25 @@ def test_a_dropped_stream_shows_a_banner_and_comes_back_with_a_snapshot(page_as,
     # the snapshot re-rendered the rig panel: the marked element is gone
     page.wait_for_function("!document.querySelector('#rig-clock[data-stale]')")
     assert json.loads(page.evaluate("JSON.stringify(document.body.dataset)"))["stream"] == "up"
+
+
+def test_a_random_odd_multisine_run_with_precision_from_the_form(page_as, server):
+    page = page_as("operator")
+    _add_subject(page, "S03")
+    page.select_option("#start-test", "b2fol")
+    page.select_option("#start-subject", label="S03")
+    page.fill("#start-averages", "12")
+    page.select_option("#start-signal", "random-odd")
+    page.fill("#start-precision", "1.0")
+    page.click("#start")
+    page.wait_for_selector("#run-state.state-done", timeout=60_000)
+    # the runs table follows the run's end on the stream: wait for its result cell
+    page.wait_for_selector("#runs-table tr:has-text('B2FOL') td.run-result:has-text('periodic')",
+                           timeout=10_000)
+    row = page.locator("#runs-table tr", has_text="B2FOL").first
+    result = row.locator("td.run-result").inner_text()
+    averages = int(result.split(", ")[1].split()[0])
+    assert result.startswith("periodic, ") and 6 <= averages < 12 and "crest 1." in result, result
+    assert "distortion" in result and "precision: every line within ±1 dB" in result, result
+    frf = page.request.get(server.url + row.locator("a.dl-frf").get_attribute("href")).json()
+    assert frf["estimator"] == "periodic" and len(frf["freq_hz"]) == 27
