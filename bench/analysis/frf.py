@@ -35,6 +35,7 @@ __all__ = [
     "effective_averages",
     "estimate",
     "goodman_radius",
+    "scatter_radius",
     "within_precision",
 ]
 
@@ -112,8 +113,40 @@ def goodman_radius(
         return np.sqrt(2.0 / (n - 2.0) * f_crit * ratio) * gain
 
 
+def scatter_radius(variance: NDArray[np.float64], n: int,
+                   confidence: float = 0.95) -> NDArray[np.float64]:
+    """Radius of the confidence circle of a mean of ``n`` circular complex estimates whose
+    mean has variance ``variance``: ``r² = σ²·F(2, 2n−2; confidence)`` (the variance
+    estimated with 2n−2 real degrees of freedom). Infinite with fewer than two."""
+    variance = np.asarray(variance, dtype=float)
+    if n < 2:
+        return np.full(variance.shape, np.inf)
+    return np.sqrt(variance * stats.f.ppf(confidence, 2.0, 2.0 * n - 2.0))
+
+
+class CircleBounds:
+    """Gain and phase bounds of any estimate with ``hv`` and a confidence circle
+    ``ci95_radius()`` around it (Welch, periodic and two-input estimates alike)."""
+
+    @property
+    def gain_ci95(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Lower and upper 95 % bounds on ``|hv|`` (the lower one clipped at 0)."""
+        gain = np.abs(self.hv)
+        r = self.ci95_radius()
+        return np.clip(gain - r, 0.0, None), gain + r
+
+    @property
+    def phase_ci95_deg(self) -> NDArray[np.float64]:
+        """Half-width of the 95 % bound on the phase of ``hv``, degrees (180 if unbounded)."""
+        gain = np.abs(self.hv)
+        r = self.ci95_radius()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = np.where(gain > 0, r / gain, np.inf)
+        return np.where(rel < 1.0, np.degrees(np.arcsin(np.minimum(rel, 1.0))), 180.0)
+
+
 @dataclass(frozen=True, eq=False)
-class FRF:
+class FRF(CircleBounds):
     """FRF estimate between one input and one or several outputs, on the lines of a band.
 
     Arrays over frequency have the frequency on the last axis; with several outputs, ``gyy``
@@ -179,22 +212,6 @@ class FRF:
     def ci95_radius(self) -> NDArray[np.float64]:
         """Radius of the 95 % Goodman confidence circle around ``hv``."""
         return goodman_radius(np.abs(self.hv), self.coherence, self.n_effective, 0.95)
-
-    @property
-    def gain_ci95(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Lower and upper 95 % bounds on ``|hv|`` (the lower one clipped at 0)."""
-        gain = np.abs(self.hv)
-        r = self.ci95_radius()
-        return np.clip(gain - r, 0.0, None), gain + r
-
-    @property
-    def phase_ci95_deg(self) -> NDArray[np.float64]:
-        """Half-width of the 95 % bound on the phase of ``hv``, degrees (180 if unbounded)."""
-        gain = np.abs(self.hv)
-        r = self.ci95_radius()
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rel = np.where(gain > 0, r / gain, np.inf)
-        return np.where(rel < 1.0, np.degrees(np.arcsin(np.minimum(rel, 1.0))), 180.0)
 
     def split(self) -> list[FRF]:
         """One single-output FRF per output, in order."""

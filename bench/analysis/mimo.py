@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats
 
-from bench.analysis.frf import Channel, _complex_from_dict, _complex_to_dict
+from bench.analysis.frf import (Channel, CircleBounds, _complex_from_dict, _complex_to_dict,
+                                scatter_radius)
 
 __all__ = ["MimoFRF", "TwoInputPeriodicAccumulator", "solve_pairs"]
 
@@ -45,7 +45,7 @@ def solve_pairs(u1: NDArray[np.complex128], u2: NDArray[np.complex128],
 
 
 @dataclass(frozen=True, eq=False)
-class MimoFRF:
+class MimoFRF(CircleBounds):
     """One of the two FRFs of a two-input estimate; the reading interface of
     :class:`~bench.analysis.frf.FRF`. ``h_pairs`` holds one estimate per (+, −) block pair."""
 
@@ -99,23 +99,7 @@ class MimoFRF:
         return self.condition > self.max_condition
 
     def ci95_radius(self) -> NDArray[np.float64]:
-        if self.n_averages < 2:
-            return np.full(self.freq_hz.shape, np.inf)
-        return np.sqrt(self.variance * stats.f.ppf(0.95, 2.0, 2.0 * self.n_averages - 2.0))
-
-    @property
-    def gain_ci95(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        gain = np.abs(self.hv)
-        r = self.ci95_radius()
-        return np.clip(gain - r, 0.0, None), gain + r
-
-    @property
-    def phase_ci95_deg(self) -> NDArray[np.float64]:
-        gain = np.abs(self.hv)
-        r = self.ci95_radius()
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rel = np.where(gain > 0, r / gain, np.inf)
-        return np.where(rel < 1.0, np.degrees(np.arcsin(np.minimum(rel, 1.0))), 180.0)
+        return scatter_radius(self.variance, self.n_averages)
 
     def to_dict(self) -> dict[str, Any]:
         """The FRF JSON layout, plus ``h_pairs`` (from which it is rebuilt), ``condition``

@@ -31,9 +31,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats
 
-from bench.analysis.frf import Channel, _complex_from_dict, _complex_to_dict
+from bench.analysis.frf import (Channel, CircleBounds, _complex_from_dict, _complex_to_dict,
+                                scatter_radius)
 
 __all__ = ["PeriodicAccumulator", "PeriodicFRF", "steady_start"]
 
@@ -52,7 +52,7 @@ def steady_start(y_periods: NDArray[np.complex128], steady_tol: float = 0.01) ->
 
 
 @dataclass(frozen=True, eq=False)
-class PeriodicFRF:
+class PeriodicFRF(CircleBounds):
     """A periodic-excitation FRF; the same reading interface as :class:`~bench.analysis.frf.FRF`.
 
     ``x_mean``/``y_mean`` are the period-averaged spectra on ``freq_hz`` (the excited lines),
@@ -123,24 +123,7 @@ class PeriodicFRF:
         return np.clip(g, 0.0, 1.0)
 
     def ci95_radius(self) -> NDArray[np.float64]:
-        if self.n_averages < 2:
-            return np.full(self.freq_hz.shape, np.inf)
-        f_crit = stats.f.ppf(0.95, 2.0, 2.0 * self.n_averages - 2.0)
-        return np.sqrt(self.variance * f_crit)
-
-    @property
-    def gain_ci95(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        gain = np.abs(self.hv)
-        r = self.ci95_radius()
-        return np.clip(gain - r, 0.0, None), gain + r
-
-    @property
-    def phase_ci95_deg(self) -> NDArray[np.float64]:
-        gain = np.abs(self.hv)
-        r = self.ci95_radius()
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rel = np.where(gain > 0, r / gain, np.inf)
-        return np.where(rel < 1.0, np.degrees(np.arcsin(np.minimum(rel, 1.0))), 180.0)
+        return scatter_radius(self.variance, self.n_averages)
 
     @property
     def distortion_db(self) -> NDArray[np.float64]:
