@@ -15,6 +15,7 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import signal
 from scipy.linalg import expm
 
 from drivers.platform import HeaveProfile, check_envelope
@@ -96,15 +97,23 @@ class _Washout:
         big[:2, :2], big[1, 2] = self.a, 1.0
         e = expm(big / fs_hz)
         self.phi, self.gam = e[:2, :2], e[:2, 2]
+        # x[i+1] = Φ x[i] + Γ a[i]: forced part by lfilter, free part by Φ's eigenvalues
+        self._num, self._den = signal.ss2tf(self.phi, self.gam[:, None], np.eye(2),
+                                            np.zeros((2, 1)))
+        self._lam, self._vec = np.linalg.eig(self.phi)
+        self._vec_inv = np.linalg.inv(self._vec)
         self.x = np.zeros(2)
 
     def run(self, accel: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
-        z, v = np.empty(accel.size), np.empty(accel.size)
-        x = self.x
-        for i, a in enumerate(accel):
-            z[i], v[i] = x
-            x = self.phi @ x + self.gam * a
-        self.x = x
+        """States before each sample (z, z') and the commanded acceleration."""
+        n = accel.size
+        if n == 0:
+            return np.zeros(0), np.zeros(0), np.zeros(0)
+        free = (self._vec @ (self._lam[:, None] ** np.arange(n)[None, :]
+                             * (self._vec_inv @ self.x)[:, None])).real
+        z = free[0] + signal.lfilter(self._num[0], self._den, accel)
+        v = free[1] + signal.lfilter(self._num[1], self._den, accel)
+        self.x = self.phi @ np.array([z[-1], v[-1]]) + self.gam * accel[-1]
         a_cmd = accel + self.a[1, 0] * z + self.a[1, 1] * v
         return z, v, a_cmd
 

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
+import orjson
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -81,18 +82,27 @@ class RunRecorder:
         return int(k * 1e9 / self.fs_hz)
 
     def write(self, topic: str, k: int, message: dict[str, Any]) -> None:
+        self._add(topic, k, json.dumps(message, allow_nan=True).encode())
+
+    def _add(self, topic: str, k: int, data: bytes) -> None:
         self._seq += 1
         t = self._t_ns(max(k, 0))
-        self.writer.add_message(self._channels[topic], log_time=t, publish_time=t,
-                                data=json.dumps(message, allow_nan=True).encode(),
+        self.writer.add_message(self._channels[topic], log_time=t, publish_time=t, data=data,
                                 sequence=self._seq)
         if time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
 
     def block(self, k0: int, data: dict[str, np.ndarray]) -> None:
         n = next(iter(data.values())).size
-        self.write("/raw/block", k0, {"k0": k0, "n": n, "channels": {
-            name: np.round(v, 7).tolist() for name, v in data.items()}})
+        channels = {name: np.round(np.asarray(v, dtype=np.float64), 7)
+                    for name, v in data.items()}
+        message = {"k0": k0, "n": n, "channels": channels}
+        if all(np.isfinite(v).all() for v in channels.values()):
+            # orjson writes the same shortest round-trip numbers as json, ~15× faster
+            self._add("/raw/block", k0, orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY))
+        else:  # NaN stays NaN (orjson would write null)
+            self.write("/raw/block", k0, {**message, "channels": {
+                name: v.tolist() for name, v in channels.items()}})
         for name in ("theta_cd", "stinger_force", "seat_accel", "grip_torque",
                      "drive_voltage"):
             if name in data:

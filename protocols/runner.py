@@ -483,6 +483,7 @@ class _Acquisition:
                  k0: int, averages_s: float) -> None:
         self.acc, self.inputs, self.output, self.k0 = acc, inputs, output, k0
         self.averages_s = averages_s  # rig time per average
+        self._coherence: tuple[int, float | None] = (0, None)  # (at n_averages, value)
 
     def feed(self, data: dict[str, NDArray[np.float64]], use: NDArray[np.bool_]) -> None:
         if np.any(use):
@@ -502,9 +503,13 @@ class _Acquisition:
         return list(out) if isinstance(out, tuple) else [out]
 
     def median_coherence(self) -> float | None:
-        if self.acc.n_averages == 0:
+        """Median coherence of the first FRF (estimated again only when an average is added)."""
+        n = self.acc.n_averages
+        if n == 0:
             return None
-        return float(np.median(self.result()[0].coherence))
+        if self._coherence[0] != n:
+            self._coherence = (n, float(np.median(self.result()[0].coherence)))
+        return self._coherence[1]
 
 
 def _acquisition_for(d: TestDefinition, fs_hz: float, parts: list[_Excited], k_start: int,
