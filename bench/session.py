@@ -19,6 +19,7 @@ from drivers.rig import RigConnection
 from protocols.operator import AutoConfirmOperator, Operator, SimulatedOperator, TerminalOperator
 from sim_hw.model.exact import exact_frfs
 from sim_hw.model.params import RealismParams, RigPhysics, Subject
+from sim_hw.process import RigProcess
 from sim_hw.rig import SimRigConfig
 from sim_hw.runner import EmbeddedSimRig
 
@@ -41,7 +42,7 @@ class Session:
     rig: RigConnection
     operator: Operator
     subject: Subject
-    sim: EmbeddedSimRig | None = None
+    sim: RigProcess | EmbeddedSimRig | None = None
     physics: RigPhysics | None = None
 
     def exact(self, freq_hz: np.ndarray) -> dict[str, np.ndarray] | None:
@@ -64,10 +65,12 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
                  can_url: str | None = None, mavlink_url: str | None = None,
                  config_path: str | None = None, subject: Subject = Subject(),
                  seed: int = 0, realism: bool | RealismParams = False, yes: bool = False,
-                 ask=None) -> Session:
+                 ask=None, transport: Literal["process", "thread"] = "process") -> Session:
     """Open the embedded simulated rig (``sim``) or connect to an external one.
 
     ``realism``: ``True`` for :data:`REALISM_ON`, or the simulated rig's own realism settings.
+    ``transport``: the simulated rig in a process of its own, over shared-memory rings (the
+    default), or in a thread of this one on the in-process bus (for comparison).
     """
     cfg = load_rig_config(config_path) if config_path else RigConfig()
     if sim is None:
@@ -81,13 +84,19 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
                                                  else REALISM_ON if realism else RealismParams()))
     channel = f"bench-sim-{next(_channels)}"
     port = free_loopback_port()
-    embedded = EmbeddedSimRig(SimRigConfig(physics=physics, seed=seed), channel=channel,
-                              mavlink_port=port, interface="bdft_inproc",
-                              mode="virtual" if sim == "fast" else "realtime")
-    embedded.__enter__()
+    mode = "virtual" if sim == "fast" else "realtime"
+    config = SimRigConfig(physics=physics, seed=seed)
+    embedded: RigProcess | EmbeddedSimRig
+    if transport == "process":
+        embedded = RigProcess(config, mavlink_port=port, mode=mode, channel=channel)
+        can_url = embedded.url
+    else:
+        embedded = EmbeddedSimRig(config, channel=channel, mavlink_port=port,
+                                  interface="bdft_inproc", mode=mode)
+        embedded.__enter__()
+        can_url = f"inproc://{channel}"
     try:
-        cfg = cfg.model_copy(update={"can": f"inproc://{channel}",
-                                     "mavlink": f"udpout:127.0.0.1:{port}"})
+        cfg = cfg.model_copy(update={"can": can_url, "mavlink": f"udpout:127.0.0.1:{port}"})
         rig = RigConnection.open(cfg, simulated_time=sim == "fast")
     except BaseException:
         embedded.close()

@@ -2,7 +2,9 @@
 
 A :class:`can.Notifier` runs the bus's reader thread and hands every frame to
 :class:`CanLayer` (on a bus that delivers batches, ``recv_many``, the layer's own reader thread
-takes whole batches instead). Control frames (CLOCK, SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded at
+takes whole batches instead; on one that delivers SocketCAN frame arrays, ``recv_array``, the
+data frames of a batch are filed as arrays, without a Python object per frame). If the bus
+fails (the rig process died), :attr:`CanLayer.link_error` says why and clock waits end at once. Control frames (CLOCK, SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded at
 once; sensor data frames are only filed, with the rig time they arrived at, and decoded in bulk
 by numpy when a consumer takes them (:meth:`CanLayer.take`): that keeps the per-frame cost to a
 dictionary lookup and two list appends.
@@ -27,8 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 import icd
+from icd.frame_ring import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, frames_array
 
-__all__ = ["DATA_IDS", "NODE_FRAMES", "CanLayer", "NodeHealth"]
+__all__ = ["DATA_IDS", "NODE_FRAMES", "CanLayer", "NodeHealth", "RigLinkLost"]
 
 #: Sensor data frames decoded in bulk; each payload is k16 + three int16.
 DATA_IDS = icd.DATA_IDS
@@ -50,6 +53,12 @@ _LAST_OFFSET = {icd.ENC_DATA: 2, icd.FORCE_DATA: 2, icd.ACC_DATA: 2, icd.FT6_A: 
 _STATUS_NODE = {icd.STATUS_BASE + n: name for name, n in icd.NODE_IDS.items()}
 _FRAME_NODE = {aid: name for name, ids in NODE_FRAMES.items() for aid in ids}
 _FRAME_NODE.update(_STATUS_NODE)
+_DATA_ID_ARRAY = np.array(sorted(DATA_IDS), dtype=np.uint32)
+_FLAGS = CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG
+
+
+class RigLinkLost(RuntimeError):
+    """The host can no longer talk to the rig: its bus failed or its hub clock stopped."""
 
 
 @dataclass(frozen=True)
@@ -91,26 +100,39 @@ class CanLayer(can.Listener):
             icd.SHK_BUF: self._on_buffer,
             **{aid: self._on_status for aid in _STATUS_NODE},
         }
+        self.link_error: str | None = None
         self._stop = threading.Event()
-        if hasattr(bus, "recv_many"):  # a batching bus: read whole batches in our own thread
+        if hasattr(bus, "recv_array"):  # frame arrays: read and file them in our own thread
             self.notifier = None
             self._reader = threading.Thread(target=self._read_batches, daemon=True,
+                                            args=(bus.recv_array, self._ingest_array),
+                                            name="can-reader")
+            self._reader.start()
+        elif hasattr(bus, "recv_many"):  # a batching bus: read whole batches in our own thread
+            self.notifier = None
+            self._reader = threading.Thread(target=self._read_batches, daemon=True,
+                                            args=(bus.recv_many, self._ingest),
                                             name="can-reader")
             self._reader.start()
         else:
             self.notifier = can.Notifier(bus, [self], timeout=0.05)
 
-    def _read_batches(self) -> None:
-        recv_many, handle = self.bus.recv_many, self._ingest
+    def _read_batches(self, receive, handle) -> None:
         while not self._stop.is_set():
             try:
-                batch = recv_many(0.05)
-            except can.CanError:
-                if self._stop.is_set():
-                    return
-                raise
-            if batch:
+                batch = receive(0.05)
+            except can.CanError as exc:
+                if not self._stop.is_set():
+                    self._link_failed(str(exc))
+                return
+            if len(batch):
                 handle(batch)
+
+    def _link_failed(self, why: str) -> None:
+        with self._lock:
+            self.link_error = why
+            self._clock_changed.notify_all()
+            self._ack_arrived.notify_all()
 
     # -- reader thread -----------------------------------------------------------------------
 
@@ -150,6 +172,62 @@ class CanLayer(can.Listener):
                     counters["malformed"] += 1
                 else:
                     handler(aid, bytes(data))
+
+    def _ingest_array(self, frames: NDArray) -> None:
+        """:meth:`_ingest` for a SocketCAN frame array: runs of data frames are filed as arrays
+        (same result as frame by frame), every other frame is handled on its own, in order."""
+        ids = frames["can_id"]
+        is_data = np.isin(ids, _DATA_ID_ARRAY)  # a flag bit makes the id match nothing here
+        with self._lock:
+            self.counters["frames"] += len(frames)
+            start = 0
+            for j in [*np.flatnonzero(~is_data).tolist(), len(frames)]:
+                if j > start:
+                    self._file_data(frames[start:j])
+                if j < len(frames):
+                    self._ingest_control(int(ids[j]), frames[j])
+                start = j + 1
+
+    def _ingest_control(self, can_id: int, frame) -> None:
+        if can_id & _FLAGS:
+            self.counters["malformed"] += 1
+            return
+        handler = self._handlers.get(can_id)
+        if handler is None:
+            if can_id not in icd.HOST_IDS:
+                self.counters["unknown"] += 1
+        elif frame["len"] != 8:
+            self.counters["malformed"] += 1
+        else:
+            handler(can_id, frame["data"].tobytes())
+
+    def _file_data(self, run: NDArray) -> None:
+        good = run["len"] == 8
+        self.counters["malformed"] += int(run.size - np.count_nonzero(good))
+        run = run[good]
+        if not run.size:
+            return
+        if self.k_now is None:
+            self.counters["unsynced"] += int(run.size)
+            return
+        kref = self.k_now
+        ids = run["can_id"]
+        order = np.argsort(ids, kind="stable")  # by identifier, arrival order kept within
+        data = run["data"][order]
+        sorted_ids = ids[order]
+        starts = [0, *(np.flatnonzero(np.diff(sorted_ids)) + 1).tolist(), len(order)]
+        last_at: dict[str, tuple[int, int]] = {}  # node → (position, last sample)
+        for lo, hi in zip(starts[:-1], starts[1:]):
+            aid = int(sorted_ids[lo])
+            self._data[aid].append(data[lo:hi].tobytes())
+            self._kref[aid].extend([kref] * (hi - lo))
+            pos = int(order[hi - 1])
+            k16 = int(data[hi - 1, 0]) | (int(data[hi - 1, 1]) << 8)
+            node = _FRAME_NODE[aid]
+            if node not in last_at or last_at[node][0] < pos:
+                last_at[node] = (pos, icd.unwrap_k16(k16, kref) + _LAST_OFFSET[aid])
+        for node, (_, k) in last_at.items():
+            self.last_seen_k[node] = k
 
     def on_error(self, exc: Exception) -> None:
         with self._lock:
@@ -203,12 +281,14 @@ class CanLayer(can.Listener):
         """Block until a CLOCK frame reports ``k_now ≥ k_target`` (wall-clock timeout)."""
         with self._clock_changed:
             return self._clock_changed.wait_for(
-                lambda: self.k_now is not None and self.k_now >= k_target, timeout_s
-            )
+                lambda: self.link_error is not None
+                or (self.k_now is not None and self.k_now >= k_target), timeout_s
+            ) and self.link_error is None
 
     def wait_ack(self, seq: int, timeout_s: float) -> icd.ShakerAck | None:
         with self._ack_arrived:
-            self._ack_arrived.wait_for(lambda: seq in self._acks, timeout_s)
+            self._ack_arrived.wait_for(lambda: seq in self._acks or self.link_error is not None,
+                                       timeout_s)
             return self._acks.pop(seq, None)
 
     def nodes(self) -> dict[str, NodeHealth]:
@@ -232,7 +312,36 @@ class CanLayer(can.Listener):
             return out
 
     def send(self, aid: int, data: bytes) -> None:
-        self.bus.send(can.Message(arbitration_id=aid, data=data, is_extended_id=False))
+        if self.link_error is not None:
+            raise RigLinkLost(f"CAN link to the rig lost: {self.link_error}")
+        try:
+            self.bus.send(can.Message(arbitration_id=aid, data=data, is_extended_id=False))
+        except can.CanError as exc:
+            self._link_failed(str(exc))
+            raise RigLinkLost(f"CAN link to the rig lost: {exc}") from exc
+
+    def send_rows(self, aid: int, rows: NDArray[np.uint8]) -> None:
+        """Send ``len(rows)`` frames of one identifier, in order (``rows``: (n, 8) payloads),
+        as one batch where the bus takes batches."""
+        if self.link_error is not None:
+            raise RigLinkLost(f"CAN link to the rig lost: {self.link_error}")
+        send_array = getattr(self.bus, "send_array", None)
+        try:
+            if send_array is not None:
+                send_array(frames_array(np.full(len(rows), aid), rows))
+                return
+            payload = np.ascontiguousarray(rows, dtype=np.uint8).tobytes()
+            msgs = [can.Message(arbitration_id=aid, data=payload[8 * i: 8 * i + 8],
+                                is_extended_id=False) for i in range(len(rows))]
+            send_many = getattr(self.bus, "send_many", None)
+            if send_many is not None:
+                send_many(msgs)
+            else:
+                for m in msgs:
+                    self.bus.send(m)
+        except can.CanError as exc:
+            self._link_failed(str(exc))
+            raise RigLinkLost(f"CAN link to the rig lost: {exc}") from exc
 
     def close(self) -> None:
         self._stop.set()

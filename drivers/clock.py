@@ -20,7 +20,7 @@ from abc import ABC, abstractmethod
 from typing import Callable
 
 import icd
-from drivers.can_layer import CanLayer
+from drivers.can_layer import CanLayer, RigLinkLost
 
 __all__ = ["ClockStalled", "HealthSource", "HeartbeatThread", "RealClock", "RigClock",
            "VirtualClock"]
@@ -28,8 +28,8 @@ __all__ = ["ClockStalled", "HealthSource", "HeartbeatThread", "RealClock", "RigC
 Hook = Callable[[int, int], None]
 
 
-class ClockStalled(RuntimeError):
-    """The rig's sample clock did not reach the expected index in time (hub lost)."""
+class ClockStalled(RigLinkLost):
+    """The rig's sample clock did not reach the expected index in time (hub or link lost)."""
 
 
 class HealthSource:
@@ -151,6 +151,8 @@ class VirtualClock(RigClock):
     def _step_to(self, k: int) -> None:
         self.layer.send(icd.SIM_GRANT, icd.encode_grant(k))
         if not self.layer.wait_clock(k, self.wall_timeout_s):
+            if self.layer.link_error is not None:
+                raise ClockStalled(f"CAN link to the rig lost: {self.layer.link_error}")
             raise ClockStalled(f"hub did not confirm the grant up to sample {k} within "
                                f"{self.wall_timeout_s} s")
 
@@ -178,6 +180,8 @@ class RealClock(RigClock):
     def _step_to(self, k: int) -> None:
         wait = (k - (self.layer.k_now or 0)) / self.fs_hz + self.slack_s
         if not self.layer.wait_clock(k, max(wait, self.slack_s)):
+            if self.layer.link_error is not None:
+                raise ClockStalled(f"CAN link to the rig lost: {self.layer.link_error}")
             raise ClockStalled(f"hub clock did not reach sample {k} in time")
 
 

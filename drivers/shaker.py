@@ -108,9 +108,7 @@ class ShakerDriver:
         rec = np.empty((n + pad) // 3, dtype=_DRIVE)
         rec["k"] = (k0 + 3 * np.arange(rec.size)) & 0xFFFF
         rec["v"] = counts.reshape(-1, 3)
-        payload = rec.tobytes()
-        for i in range(rec.size):
-            self.layer.send(icd.SHK_DRIVE, payload[8 * i : 8 * i + 8])
+        self.layer.send_rows(icd.SHK_DRIVE, rec.view(np.uint8).reshape(rec.size, 8))
 
     def status(self) -> ShakerStatus | None:
         b = self.layer.shaker_buffer

@@ -1,7 +1,8 @@
 """CAN transport URLs to python-can buses.
 
 ``socketcan://can0`` (the real rig), ``virtual://NAME`` (python-can's in-process bus),
-``inproc://NAME`` (the copy-free in-process bus ``bdft_inproc``) and
+``inproc://NAME`` (the copy-free in-process bus ``bdft_inproc``), ``ring://NAME`` (a rig in
+another process over shared-memory rings, ``bdft_ring``) and
 ``socketcand://HOST:PORT/CHANNEL`` (a socketcand server, e.g. the standalone simulated rig).
 """
 
@@ -24,6 +25,9 @@ def open_can(url: str) -> can.BusABC:
         return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     if p.scheme == "inproc":
         return can.Bus(interface="bdft_inproc", channel=channel)
+    if p.scheme == "ring":
+        from drivers.ring_bus import RingBus
+        return RingBus(channel=channel)
     if p.scheme == "socketcand":
         if not p.hostname or not p.port:
             raise ValueError(f"CAN URL {url!r}: expected socketcand://HOST:PORT/CHANNEL")

@@ -33,6 +33,7 @@ from bench.analysis.frf import FRF, Channel, WelchAccumulator, within_precision
 from bench.analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
 from bench.analysis.multisine import crest_factor
 from bench.analysis.periodic import PeriodicAccumulator, PeriodicFRF
+from drivers.can_layer import RigLinkLost
 from drivers.platform import PlatformError
 from drivers.rig import RigConnection
 from drivers.shaker import ShakerError
@@ -129,7 +130,7 @@ class TestRunner:
             self._prepare(definition)
             self._excite(definition)
             result.state = "done"
-        except (Abort, ShakerError, PlatformError) as exc:
+        except (Abort, ShakerError, PlatformError, RigLinkLost) as exc:
             result.state = "aborted" if self._excitation_started else "failed"
             result.reason = str(exc)
             result.k_abort = self.rig.clock.k
@@ -407,7 +408,7 @@ class TestRunner:
             self._result.k_excitation_off = clock.k
             for actuator in self._actuators:
                 actuator.end_stop()
-        except (ShakerError, PlatformError) as exc:
+        except (ShakerError, PlatformError, RigLinkLost) as exc:
             self._state("ramp_down_error", str(exc))
         if self._result.k_excitation_off is None:
             self._result.k_excitation_off = clock.k

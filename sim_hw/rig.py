@@ -28,6 +28,7 @@ from scipy import signal
 
 import icd
 from icd.calibration import Calibration
+from icd.frame_ring import CAN_FRAME_DTYPE, frames_array
 from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
 from sim_hw.model.params import RigPhysics
 from sim_hw.model.plant import DiscretePlant
@@ -113,7 +114,8 @@ class SimRig:
         self.counters = {"malformed": 0, "unknown": 0, "host_frames": 0}
         self._pending_triplets = np.zeros((0, 3), dtype=np.int64)  # raw enc, force, acc
         self._pending_k0 = 0
-        self._out: list[tuple[int, int, int, bytes]] = []  # (k, order, id, data)
+        self._out: list[tuple[int, int, int, bytes]] = []  # single frames (k, order, id, data)
+        self._out_rows: list[tuple[NDArray[np.int64], int, int, NDArray[np.uint8]]] = []
         self._safety_changed = False
         realism = config.physics.realism
         self._remnant_sos = signal.butter(2, realism.remnant_corner_hz, fs=self.fs_hz,
@@ -248,14 +250,46 @@ class SimRig:
     def _emit(self, k: int, order: int, arbitration_id: int, data: bytes) -> None:
         self._out.append((k, order, arbitration_id, data))
 
+    @property
+    def has_frames(self) -> bool:
+        return bool(self._out or self._out_rows)
+
+    def take_frame_array(self) -> tuple[NDArray, NDArray[np.int64]]:
+        """Frames produced since the last call, in sample order, as one
+        :data:`~icd.frame_ring.CAN_FRAME_DTYPE` array, and the sample each was sent at."""
+        single, rows = self._out, self._out_rows
+        self._out, self._out_rows = [], []
+        ks = [r[0] for r in rows]
+        orders = [np.full(r[0].size, r[1], dtype=np.int64) for r in rows]
+        ids = [np.full(r[0].size, r[2], dtype=np.int64) for r in rows]
+        data = [r[3] for r in rows]
+        lens = [np.full(r[0].size, 8, dtype=np.int64) for r in rows]
+        if single:
+            ks.append(np.array([f[0] for f in single], dtype=np.int64))
+            orders.append(np.array([f[1] for f in single], dtype=np.int64))
+            ids.append(np.array([f[2] for f in single], dtype=np.int64))
+            data.append(np.frombuffer(b"".join(f[3].ljust(8, b"\0") for f in single),
+                                      dtype=np.uint8).reshape(len(single), 8))
+            lens.append(np.array([len(f[3]) for f in single], dtype=np.int64))
+        if not ks:
+            return np.zeros(0, dtype=CAN_FRAME_DTYPE), np.zeros(0, dtype=np.int64)
+        k = np.concatenate(ks)
+        # sample order, then the fixed order of the frame kinds, then emission order
+        idx = np.lexsort((np.concatenate(orders), k))
+        frames = frames_array(np.concatenate(ids)[idx], np.concatenate(data)[idx],
+                              np.concatenate(lens)[idx])
+        return frames, k[idx]
+
     def take_frames(self) -> list[can.Message]:
         """Frames produced since the last call, in sample order, as python-can messages."""
-        out, self._out = self._out, []
-        out.sort(key=lambda f: (f[0], f[1]))
+        frames, ks = self.take_frame_array()
         fs = self.fs_hz
+        payload = frames["data"].tobytes()
         return [
-            can.Message(timestamp=k / fs, arbitration_id=aid, data=data, is_extended_id=False)
-            for k, _, aid, data in out
+            can.Message(timestamp=k / fs, arbitration_id=aid,
+                        data=payload[8 * i: 8 * i + n], is_extended_id=False)
+            for i, (k, aid, n) in enumerate(zip(ks.tolist(), frames["can_id"].tolist(),
+                                                frames["len"].tolist()))
         ]
 
     def clock_frame(self) -> can.Message:
@@ -263,6 +297,12 @@ class SimRig:
         data = icd.Clock(self.k, int(self.fs_hz), icd.HubState.RUNNING).encode()
         return can.Message(timestamp=self.k / self.fs_hz, arbitration_id=icd.CLOCK, data=data,
                            is_extended_id=False)
+
+    def clock_frame_array(self) -> NDArray:
+        """:meth:`clock_frame` as a one-record frame array."""
+        data = icd.Clock(self.k, int(self.fs_hz), icd.HubState.RUNNING).encode()
+        return frames_array(np.array([icd.CLOCK]),
+                            np.frombuffer(data, dtype=np.uint8).reshape(1, 8))
 
     # -- simulation --------------------------------------------------------------------------
 
@@ -366,10 +406,7 @@ class SimRig:
         self._periodic(k0, n, y)
 
     def _emit_rows(self, ks: NDArray[np.int64], order: int, aid: int, rows: NDArray) -> None:
-        payload = rows.tobytes()
-        self._out.extend(
-            (int(k), order, aid, payload[8 * i: 8 * i + 8]) for i, k in enumerate(ks.tolist())
-        )
+        self._out_rows.append((ks, order, aid, rows))
 
     def _periodic(self, k0: int, n: int, y: NDArray) -> None:
         fs, silent = self.fs_hz, self.faults.silent

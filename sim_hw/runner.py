@@ -24,6 +24,7 @@ from typing import Callable, Literal, Protocol
 from icd import mavlink as mav_icd  # selects MAVLink 2 before pymavlink.mavutil loads
 
 import can  # noqa: E402
+import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from sim_hw.rig import SimRig, SimRigConfig  # noqa: E402
@@ -101,8 +102,16 @@ class SimRigRunner:
             if msg.get_type() != "BAD_DATA":
                 self.rig.handle_mavlink(msg, None if arrival_k is None else arrival_k())
 
-    def _flush(self) -> None:
-        self.can.send_many(self.rig.take_frames())
+    def _flush(self, clock: bool = False) -> None:
+        """Send every frame the rig produced, then (``clock``) the CLOCK frame closing a grant."""
+        if hasattr(self.can, "send_frames"):  # a link that takes frame arrays
+            frames, _ = self.rig.take_frame_array()
+            if clock:
+                frames = np.concatenate([frames, self.rig.clock_frame_array()])
+            self.can.send_frames(frames)
+            return
+        msgs = self.rig.take_frames()
+        self.can.send_many([*msgs, self.rig.clock_frame()] if clock else msgs)
 
     def _run(self) -> None:
         try:
@@ -121,14 +130,13 @@ class SimRigRunner:
                 continue
             k_until = self.rig.handle_can(msg)
             if k_until is None:
-                if self.rig._out:  # an ACK answers at once
+                if self.rig.has_frames:  # an ACK answers at once
                     self._flush()
                 continue
             self._drain_mavlink()
             if k_until > self.rig.k:
                 self.rig.advance(k_until - self.rig.k)
-            self._flush()
-            self.can.send_many([self.rig.clock_frame()])
+            self._flush(clock=True)
 
     def _run_realtime(self) -> None:
         t0 = time.monotonic()
