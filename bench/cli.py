@@ -225,7 +225,7 @@ def _print_report(report: dict) -> None:
     console.print(f"frame counters: {report['counters']}")
 
 
-def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes):
+def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport="thread"):
     from bench.session import open_session
     from sim_hw.model.params import Subject
 
@@ -237,10 +237,13 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes):
         raise typer.BadParameter("--sim is fast or realtime", param_hint="--sim")
     if realism not in ("on", "off"):
         raise typer.BadParameter("--realism is on or off", param_hint="--realism")
+    if transport not in ("thread", "process"):
+        raise typer.BadParameter("--sim-transport is thread or process",
+                                 param_hint="--sim-transport")
     external = can_url is not None or config is not None
     return open_session(sim=None if external else sim, can_url=can_url, mavlink_url=mavlink,
                         config_path=config, subject=subject, seed=seed,
-                        realism=realism == "on", yes=yes), subject
+                        realism=realism == "on", yes=yes, transport=transport), subject
 
 
 def _definitions(tests, averages, record_s, overlap, level, signal=None, lines=None,
@@ -298,6 +301,9 @@ def _progress_printer():
 
 
 _SIM = typer.Option("fast", "--sim", help="embedded simulated rig: fast (virtual time) or realtime")
+_TRANSPORT = typer.Option("thread", "--sim-transport",
+                          help="embedded simulated rig: thread (in this process) or process "
+                          "(a process of its own, frames over shared-memory rings)")
 _CAN = typer.Option(None, "--can", help="external rig: CAN URL")
 _MAV = typer.Option(None, "--mavlink", help="external rig: MAVLink URL")
 _CFG = typer.Option(None, "--config", help="external rig: configuration TOML")
@@ -324,7 +330,8 @@ _OUT = typer.Option("out", "--out", help="output folder")
 
 @app.command("run")
 def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
-             sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: str = _CFG,
+             sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _CAN,
+             mavlink: str = _MAV, config: str = _CFG,
              pilot: str = _PILOT, averages: int = _AVG, record_s: float = _REC,
              overlap: float = _OVL, level: float = _LEVEL, signal: str = _SIGNAL,
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
@@ -341,7 +348,8 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
         raise typer.BadParameter(f"one of {', '.join(ALL_TESTS)}", param_hint="TEST")
     definition = _definitions([test], averages, record_s, overlap, level, signal, lines,
                               precision_db, precision_deg, match)[test]
-    session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes)
+    session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
+                                sim_transport)
     run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{test}"
     with session:
         runner = TestRunner(session.rig, session.operator, out, seed=seed,
@@ -361,7 +369,8 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
 
 
 @app.command("campaign")
-def campaign(sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: str = _CFG,
+def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _CAN,
+             mavlink: str = _MAV, config: str = _CFG,
              pilot: str = _PILOT, averages: int = _AVG, record_s: float = _REC,
              overlap: float = _OVL, level: float = _LEVEL, signal: str = _SIGNAL,
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
@@ -386,7 +395,8 @@ def campaign(sim: str = _SIM, can_url: str = _CAN, mavlink: str = _MAV, config: 
     definitions = _definitions(PROTOCOLS[protocol], averages, record_s, overlap, level,
                                "multisine" if combined else signal, lines, precision_db,
                                precision_deg, match)
-    session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes)
+    session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
+                                sim_transport)
     t0 = time.perf_counter()
     with session:
         runner = TestRunner(session.rig, session.operator, out, seed=seed,

@@ -1,9 +1,12 @@
 """Benchmark: wall time of the default campaign in virtual time, against its rig time.
 
 The default campaign is 4 tests × 60 averages × 10 s = 2 400 s of acquisition, plus tare,
-ramp, convergence and ramp-down. Prints rig seconds, wall seconds, their ratio (target
-≤ 1/40), the peak resident memory, and the reconstruction errors per band.
-Run: ``python -m benchmarks.campaign [--averages 60] [--out out-bench]``.
+ramp, convergence and ramp-down. For each transport of the simulated rig (in a thread of this
+process on the in-process bus; in a process of its own over shared-memory rings) it prints
+rig seconds, wall seconds, their ratio, the peak resident memory (this process plus the
+largest child), the reconstruction errors per band, and at the end the wall-time ratio of
+the transports and whether their numbers are identical.
+Run: ``python -m benchmarks.campaign [--averages 60] [--transports thread,process]``.
 """
 
 from __future__ import annotations
@@ -13,34 +16,50 @@ import resource
 import tempfile
 import time
 
+import numpy as np
+
 from bench.session import open_session
 from protocols.campaign import run_campaign
 from protocols.definition import TEST_NAMES, load_definition
 from protocols.runner import TestRunner
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--averages", type=int, default=60)
-    ap.add_argument("--out", default=None)
-    args = ap.parse_args()
-    out = args.out or tempfile.mkdtemp(prefix="bdft-campaign-")
-    defs = {t: load_definition(t).with_acquisition(averages=args.averages) for t in TEST_NAMES}
+def one(transport: str, averages: int, out: str):
+    """The default campaign on one transport: (wall s, rig s, peak MB, result)."""
+    defs = {t: load_definition(t).with_acquisition(averages=averages) for t in TEST_NAMES}
     t0 = time.perf_counter()
-    with open_session(sim="fast") as session:
+    with open_session(sim="fast", transport=transport) as session:
         runner = TestRunner(session.rig, session.operator, out)
         result = run_campaign(runner, defs, {"code": "BENCH"})
         rig_s = session.rig.clock.k / session.rig.clock.fs_hz
     wall = time.perf_counter() - t0
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+               + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
+    return wall, rig_s, peak_mb, result
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--averages", type=int, default=60)
+    ap.add_argument("--transports", default="thread,process")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    out = args.out or tempfile.mkdtemp(prefix="bdft-campaign-")
     print(f"default campaign, {args.averages} averages × 10 s per test, virtual time")
-    print(f"{'rig time':<28}{rig_s:>10.0f} s")
-    print(f"{'wall time':<28}{wall:>10.1f} s")
-    print(f"{'wall / rig':<28}{wall / rig_s:>10.4f}   (1/{rig_s / wall:.1f}; target ≤ 1/40)")
-    print(f"{'peak resident memory':<28}{peak_mb:>10.0f} MB")
-    for name, b in result.comparison.bands.items():
-        print(f"  {name:<12} max {b.max_abs_mag_db:.3f} dB, rms {b.rms_mag_db:.3f} dB, "
-              f"max {b.max_abs_phase_deg:.2f}°, rms {b.rms_phase_deg:.2f}°")
+    walls, results = {}, {}
+    for transport in args.transports.split(","):
+        wall, rig_s, peak_mb, result = one(transport, args.averages, f"{out}/{transport}")
+        walls[transport], results[transport] = wall, result
+        print(f"rig {transport}: {rig_s:.0f} s of rig time in {wall:.1f} s wall "
+              f"({rig_s / wall:.1f}× real time), peak resident {peak_mb:.0f} MB")
+        for name, b in result.comparison.bands.items():
+            print(f"  {name:<12} max {b.max_abs_mag_db:.3f} dB, rms {b.rms_mag_db:.3f} dB, "
+                  f"max {b.max_abs_phase_deg:.2f}°, rms {b.rms_phase_deg:.2f}°")
+    if len(walls) == 2:
+        (a, wa), (b, wb) = walls.items()
+        ra, rb = results[a], results[b]
+        same = all(np.array_equal(ra.frfs[t].hv, rb.frfs[t].hv) for t in ra.frfs)
+        print(f"wall {a} / wall {b}: {wa / wb:.2f}; FRFs identical: {same}")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 """Benchmark: the simulated rig's speed.
 
 1. Virtual time, shaker drive streaming, every sensor frame encoded, sent on python-can's
-   ``virtual`` bus and decoded by a consumer: rig seconds per wall second (target ≥ 100×).
+   ``virtual`` bus, on the copy-free in-process bus, and over the shared-memory rings to a rig
+   in a process of its own, and decoded by a consumer: rig seconds per wall second (target
+   ≥ 100×), and the ratio of the rings to the in-process bus measured in the same run.
 2. Physics stepping alone (the FDFT model, 0.1 s blocks): rig seconds per wall second
    (target ≥ 1000×).
 3. Real time, standalone-style: frame counts over ``--realtime-s`` seconds against nominal
@@ -22,6 +24,7 @@ import numpy as np
 
 from bench.session import free_loopback_port
 from sim_hw.model import INPUTS, DiscretePlant, PhysicalSetup, RigPhysics, build_model
+from sim_hw.process import RigProcess
 from sim_hw.rig import SimRigConfig
 from sim_hw.runner import EmbeddedSimRig
 
@@ -34,11 +37,18 @@ def virtual_time(rig_s: float, span: int = 51, interface: str = "virtual") -> tu
     n = int(rig_s * FS)
     drive = 0.1 * np.random.default_rng(0).standard_normal(n + 4 * span)
     mv = np.rint(drive * 1000).astype(int)
-    with EmbeddedSimRig(SimRigConfig(), channel="bench-rig", mavlink_port=free_loopback_port(),
-                        setup=PhysicalSetup.for_test("fdft"), interface=interface) as sim:
+    setup = PhysicalSetup.for_test("fdft")
+    if interface == "bdft_ring":  # the rig in a process of its own
+        rig = RigProcess(SimRigConfig(), mavlink_port=free_loopback_port(), setup=setup,
+                         channel="bench-rig")
+    else:
+        rig = EmbeddedSimRig(SimRigConfig(), channel="bench-rig",
+                             mavlink_port=free_loopback_port(), setup=setup, interface=interface)
+    with rig:
         bus = can.Bus(interface=interface, channel="bench-rig")
         send = bus.send
         recv_many = getattr(bus, "recv_many", None)
+        recv_array = getattr(bus, "recv_array", None)
         frames = 0
         sums = np.zeros(3)
         t0 = time.perf_counter()
@@ -60,6 +70,15 @@ def virtual_time(rig_s: float, span: int = 51, interface: str = "virtual") -> tu
                              is_extended_id=False))
             done = False
             while not done:
+                if recv_array is not None:  # decoded in bulk, as the host's CAN layer does
+                    arr = recv_array(5.0)
+                    frames += len(arr)
+                    trip = arr[(arr["can_id"] >= 0x100) & (arr["can_id"] <= 0x105)]
+                    sums[0] += trip["data"].view("<i2")[:, 1].sum()
+                    clocks = arr[arr["can_id"] == 0x080]
+                    done = bool(len(clocks)) and int(
+                        clocks["data"][-1, :4].view("<u4")[0]) == end
+                    continue
                 batch = recv_many(5.0) if recv_many else [bus.recv(5.0)]
                 for m in batch:
                     frames += 1
@@ -115,12 +134,16 @@ def main() -> None:
 
     v_rate, frames = virtual_time(args.rig_s)
     i_rate, _ = virtual_time(args.rig_s, interface="bdft_inproc")
+    r_rate, _ = virtual_time(args.rig_s, interface="bdft_ring")
     p_rate = physics_only(args.rig_s * 5)
     print(f"simulated rig, fs = {FS} Hz")
     print(f"{'what':<58}{'rig s / wall s':>16}{'target':>9}")
     print(f"{'virtual time, drive streamed, frames sent+decoded (0.1 s grants)':<58}"
           f"{v_rate:>16.1f}{'>= 100':>9}")
     print(f"{'  the same on the copy-free bdft_inproc bus':<58}{i_rate:>16.1f}{'>= 100':>9}")
+    print(f"{'  the rig in its own process, shared-memory rings':<58}{r_rate:>16.1f}"
+          f"{'>= 100':>9}")
+    print(f"{'  ratio rings / bdft_inproc':<58}{r_rate / i_rate:>16.2f}")
     print(f"{'physics stepping alone (FDFT model, 0.1 s blocks)':<58}{p_rate:>16.1f}"
           f"{'>= 1000':>9}")
     print(f"frames decoded in {args.rig_s:g} rig s: {frames} ({frames / args.rig_s:.0f}/rig s)")
