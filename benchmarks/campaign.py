@@ -25,7 +25,8 @@ from protocols.runner import TestRunner
 
 
 def one(transport: str, averages: int, out: str):
-    """The default campaign on one transport: (wall s, rig s, peak MB, result)."""
+    """The default campaign on one transport: (wall s, rig s, peak MB, result). The peak is
+    this process's so far plus the largest child's: run the process transport first."""
     defs = {t: load_definition(t).with_acquisition(averages=averages) for t in TEST_NAMES}
     t0 = time.perf_counter()
     with open_session(sim="fast", transport=transport) as session:
@@ -41,7 +42,7 @@ def one(transport: str, averages: int, out: str):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--averages", type=int, default=60)
-    ap.add_argument("--transports", default="thread,process")
+    ap.add_argument("--transports", default="process,thread")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     out = args.out or tempfile.mkdtemp(prefix="bdft-campaign-")
@@ -55,11 +56,11 @@ def main() -> None:
         for name, b in result.comparison.bands.items():
             print(f"  {name:<12} max {b.max_abs_mag_db:.3f} dB, rms {b.rms_mag_db:.3f} dB, "
                   f"max {b.max_abs_phase_deg:.2f}°, rms {b.rms_phase_deg:.2f}°")
-    if len(walls) == 2:
-        (a, wa), (b, wb) = walls.items()
-        ra, rb = results[a], results[b]
+    if set(walls) == {"thread", "process"}:
+        ra, rb = results["thread"], results["process"]
         same = all(np.array_equal(ra.frfs[t].hv, rb.frfs[t].hv) for t in ra.frfs)
-        print(f"wall {a} / wall {b}: {wa / wb:.2f}; FRFs identical: {same}")
+        print(f"wall thread / wall process: {walls['thread'] / walls['process']:.2f} "
+              f"(target ≥ 2); FRFs identical: {same}")
 
 
 if __name__ == "__main__":

@@ -53,7 +53,8 @@ _LAST_OFFSET = {icd.ENC_DATA: 2, icd.FORCE_DATA: 2, icd.ACC_DATA: 2, icd.FT6_A: 
 _STATUS_NODE = {icd.STATUS_BASE + n: name for name, n in icd.NODE_IDS.items()}
 _FRAME_NODE = {aid: name for name, ids in NODE_FRAMES.items() for aid in ids}
 _FRAME_NODE.update(_STATUS_NODE)
-_DATA_ID_ARRAY = np.array(sorted(DATA_IDS), dtype=np.uint32)
+_IS_DATA = np.zeros(0x800, dtype=bool)  # standard identifier → is a bulk data frame
+_IS_DATA[list(DATA_IDS)] = True
 _FLAGS = CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG
 
 
@@ -177,7 +178,8 @@ class CanLayer(can.Listener):
         """:meth:`_ingest` for a SocketCAN frame array: runs of data frames are filed as arrays
         (same result as frame by frame), every other frame is handled on its own, in order."""
         ids = frames["can_id"]
-        is_data = np.isin(ids, _DATA_ID_ARRAY)  # a flag bit makes the id match nothing here
+        # a flag bit (or an extended identifier) makes the id fall outside the table
+        is_data = (ids < 0x800) & _IS_DATA[np.minimum(ids, 0x7FF)]
         with self._lock:
             self.counters["frames"] += len(frames)
             start = 0

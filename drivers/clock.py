@@ -4,7 +4,8 @@ Protocol code never sleeps; it asks the clock to :meth:`RigClock.advance` by a n
 samples, or to :meth:`RigClock.wait_until` a condition holds, with a timeout in rig seconds.
 Before each step the clock runs the registered *hooks* ``hook(k_from, k_to)``: the health
 source's heartbeats, and whatever the run must send ahead of the play position (shaker drive,
-platform setpoints).
+platform setpoints). After each step it runs the *after-hooks*, with the same arguments: in
+virtual time, reading what the platform sent during the step.
 
 - :class:`VirtualClock` follows the simulated rig's sample clock through SIM_GRANT: it grants
   the next span, and the span is over when the CLOCK frame ``k_now = k_until`` arrives.
@@ -88,6 +89,7 @@ class RigClock(ABC):
         self.fs_hz = float(fs_hz)
         self.step_n = max(1, int(round(step_s * fs_hz)))
         self.hooks: list[Hook] = []
+        self.after_hooks: list[Hook] = []
         self.k = 0  # the sample index the clock has reached
 
     def add_hook(self, hook: Hook) -> None:
@@ -96,6 +98,9 @@ class RigClock(ABC):
     def remove_hook(self, hook: Hook) -> None:
         if hook in self.hooks:
             self.hooks.remove(hook)
+
+    def add_after_hook(self, hook: Hook) -> None:
+        self.after_hooks.append(hook)
 
     def seconds(self, s: float) -> int:
         return int(round(s * self.fs_hz))
@@ -109,9 +114,12 @@ class RigClock(ABC):
         end = self.k + n_samples
         while self.k < end:
             nxt = min(end, self.k + self.step_n)
-            self._run_hooks(self.k, nxt)
+            k_from = self.k
+            self._run_hooks(k_from, nxt)
             self._step_to(nxt)
             self.k = nxt
+            for hook in self.after_hooks:
+                hook(k_from, nxt)
         return self.k
 
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:

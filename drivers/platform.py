@@ -1,8 +1,11 @@
 """Host side of the MAVLink motion platform (rig-icd.md §6), heave axis.
 
-A reader thread keeps the platform's state (from its HEARTBEAT), telemetry, command ACKs and
-STATUSTEXT events; every reception is stamped with the rig time of the CAN layer, so link loss
-is measured in rig time. Commands wait for their COMMAND_ACK through the run's clock, because
+The platform's state (from its HEARTBEAT), telemetry, command ACKs and STATUSTEXT events are
+kept from what it sends; every reception is stamped with the rig time of the CAN layer, so link
+loss is measured in rig time. On a real-time rig a reader thread takes messages as they come.
+In virtual time there is no reader thread: after each clock step the run's own thread reads
+every message waiting (:meth:`PlatformDriver.drain`), stamped with the step's end, so what the
+host knows of the platform at a given rig sample never depends on thread timing. Commands wait for their COMMAND_ACK through the run's clock, because
 in virtual time the platform only reads its messages when time is granted.
 
 Heave-acceleration profiles become setpoints ``(z, z', z'')`` by exact integration of the
@@ -224,10 +227,13 @@ class PlatformDriver:
         self.events: list[str] = []
         self._acks: dict[int, int] = {}
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._read, daemon=True, name="mavlink-reader")
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        if paced:
+            self._thread = threading.Thread(target=self._read, daemon=True,
+                                            name="mavlink-reader")
+            self._thread.start()
 
-    # -- reader ------------------------------------------------------------------------------
+    # -- reception ---------------------------------------------------------------------------
 
     def _read(self) -> None:
         while not self._stop.is_set():
@@ -237,23 +243,35 @@ class PlatformDriver:
                 if self._stop.is_set():
                     return
                 continue
-            if msg is None:
-                continue
-            kind = msg.get_type()
-            with self._lock:
-                if kind == "HEARTBEAT" and msg.get_srcSystem() == mav_icd.PLATFORM_SYSTEM:
-                    self.state = mav_icd.platform_state_name(msg.custom_mode)
-                    self.armed = bool(msg.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED)
-                    self.last_heartbeat_k = self.layer.k_now
-                elif kind == "COMMAND_ACK":
-                    self._acks[msg.command] = msg.result
-                elif kind == "STATUSTEXT":
-                    self.events.append(msg.text)
-                elif kind == "LOCAL_POSITION_NED":
-                    self.heave = (-msg.z, -msg.vz, self.heave[2])
-                    self.telemetry_k = mav_icd.k_from_ms(msg.time_boot_ms, self.fs_hz)
-                elif kind == "HIGHRES_IMU":
-                    self.heave = (self.heave[0], self.heave[1], -msg.zacc)
+            if msg is not None:
+                self._handle(msg)
+
+    def drain(self, k_from: int | None = None, k_to: int | None = None) -> None:
+        """Handle every message waiting on the link now (a clock hook after each step, in
+        virtual time, where every message the platform sent in the step is already here)."""
+        while True:
+            data = self.conn.recv()
+            if not data:
+                return
+            for msg in self.conn.mav.parse_buffer(data) or ():
+                self._handle(msg)
+
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        with self._lock:
+            if kind == "HEARTBEAT" and msg.get_srcSystem() == mav_icd.PLATFORM_SYSTEM:
+                self.state = mav_icd.platform_state_name(msg.custom_mode)
+                self.armed = bool(msg.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED)
+                self.last_heartbeat_k = self.layer.k_now
+            elif kind == "COMMAND_ACK":
+                self._acks[msg.command] = msg.result
+            elif kind == "STATUSTEXT":
+                self.events.append(msg.text)
+            elif kind == "LOCAL_POSITION_NED":
+                self.heave = (-msg.z, -msg.vz, self.heave[2])
+                self.telemetry_k = mav_icd.k_from_ms(msg.time_boot_ms, self.fs_hz)
+            elif kind == "HIGHRES_IMU":
+                self.heave = (self.heave[0], self.heave[1], -msg.zacc)
 
     # -- link --------------------------------------------------------------------------------
 
@@ -341,5 +359,6 @@ class PlatformDriver:
     def close(self) -> None:
         self.stream.close()
         self._stop.set()
-        self._thread.join(timeout=2.0)
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
         self.conn.close()

@@ -48,6 +48,8 @@ class RigConnection:
             if simulated_time:
                 clock = VirtualClock(layer, config.fs_hz, step_s)
                 clock.add_hook(health.tick)
+                if platform is not None:  # no reader thread: the clock's steps read it
+                    clock.add_after_hook(platform.drain)
             else:
                 clock = RealClock(layer, config.fs_hz, step_s)
                 # the loop that advances the clock is the service's: while it steps, it is alive

@@ -123,7 +123,8 @@ class FrameRing:
         self.capacity = capacity
         self._head = np.ndarray((1,), np.uint64, buffer=buf, offset=base)
         self._tail = np.ndarray((1,), np.uint64, buffer=buf, offset=base + _TAIL_OFFSET)
-        self._records = np.ndarray((capacity,), CAN_FRAME_DTYPE, buffer=buf,
+        # copied as raw bytes: a structured-array copy goes field by field
+        self._records = np.ndarray((capacity, CAN_FRAME_DTYPE.itemsize), np.uint8, buffer=buf,
                                    offset=base + _HEADER)
 
     def pending(self) -> int:
@@ -135,12 +136,13 @@ class FrameRing:
     def put(self, frames: NDArray) -> None:
         """Copy ``frames`` in (the caller made sure they fit), then publish them."""
         n = len(frames)
+        raw = np.ascontiguousarray(frames).view(np.uint8).reshape(n, CAN_FRAME_DTYPE.itemsize)
         head = int(self._head[0])
         i = head % self.capacity
         first = min(n, self.capacity - i)
-        self._records[i:i + first] = frames[:first]
+        self._records[i:i + first] = raw[:first]
         if first < n:
-            self._records[:n - first] = frames[first:]
+            self._records[:n - first] = raw[first:]
         self._head[0] = head + n
 
     def take(self) -> NDArray:
@@ -151,12 +153,12 @@ class FrameRing:
             return np.zeros(0, dtype=CAN_FRAME_DTYPE)
         i = tail % self.capacity
         first = min(n, self.capacity - i)
-        out = np.empty(n, dtype=CAN_FRAME_DTYPE)
+        out = np.empty((n, CAN_FRAME_DTYPE.itemsize), dtype=np.uint8)
         out[:first] = self._records[i:i + first]
         if first < n:
             out[first:] = self._records[:n - first]
         self._tail[0] = head
-        return out
+        return out.view(CAN_FRAME_DTYPE).reshape(n)
 
 
 class RingEndpoint:

@@ -7,11 +7,18 @@ protocol, calibration and software version; the protocol and rig configuration g
 attachments. The writer closes its chunk and flushes the file at least every ``flush_s`` of
 wall time, so a killed process loses at most about that much; :func:`recover` rebuilds a
 truncated file from the records that survived.
+
+Encoding and writing happen on a writer thread of the recorder's own, in the order the calls
+were made (one FIFO queue), so they overlap with the run's waits on the rig; :meth:`RunRecorder.
+close` drains the queue before it finishes the file, and an error on the writer thread is
+raised by the next call.
 """
 
 from __future__ import annotations
 
 import json
+import queue
+import threading
 import time
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -77,12 +84,36 @@ class RunRecorder:
         self._seq = 0
         self._last_flush = time.monotonic()
         self.closed = False
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._drain, daemon=True,
+                                        name=f"recorder {self.path.name}")
+        self._thread.start()
+
+    def _drain(self) -> None:
+        while True:
+            job = self._queue.get()
+            if job is None:
+                return
+            if self._error is not None:
+                continue
+            try:
+                job()
+            except BaseException as exc:  # noqa: BLE001 - raised again by the next call
+                self._error = exc
+
+    def _submit(self, job) -> None:
+        if self._error is not None:
+            raise RuntimeError(f"recording {self.path}: {self._error}") from self._error
+        if self.closed:
+            raise RuntimeError(f"recording {self.path} is closed")
+        self._queue.put(job)
 
     def _t_ns(self, k: int) -> int:
         return int(k * 1e9 / self.fs_hz)
 
     def write(self, topic: str, k: int, message: dict[str, Any]) -> None:
-        self._add(topic, k, json.dumps(message, allow_nan=True).encode())
+        self._submit(lambda: self._add(topic, k, json.dumps(message, allow_nan=True).encode()))
 
     def _add(self, topic: str, k: int, data: bytes) -> None:
         self._seq += 1
@@ -90,7 +121,7 @@ class RunRecorder:
         self.writer.add_message(self._channels[topic], log_time=t, publish_time=t, data=data,
                                 sequence=self._seq)
         if time.monotonic() - self._last_flush >= self.flush_s:
-            self.flush()
+            self._flush()
 
     def block(self, k0: int, data: dict[str, np.ndarray]) -> None:
         n = next(iter(data.values())).size
@@ -99,7 +130,8 @@ class RunRecorder:
         message = {"k0": k0, "n": n, "channels": channels}
         if all(np.isfinite(v).all() for v in channels.values()):
             # orjson writes the same shortest round-trip numbers as json, ~15× faster
-            self._add("/raw/block", k0, orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY))
+            self._submit(lambda: self._add(
+                "/raw/block", k0, orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)))
         else:  # NaN stays NaN (orjson would write null)
             self.write("/raw/block", k0, {**message, "channels": {
                 name: v.tolist() for name, v in channels.items()}})
@@ -110,23 +142,32 @@ class RunRecorder:
                                                 "value": float(np.mean(data[name]))})
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
-        self.writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v)
-                                        for k, v in data.items()})
+        record = {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}
+        self._submit(lambda: self.writer.add_metadata(name, record))
 
     def attach(self, name: str, media_type: str, data: bytes) -> None:
         now = time.time_ns()
-        self.writer.add_attachment(create_time=now, log_time=now, name=name,
-                                   media_type=media_type, data=data)
+        self._submit(lambda: self.writer.add_attachment(
+            create_time=now, log_time=now, name=name, media_type=media_type, data=data))
 
     def flush(self) -> None:
+        self._submit(self._flush)
+
+    def _flush(self) -> None:
         self.writer.flush()
         self._last_flush = time.monotonic()
 
     def close(self) -> None:
-        if not self.closed:
-            self.writer.finish()
-            self._file.close()
-            self.closed = True
+        """Write everything queued, finish the file (summary, index) and close it."""
+        if self.closed:
+            return
+        self._queue.put(self.writer.finish)
+        self._queue.put(None)
+        self.closed = True
+        self._thread.join()
+        self._file.close()
+        if self._error is not None:
+            raise RuntimeError(f"recording {self.path}: {self._error}") from self._error
 
 
 def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]:
