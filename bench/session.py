@@ -65,12 +65,12 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
                  can_url: str | None = None, mavlink_url: str | None = None,
                  config_path: str | None = None, subject: Subject = Subject(),
                  seed: int = 0, realism: bool | RealismParams = False, yes: bool = False,
-                 ask=None, transport: Literal["process", "thread"] = "process") -> Session:
+                 ask=None, transport: Literal["process", "thread"] = "thread") -> Session:
     """Open the embedded simulated rig (``sim``) or connect to an external one.
 
     ``realism``: ``True`` for :data:`REALISM_ON`, or the simulated rig's own realism settings.
-    ``transport``: the simulated rig in a process of its own, over shared-memory rings (the
-    default), or in a thread of this one on the in-process bus (for comparison).
+    ``transport``: the simulated rig in a thread of this process on the in-process bus (the
+    default), or in a process of its own over shared-memory rings.
     """
     cfg = load_rig_config(config_path) if config_path else RigConfig()
     if sim is None:

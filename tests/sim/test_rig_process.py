@@ -100,8 +100,9 @@ def _ingest_both(frames: np.ndarray) -> tuple[CanLayer, CanLayer]:
         by_message._ingest(frame_ring.messages_from_frames(frames))
         by_array._ingest_array(frames)
     finally:
-        by_message.close()
-        by_array.close()
+        for layer in (by_message, by_array):
+            layer.close()
+            layer.bus.shutdown()
     return by_message, by_array
 
 
