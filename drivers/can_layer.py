@@ -84,6 +84,9 @@ class CanLayer(can.Listener):
         self._ack_arrived = threading.Condition(self._lock)
         self._data: dict[int, list[bytes]] = {aid: [] for aid in DATA_IDS}
         self._kref: dict[int, list[int]] = {aid: [] for aid in DATA_IDS}
+        # per CLOCK k_now (the first frame with that value): how many chunks and frames of
+        # each data stream had arrived before it, so a consumer can stop at that CLOCK
+        self._marks: dict[int, dict[int, tuple[int, int]]] = {}
         self.k_now: int | None = None
         self.k_now_wall_s: float | None = None  # time.monotonic() when k_now last changed
         self.hub_state: int | None = None
@@ -237,6 +240,12 @@ class CanLayer(can.Listener):
 
     def _on_clock(self, aid: int, data: bytes) -> None:
         c = icd.Clock.decode(data)
+        if c.k_now not in self._marks:
+            self._marks[c.k_now] = {a: (len(self._data[a]), len(self._kref[a]))
+                                    for a in DATA_IDS}
+            if len(self._marks) > 64:  # nobody stops at CLOCKs this old
+                for k in sorted(self._marks)[:-32]:
+                    del self._marks[k]
         self.k_now, self.hub_state = c.k_now, c.hub_state
         self.k_now_wall_s = time.monotonic()
         self.last_seen_k["hub"] = c.k_now
@@ -268,16 +277,36 @@ class CanLayer(can.Listener):
 
     # -- consumers ---------------------------------------------------------------------------
 
-    def take(self, aid: int) -> tuple[NDArray[np.int64], NDArray[np.int16]]:
+    def take(self, aid: int, until_clock_k: int | None = None
+             ) -> tuple[NDArray[np.int64], NDArray[np.int16]]:
         """Every frame of data stream ``aid`` since the last call: (full k of the first sample
-        of each frame, raw values (frames, 3))."""
+        of each frame, raw values (frames, 3)). With ``until_clock_k``, only the frames that
+        arrived before the CLOCK frame reporting that ``k_now`` (all of them if no such CLOCK
+        arrived): in virtual time, the frames of the grants up to that sample and none of a
+        grant still being simulated."""
         with self._lock:
-            payloads, krefs = self._data[aid], self._kref[aid]
-            self._data[aid], self._kref[aid] = [], []
+            mark = None if until_clock_k is None else self._marks.get(until_clock_k)
+            if mark is None:
+                payloads, krefs = self._data[aid], self._kref[aid]
+                self._data[aid], self._kref[aid] = [], []
+                self._shift_marks(aid, len(payloads), len(krefs))
+            else:
+                chunks, frames = mark[aid]
+                payloads, krefs = self._data[aid][:chunks], self._kref[aid][:frames]
+                del self._data[aid][:chunks], self._kref[aid][:frames]
+                self._shift_marks(aid, chunks, frames)
+            if until_clock_k is not None:  # consumers stop at later CLOCKs from now on
+                for k in [k for k in self._marks if k < until_clock_k]:
+                    del self._marks[k]
         if not payloads:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int16)
         rec = np.frombuffer(b"".join(payloads), dtype=icd.TRIPLET_DTYPE)
         return icd.unwrap_k16_array(rec["k"], np.asarray(krefs, dtype=np.int64)), rec["v"]
+
+    def _shift_marks(self, aid: int, chunks: int, frames: int) -> None:
+        for mark in self._marks.values():
+            c, f = mark[aid]
+            mark[aid] = (max(0, c - chunks), max(0, f - frames))
 
     def wait_clock(self, k_target: int, timeout_s: float) -> bool:
         """Block until a CLOCK frame reports ``k_now ≥ k_target`` (wall-clock timeout)."""

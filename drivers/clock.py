@@ -4,11 +4,17 @@ Protocol code never sleeps; it asks the clock to :meth:`RigClock.advance` by a n
 samples, or to :meth:`RigClock.wait_until` a condition holds, with a timeout in rig seconds.
 Before each step the clock runs the registered *hooks* ``hook(k_from, k_to)``: the health
 source's heartbeats, and whatever the run must send ahead of the play position (shaker drive,
-platform setpoints). After each step it runs the *after-hooks*, with the same arguments: in
-virtual time, reading what the platform sent during the step.
+platform setpoints), then the *flushes* (in virtual time, sending the MAVLink the hooks
+queued: the last thing before the grant). After each step it runs the *after-hooks*, with the
+same arguments: in virtual time, reading what the platform sent during the step.
 
 - :class:`VirtualClock` follows the simulated rig's sample clock through SIM_GRANT: it grants
   the next span, and the span is over when the CLOCK frame ``k_now = k_until`` arrives.
+  Inside :meth:`RigClock.pipelined` it grants one step ahead: when a step is over it runs the
+  hooks of the next one and grants it at once, so the rig simulates it while the caller works
+  on the step just finished — as on a real rig, the host's answer to what it measured up to
+  ``k`` reaches the rig one step later. Consumers then read data only up to the CLOCK of the
+  step they are at (``SensorStreams.poll(until_clock_k=clock.k)``).
 - :class:`RealClock` follows the wall clock: a span is over when the hub's CLOCK frames say the
   rig has reached it.
 """
@@ -18,7 +24,8 @@ from __future__ import annotations
 import threading
 import time
 from abc import ABC, abstractmethod
-from typing import Callable
+from contextlib import contextmanager
+from typing import Callable, Iterator
 
 import icd
 from drivers.can_layer import CanLayer, RigLinkLost
@@ -90,6 +97,7 @@ class RigClock(ABC):
         self.step_n = max(1, int(round(step_s * fs_hz)))
         self.hooks: list[Hook] = []
         self.after_hooks: list[Hook] = []
+        self.flushes: list[Callable[[], None]] = []
         self.k = 0  # the sample index the clock has reached
 
     def add_hook(self, hook: Hook) -> None:
@@ -102,12 +110,17 @@ class RigClock(ABC):
     def add_after_hook(self, hook: Hook) -> None:
         self.after_hooks.append(hook)
 
+    def add_flush(self, flush: Callable[[], None]) -> None:
+        self.flushes.append(flush)
+
     def seconds(self, s: float) -> int:
         return int(round(s * self.fs_hz))
 
     def _run_hooks(self, k_from: int, k_to: int) -> None:
         for hook in list(self.hooks):
             hook(k_from, k_to)
+        for flush in self.flushes:
+            flush()
 
     def advance(self, n_samples: int) -> int:
         """Let ``n_samples`` of rig time pass; return the sample index reached."""
@@ -131,6 +144,12 @@ class RigClock(ABC):
             self.advance(min(self.step_n, end - self.k))
         return True
 
+    @contextmanager
+    def pipelined(self) -> Iterator[None]:
+        """Steps granted one ahead while inside (virtual time; nothing changes in real time);
+        the step still granted is waited for on the way out."""
+        yield
+
     @abstractmethod
     def _step_to(self, k: int) -> None: ...
 
@@ -148,6 +167,51 @@ class VirtualClock(RigClock):
                  wall_timeout_s: float = 10.0) -> None:
         super().__init__(layer, fs_hz, step_s)
         self.wall_timeout_s = wall_timeout_s
+        self._pipelined = False
+        self._ahead: int | None = None  # the end of the step granted and not yet waited for
+
+    @contextmanager
+    def pipelined(self) -> Iterator[None]:
+        self._pipelined = True
+        try:
+            yield
+        finally:
+            self._pipelined = False
+            self.sync()
+
+    def sync(self) -> None:
+        """Wait for the step granted ahead, if any."""
+        if self._ahead is not None:
+            self._complete()
+
+    def advance(self, n_samples: int) -> int:
+        if not self._pipelined:
+            self.sync()
+            return super().advance(n_samples)
+        end = self.k + n_samples
+        while self.k < end:
+            if self._ahead is None:
+                self._grant(self.k + self.step_n)
+            if self._ahead is not None and self._ahead > end:
+                raise ValueError("a pipelined clock advances by whole steps "
+                                 f"({self.step_n} samples), asked {n_samples}")
+            self._complete()
+        self._grant(self.k + self.step_n)  # the rig works on it while the caller works
+        return self.k
+
+    def _grant(self, k: int) -> None:
+        self._run_hooks(self.k, k)
+        self.layer.send(icd.SIM_GRANT, icd.encode_grant(k))
+        self._ahead = k
+
+    def _complete(self) -> None:
+        k, k_from = self._ahead, self.k
+        assert k is not None
+        self._ahead = None
+        self._wait(k)
+        self.k = k
+        for hook in self.after_hooks:
+            hook(k_from, k)
 
     def start(self) -> None:
         # the rig reports where it is with the CLOCK frame that closes a grant of nothing
@@ -158,6 +222,9 @@ class VirtualClock(RigClock):
 
     def _step_to(self, k: int) -> None:
         self.layer.send(icd.SIM_GRANT, icd.encode_grant(k))
+        self._wait(k)
+
+    def _wait(self, k: int) -> None:
         if not self.layer.wait_clock(k, self.wall_timeout_s):
             if self.layer.link_error is not None:
                 raise ClockStalled(f"CAN link to the rig lost: {self.layer.link_error}")

@@ -15,7 +15,7 @@ Setpoints go out through a :class:`SetpointStream`. The platform's watchdog coun
 (rig-icd.md §6), so on a real-time rig a sender thread of its own spreads them evenly in wall
 time, each leaving ``send_ahead_s`` before the rig time it applies at, from the engage command
 until the platform is parked; protocol code only queues them, ahead, on its clock steps. In
-virtual time a message arrives at the next grant, so queued setpoints are sent at once.
+virtual time a message arrives at the next grant, so queued setpoints are sent right before it.
 """
 
 from __future__ import annotations
@@ -117,6 +117,9 @@ class SetpointStream:
         self._lock = threading.Lock()
         self._queue: list[Setpoint] = []
         self._last: Setpoint | None = None
+        self._pending: list[Setpoint] = []  # virtual time: scheduled, sent at the next grant
+        self._last_sent: Setpoint | None = None
+        self._repeat = False
         self._on = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -132,18 +135,37 @@ class SetpointStream:
     def schedule(self, setpoints: list[Setpoint]) -> None:
         if not setpoints:
             return
-        if not self.paced:
-            for sp in setpoints:
-                self._send(sp)
+        if not self.paced:  # sent by flush(), right before the next grant
+            self._pending.extend(setpoints)
             return
         with self._lock:
             del self._queue[bisect_left(self._queue, (setpoints[0][0],)):]
             self._queue.extend(setpoints)
 
+    def flush(self) -> None:
+        """Virtual time: send what was scheduled since the last grant (the clock runs this
+        right before each grant, so a setpoint reaches the platform at the grant after it was
+        scheduled, whatever the threads do); after :meth:`repeat_if_idle`, with nothing to
+        send, repeat the last setpoint, unchanged (it replaces nothing but itself)."""
+        pending, self._pending = self._pending, []
+        if not pending and self._repeat and self._last_sent is not None and self._on.is_set():
+            pending = [self._last_sent]
+        self._repeat = False
+        for sp in pending:
+            self._send(sp)
+        if pending:
+            self._last_sent = pending[-1]
+
+    def repeat_if_idle(self) -> None:
+        """Let the next :meth:`flush` repeat the last setpoint if it has nothing else: a host
+        that schedules after granting (a pipelined clock) keeps one arrival per grant."""
+        self._repeat = True
+
     def start(self) -> None:
         """Stream from now on (the engage command)."""
         with self._lock:
             self._last = None  # nothing of an earlier stream is repeated
+        self._last_sent = None
         self._on.set()
 
     def stop(self) -> None:
@@ -152,6 +174,7 @@ class SetpointStream:
         with self._lock:
             self._queue.clear()
             self._last = None
+        self._pending, self._last_sent = [], None
 
     def close(self) -> None:
         self.stop()

@@ -48,7 +48,8 @@ class RigConnection:
             if simulated_time:
                 clock = VirtualClock(layer, config.fs_hz, step_s)
                 clock.add_hook(health.tick)
-                if platform is not None:  # no reader thread: the clock's steps read it
+                if platform is not None:  # no threads: the clock's steps write and read it
+                    clock.add_flush(platform.stream.flush)
                     clock.add_after_hook(platform.drain)
             else:
                 clock = RealClock(layer, config.fs_hz, step_s)

@@ -108,10 +108,10 @@ class SensorStreams:
         self.lost_samples = 0
         self._c = calibration.grip_c
 
-    def _file(self) -> None:
+    def _file(self, until_clock_k: int | None) -> None:
         for name in self.streams:
             aid, per_frame = STREAMS[name]
-            k, v = self.layer.take(aid)
+            k, v = self.layer.take(aid, until_clock_k)
             ring = self._rings[name]
             if per_frame == 3:  # three samples of one value per frame
                 ks = (k[:, None] + np.arange(3)).ravel()
@@ -119,9 +119,11 @@ class SensorStreams:
             else:
                 ring.put(k, v)
 
-    def poll(self) -> list[Block | Gap]:
-        """Everything that became complete (or certainly lost) since the last call, in order."""
-        self._file()
+    def poll(self, until_clock_k: int | None = None) -> list[Block | Gap]:
+        """Everything that became complete (or certainly lost) since the last call, in order;
+        with ``until_clock_k``, from the frames that arrived before that CLOCK only (see
+        :meth:`~drivers.can_layer.CanLayer.take`)."""
+        self._file(until_clock_k)
         rings = self._rings.values()
         if any(r.first is None for r in rings):
             return []

@@ -6,7 +6,9 @@ platform the washed-out heave acceleration), reports a fault that must end the r
 (:meth:`~Actuator.fault`), records its telemetry once per step (:meth:`~Actuator.record`) and
 is ramped to zero and switched off in two halves around the ramp's rig time
 (:meth:`~Actuator.begin_stop`, :meth:`~Actuator.end_stop`), so that several actuators ramp down
-together.
+together. While the run steps with a pipelined clock, :meth:`~Actuator.before_grant` runs
+before every grant (the platform repeats its last setpoint there when none went out since the
+last grant: its watchdog counts arrivals).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ class Actuator(Protocol):
     def play(self, k0: int, samples: NDArray[np.float64], upto: int) -> NDArray[np.float64]: ...
     def fault(self) -> str | None: ...
     def record(self, rec, k: int) -> None: ...
+    def before_grant(self, k_from: int, k_to: int) -> None: ...
     def begin_stop(self, k: int, n_ramp: int, written_upto: int) -> None: ...
     def end_stop(self) -> None: ...
 
@@ -81,6 +84,9 @@ class ShakerActuator:
         ramp[: queued.size] = queued * np.linspace(1.0, 0.0, n_ramp)[: queued.size]
         tail = max(written_upto - k - n_ramp, 0) + 3
         self.rig.shaker.write(k, np.concatenate([ramp, np.zeros(tail)]))
+
+    def before_grant(self, k_from: int, k_to: int) -> None:
+        pass  # the module's watchdogs watch the buffer and HOST_HB, both kept up anyway
 
     def end_stop(self) -> None:
         self.rig.shaker.disable()
@@ -154,6 +160,9 @@ class PlatformActuator:
         rec.write("/platform", k, {"k": k, "state": self.rig.platform.state,
                                    "heave_m": _num(z), "heave_vel_m_s": _num(vz),
                                    "accel_m_s2": _num(az)})
+
+    def before_grant(self, k_from: int, k_to: int) -> None:
+        self.rig.platform.stream.repeat_if_idle()
 
     def begin_stop(self, k: int, n_ramp: int, written_upto: int) -> None:
         """Rewrite the queued future from ``k``: the commanded acceleration fades to zero over

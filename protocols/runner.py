@@ -267,22 +267,37 @@ class TestRunner:
                 part.drive.append(played)
             self._drive_written = upto
 
-        clock.add_hook(write_ahead)
-        self._hook = write_ahead
+        phase = "ramping"
+        self._state(phase)
+        for part in parts:
+            clock.add_hook(part.actuator.before_grant)
+        try:
+            with clock.pipelined():  # the rig simulates the next step while this one is handled
+                self._excitation_loop(d, parts, phase, k_start, frame_n, write_ahead)
+        finally:
+            for part in parts:
+                clock.remove_hook(part.actuator.before_grant)
+
+    def _excitation_loop(self, d: TestDefinition, parts: list[_Excited], phase: str,
+                         k_start: int, frame_n: int,
+                         write_ahead: Callable[[int, int], None]) -> None:
+        """Step by step until the acquisition stops. The drive is written ahead after each
+        step's data are handled (not as a clock hook, which a pipelined clock runs before),
+        so what is played at every sample is what a step-by-step clock would play."""
+        rig, clock, fs, acq = self.rig, self.rig.clock, self.fs, d.acquisition
         acquisition: _Acquisition | None = None
         ctl_k_next = k_start
         frames_done = 0
-        phase = "ramping"
-        self._state(phase)
         estimated = 0  # periods or averages in the last estimate event
         while True:
             rig.health.feed()
+            write_ahead(clock.k, clock.k + clock.step_n)
             clock.advance(clock.step_n)
             for part in parts:
                 part.actuator.record(self._rec, clock.k)
             self._check_aborts(d)
             blocks = []
-            for item in rig.streams.poll():
+            for item in rig.streams.poll(until_clock_k=clock.k):
                 if isinstance(item, Gap):
                     raise Abort(f"data lost: {item.n} samples from k={item.k0} on "
                                 f"{', '.join(item.missing)}")
@@ -396,9 +411,6 @@ class TestRunner:
             return
         rig, clock = self.rig, self.rig.clock
         self._excitation_on = False
-        hook = getattr(self, "_hook", None)
-        if hook is not None:
-            clock.remove_hook(hook)
         n_ramp = clock.seconds(_RAMP_DOWN_S)
         try:  # every actuator fades out over the same ramp, then switches off
             k = clock.k

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
 
+import icd
 from icd.calibration import Calibration
 from drivers.config import RigConfig
 from drivers.streams import Block, Gap
@@ -143,3 +145,26 @@ def test_virtual_clock_grants_exactly(connect):
     k0 = rig.clock.k
     rig.clock.advance(777)
     assert rig.clock.k == k0 + 777 == sim.rig.k == rig.layer.k_now
+
+
+def test_pipelined_clock_grants_one_step_ahead_and_data_stops_at_its_clock(connect):
+    """Inside ``pipelined()`` the rig simulates the next step while the host works; what the
+    host polls still ends at the CLOCK of the step it is at, and leaving waits for the rig."""
+    sim, rig = connect()
+    clock, step = rig.clock, rig.clock.step_n
+    rig.streams.poll()
+    with clock.pipelined():
+        for _ in range(5):
+            clock.advance(step)
+            deadline = time.monotonic() + 5.0  # the rig finishes the step granted ahead
+            while sim.rig.k < clock.k + step and time.monotonic() < deadline:
+                time.sleep(0.005)
+            assert sim.rig.k == clock.k + step
+            blocks = [b for b in rig.streams.poll(until_clock_k=clock.k) if b.n]
+            assert blocks and blocks[-1].k0 + blocks[-1].n <= clock.k
+        ahead = rig.layer.take(icd.ENC_DATA)[0]  # what the fence held back: the next step's
+        assert ahead.size and ahead.max() >= clock.k
+    assert clock.k == sim.rig.k  # the step granted ahead was waited for on the way out
+    with pytest.raises(ValueError, match="whole steps"):
+        with clock.pipelined():
+            clock.advance(step // 2)
