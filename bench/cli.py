@@ -301,9 +301,9 @@ def _progress_printer():
 
 
 _SIM = typer.Option("fast", "--sim", help="embedded simulated rig: fast (virtual time) or realtime")
-_TRANSPORT = typer.Option("thread", "--sim-transport",
-                          help="embedded simulated rig: thread (in this process) or process "
-                          "(a process of its own, frames over shared-memory rings)")
+_TRANSPORT = typer.Option("process", "--sim-transport",
+                          help="embedded simulated rig: process (a process of its own, frames "
+                          "over shared-memory rings) or thread (in this process)")
 _CAN = typer.Option(None, "--can", help="external rig: CAN URL")
 _MAV = typer.Option(None, "--mavlink", help="external rig: MAVLink URL")
 _CFG = typer.Option(None, "--config", help="external rig: configuration TOML")

@@ -11,14 +11,14 @@ from sim_hw.platform import arrival_gaps_s
 
 
 def test_realtime_bdft_is_never_parked_and_setpoints_arrive_evenly(tmp_path):
-    """A real-time BDFT run (≈ 1 min) on a platform whose watchdog counts arrivals: it
-    completes, and the gaps between arrivals stay ≤ 50 ms (largest) and ≤ 25 ms (p99)."""
-    with open_session(sim="realtime", seed=2) as s:
+    """A real-time BDFT run (≈ 1 min, the rig in a process of its own) on a platform whose
+    watchdog counts arrivals: it completes, and the gaps between arrivals stay ≤ 50 ms
+    (largest) and ≤ 25 ms (p99)."""
+    with open_session(sim="realtime", seed=2, transport="process") as s:
         d = load_definition("bdft").with_acquisition(averages=4, record_s=5.0)
         result = TestRunner(s.rig, s.operator, tmp_path, seed=1).run(d, {"code": "S01"}, "rt")
-        platform = s.sim.rig.platform
-        arrivals = np.array(platform.arrivals_k)
-        texts = list(platform.statustexts)
+        arrivals = np.array(s.sim.rig.get("platform.arrivals_k"))  # from the rig's process
+        texts = list(s.sim.rig.get("platform.statustexts"))
     assert result.state == "done", (result.reason, texts)
     assert not any("stall" in t for t in texts), texts
     gaps = arrival_gaps_s(arrivals, 512.0)
