@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import select
 import socket
+import threading
 import time
 from multiprocessing import shared_memory
 
@@ -178,6 +179,7 @@ class RingEndpoint:
         out_index = 0 if side == "host" else 1
         self._tx = FrameRing(shm.buf, out_index, capacity)
         self._rx = FrameRing(shm.buf, 1 - out_index, capacity)
+        self._send_lock = threading.Lock()  # one producer per ring, whatever the threads
         self.gone = False
 
     def fileno(self) -> int:
@@ -189,6 +191,10 @@ class RingEndpoint:
             raise PeerGone("the other end of the CAN ring closed (its process ended)")
         if not len(frames):
             return
+        with self._send_lock:
+            self._send(frames, timeout_s)
+
+    def _send(self, frames: NDArray, timeout_s: float) -> None:
         deadline = None
         start = 0
         while start < len(frames):

@@ -67,6 +67,41 @@ def test_ring_delivers_every_frame_once_in_order_across_wraps(batches, seed):
         shm.unlink()
 
 
+def test_threads_sending_on_one_endpoint_lose_and_repeat_nothing():
+    """The host sends from several threads (run loop, heartbeats in real time): every frame
+    arrives once, each thread's in its own order."""
+    import threading
+
+    shm, host, rig = _pair(8192)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # threads interleave inside a send if they can
+    try:
+        def send(tag: int) -> None:
+            for i in range(2000):
+                f = frame_ring.frames_array(np.array([tag]), np.zeros((1, 8), dtype=np.uint8))
+                f["data"][0, :2] = np.frombuffer(np.uint16(i).tobytes(), dtype=np.uint8)
+                host.send(f)
+
+        threads = [threading.Thread(target=send, args=(tag,)) for tag in (0x100, 0x200)]
+        for t in threads:
+            t.start()
+        got = []
+        deadline = time.monotonic() + 20.0
+        while sum(len(g) for g in got) < 4000 and time.monotonic() < deadline:
+            got.append(rig.receive(2.0))
+        for t in threads:
+            t.join()
+        frames = np.concatenate(got)
+        for tag in (0x100, 0x200):
+            seq = frames["data"][frames["can_id"] == tag][:, :2].copy().view("<u2").ravel()
+            assert seq.tolist() == list(range(2000))
+    finally:
+        sys.setswitchinterval(switch)
+        rig.close()
+        host.close()
+        shm.unlink()
+
+
 def test_a_closed_peer_is_seen_as_gone_after_its_last_frames():
     shm, host, rig = _pair()
     try:
