@@ -4,8 +4,9 @@ A :class:`can.Notifier` runs the bus's reader thread and hands every frame to
 :class:`CanLayer` (on a bus that delivers batches, ``recv_many``, the layer's own reader thread
 takes whole batches instead; on one that delivers SocketCAN frame arrays, ``recv_array``, the
 data frames of a batch are filed as arrays, without a Python object per frame). If the bus
-fails (the rig process died), :attr:`CanLayer.link_error` says why and clock waits end at once. Control frames (CLOCK, SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded at
-once; sensor data frames are only filed, with the rig time they arrived at, and decoded in bulk
+fails (the rig process died), :attr:`CanLayer.link_error` says why and clock waits end at
+once. Control frames (CLOCK, SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded at once; sensor
+data frames are only filed, with the rig time they arrived at, and decoded in bulk
 by numpy when a consumer takes them (:meth:`CanLayer.take`): that keeps the per-frame cost to a
 dictionary lookup and two list appends.
 

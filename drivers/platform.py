@@ -5,8 +5,9 @@ kept from what it sends; every reception is stamped with the rig time of the CAN
 loss is measured in rig time. On a real-time rig a reader thread takes messages as they come.
 In virtual time there is no reader thread: after each clock step the run's own thread reads
 every message waiting (:meth:`PlatformDriver.drain`), stamped with the step's end, so what the
-host knows of the platform at a given rig sample never depends on thread timing. Commands wait for their COMMAND_ACK through the run's clock, because
-in virtual time the platform only reads its messages when time is granted.
+host knows of the platform at a given rig sample never depends on thread timing. Commands wait
+for their COMMAND_ACK through the run's clock, because in virtual time the platform only reads
+its messages when time is granted.
 
 Heave-acceleration profiles become setpoints ``(z, z', z'')`` by exact integration of the
 piecewise-linear acceleration, checked against the service's envelope before anything is sent.
