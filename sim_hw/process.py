@@ -29,6 +29,7 @@ import socket
 import subprocess
 import sys
 import threading
+from collections import deque
 from multiprocessing import resource_tracker, shared_memory
 from multiprocessing.connection import Connection
 from typing import Any, Literal
@@ -118,9 +119,12 @@ def _serve(config: SimRigConfig, shm_name: str, capacity: int, sock: socket.sock
 
 
 def _plain(value: Any) -> Any:
-    """A picklable copy of what the host asked to see."""
-    if isinstance(value, (list, set, tuple)):
-        return type(value)(value)
+    """A copy, taken under the rig's lock, of what the host asked to see: the rig keeps
+    appending to its lists and deques while the answer is pickled."""
+    if isinstance(value, (list, tuple, deque)):
+        return list(value)
+    if isinstance(value, set):
+        return set(value)
     if isinstance(value, dict):
         return dict(value)
     return value
@@ -147,16 +151,9 @@ class RigProxy:
         return self._owner.request("get", path)
 
     @property
-    def k(self) -> int:
-        return int(self.get("k"))
-
-    @property
     def pilot(self):
+        """The pilot drawn at the last hand-on (as :attr:`SimRig.pilot`)."""
         return self.get("pilot")
-
-    @property
-    def counters(self) -> dict[str, int]:
-        return self.get("counters")
 
 
 class RigProcess:

@@ -239,7 +239,11 @@ from protocols.runner import TestRunner
 with open_session(sim="fast", seed=1, transport="process") as s:
     print(s.sim.pid, flush=True)
     d = load_definition("cd").with_acquisition(averages=60)
-    TestRunner(s.rig, s.operator, sys.argv[1], seed=1).run(d, {"code": "S01"}, "r")
+    def on_event(ev):
+        if ev.get("type") == "progress" and ev.get("averages") == 1:
+            print("acquiring", flush=True)
+    TestRunner(s.rig, s.operator, sys.argv[1], seed=1, on_event=on_event).run(
+        d, {"code": "S01"}, "r")
 """
 
 
@@ -249,7 +253,7 @@ def test_no_rig_process_outlives_its_host(tmp_path, how):
                             stdout=subprocess.PIPE, text=True)
     try:
         rig_pid = int(host.stdout.readline())
-        time.sleep(3.0)  # mid-run
+        assert host.stdout.readline().strip() == "acquiring"  # mid-run: the first average is in
         assert _alive(rig_pid) and host.poll() is None
         host.send_signal(how)
         host.wait(timeout=20)
