@@ -97,13 +97,17 @@ def frames_from_messages(msgs: list[can.Message]) -> NDArray:
     return out
 
 
-def messages_from_frames(frames: NDArray) -> list[can.Message]:
-    """A :data:`CAN_FRAME_DTYPE` array as python-can messages."""
+def messages_from_frames(frames: NDArray, timestamps_s: NDArray | None = None
+                         ) -> list[can.Message]:
+    """A :data:`CAN_FRAME_DTYPE` array as python-can messages (``timestamps_s``: one per
+    frame, else 0)."""
     payload = frames["data"].tobytes()
+    stamps = [0.0] * len(frames) if timestamps_s is None else np.asarray(timestamps_s).tolist()
     out = []
-    for i, (cid, n) in enumerate(zip(frames["can_id"].tolist(), frames["len"].tolist())):
+    for i, (cid, n, t) in enumerate(zip(frames["can_id"].tolist(), frames["len"].tolist(),
+                                        stamps)):
         out.append(can.Message(
-            arbitration_id=cid & 0x1FFFFFFF, data=payload[8 * i: 8 * i + min(n, 8)],
+            timestamp=t, arbitration_id=cid & 0x1FFFFFFF, data=payload[8 * i: 8 * i + min(n, 8)],
             is_extended_id=bool(cid & CAN_EFF_FLAG),
             is_remote_frame=bool(cid & CAN_RTR_FLAG),
             is_error_frame=bool(cid & CAN_ERR_FLAG)))

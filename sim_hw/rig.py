@@ -28,7 +28,7 @@ from scipy import signal
 
 import icd
 from icd.calibration import Calibration
-from icd.frame_ring import CAN_FRAME_DTYPE, frames_array
+from icd.frame_ring import CAN_FRAME_DTYPE, frames_array, messages_from_frames
 from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
 from sim_hw.model.params import RigPhysics
 from sim_hw.model.plant import DiscretePlant
@@ -283,14 +283,7 @@ class SimRig:
     def take_frames(self) -> list[can.Message]:
         """Frames produced since the last call, in sample order, as python-can messages."""
         frames, ks = self.take_frame_array()
-        fs = self.fs_hz
-        payload = frames["data"].tobytes()
-        return [
-            can.Message(timestamp=k / fs, arbitration_id=aid,
-                        data=payload[8 * i: 8 * i + n], is_extended_id=False)
-            for i, (k, aid, n) in enumerate(zip(ks.tolist(), frames["can_id"].tolist(),
-                                                frames["len"].tolist()))
-        ]
+        return messages_from_frames(frames, ks / self.fs_hz)
 
     def clock_frame(self) -> can.Message:
         """The CLOCK frame with ``k_now`` = the next sample (sent after each grant)."""
