@@ -68,6 +68,9 @@ def lookup(name: str) -> RingEndpoint:
                          f"(known: {sorted(_published)})") from None
 
 
+_PEER_GONE = "the other end of the CAN ring closed (its process ended)"
+
+
 class PeerGone(ConnectionError):
     """The process at the other end of the ring closed its socket (it exited or died)."""
 
@@ -192,7 +195,7 @@ class RingEndpoint:
     def send(self, frames: NDArray, timeout_s: float = 5.0) -> None:
         """Publish ``frames`` in order (waiting while the ring is full) and wake the peer."""
         if self.gone:
-            raise PeerGone("the other end of the CAN ring closed (its process ended)")
+            raise PeerGone(_PEER_GONE)
         if not len(frames):
             return
         with self._send_lock:
@@ -222,7 +225,7 @@ class RingEndpoint:
             pass  # the peer has wake-ups waiting already
         except OSError as exc:
             self.gone = True
-            raise PeerGone(f"the other end of the CAN ring is gone ({exc})") from exc
+            raise PeerGone(f"{_PEER_GONE}: {exc.strerror or exc}") from exc
 
     def receive(self, timeout_s: float | None) -> NDArray:
         """Every frame waiting, after up to ``timeout_s`` for the first; raises
@@ -231,7 +234,7 @@ class RingEndpoint:
         if len(frames):
             return frames
         if self.gone:
-            raise PeerGone("the other end of the CAN ring closed (its process ended)")
+            raise PeerGone(_PEER_GONE)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             wait = None if deadline is None else max(0.0, deadline - time.monotonic())
@@ -242,7 +245,7 @@ class RingEndpoint:
             if len(frames):
                 return frames
             if self.gone:
-                raise PeerGone("the other end of the CAN ring closed (its process ended)")
+                raise PeerGone(_PEER_GONE)
             if deadline is not None and time.monotonic() >= deadline:
                 return frames
 
