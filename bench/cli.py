@@ -8,6 +8,7 @@ from rich.console import Console
 from rich.table import Table
 
 from bench import __version__
+from protocols.definition import ALL_TESTS
 
 app = typer.Typer(
     help="bdft-bench: acquisition service of the collective-lever BDFT test bench.",
@@ -72,7 +73,8 @@ def sim_rig(
     mavlink_port: int = typer.Option(14560, min=1, max=65535, help="MAVLink UDP port"),
     control_port: int = typer.Option(29537, min=0, max=65535, help="control HTTP port"),
     pilot: str = typer.Option("", help="e.g. sex=female,age=26,mass_kg=53,height_m=1.72,task=relaxed"),
-    setup: str = typer.Option("cd", help="initial physical set-up: cd, fdft, b2fol or bdft"),
+    setup: str = typer.Option("cd", help="initial physical set-up, as a test's: "
+                              + ", ".join(ALL_TESTS)),
     seed: int = typer.Option(0, help="random seed of noise and variability"),
 ) -> None:
     """Run the simulated rig as its own process until SIGINT/SIGTERM."""
@@ -341,7 +343,6 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
     OUT/<run id>.h_fdft.frf.json and OUT/<run id>.h_bdft.frf.json)."""
     import time
 
-    from protocols.definition import ALL_TESTS
     from protocols.runner import TestRunner
 
     if test not in ALL_TESTS:

@@ -1,6 +1,7 @@
 """The two actuators a run can excite, behind one small interface.
 
-An :class:`Actuator` is switched on (:meth:`~Actuator.start`), is given drive samples ahead of
+An :class:`Actuator` says what its drive must stay under (:meth:`~Actuator.drive_limits`), is
+switched on (:meth:`~Actuator.start`, in increasing ``start_rank``), is given drive samples ahead of
 the play position (:meth:`~Actuator.play`, which returns what it actually commands — for the
 platform the washed-out heave acceleration), reports a fault that must end the run
 (:meth:`~Actuator.fault`), records its telemetry once per step (:meth:`~Actuator.record`) and
@@ -24,7 +25,7 @@ from drivers.platform import HeaveProfile, check_envelope
 from drivers.rig import RigConnection
 from protocols.definition import Excitation, TestDefinition
 
-__all__ = ["Actuator", "PlatformActuator", "ShakerActuator", "actuator_for", "drive_peak_limits"]
+__all__ = ["Actuator", "PlatformActuator", "ShakerActuator", "actuator_class", "actuator_for"]
 
 _WASHOUT_HZ = 0.05  # heave command washout: keeps the platform centred below the band
 _PARK_WAIT_S = 15.0  # longest a park move takes (0.2 m at the platform's parking speed)
@@ -34,6 +35,11 @@ class Actuator(Protocol):
     kind: str  #: "shaker" or "platform"
     drive_kind: str  #: what /drive records: "volts" or "heave_accel"
     lead_s: float  #: how far ahead of the play position the drive is written
+    start_rank: int  #: actuators start in increasing rank
+    level_text: str  #: what an excitation's ``level_rms`` is, for people
+
+    def drive_limits(self, d: TestDefinition, excitation: Excitation) -> tuple[float, float]:
+        """(peak, rms) the drive loop must keep its drive under."""
 
     def start(self) -> None: ...
     def play(self, k0: int, samples: NDArray[np.float64], upto: int) -> NDArray[np.float64]: ...
@@ -50,11 +56,18 @@ class ShakerActuator:
     kind = "shaker"
     drive_kind = "volts"
     lead_s = 0.5
+    start_rank = 1  # last: an enabled shaker must be fed at once
+    level_text = "N rms stinger force"  #: what an excitation's level_rms is
 
     def __init__(self, rig: RigConnection) -> None:
         self.rig = rig
         self._k0: int | None = None
         self._parts: list[NDArray[np.float64]] = []
+
+    def drive_limits(self, d: TestDefinition, excitation: Excitation) -> tuple[float, float]:
+        limits = self.rig.config.limits
+        peak = min(limits.drive_v, d.limits.drive_v or limits.drive_v)
+        return peak, min(limits.drive_rms_v, peak / excitation.crest_factor)
 
     def start(self) -> None:
         self.rig.shaker.enable()
@@ -130,11 +143,17 @@ class PlatformActuator:
     kind = "platform"
     drive_kind = "heave_accel"
     lead_s = 0.3
+    start_rank = 0  # first: engaging takes rig time
+    level_text = "m/s² rms seat acceleration"
 
     def __init__(self, rig: RigConnection) -> None:
         self.rig = rig
         self.washout = _Washout(rig.config.fs_hz)
         self._sent: list[tuple[int, NDArray, NDArray, NDArray]] = []  # (k0, z, v, input)
+
+    def drive_limits(self, d: TestDefinition, excitation: Excitation) -> tuple[float, float]:
+        peak = self.rig.config.limits.heave_accel_m_s2
+        return peak, peak / excitation.crest_factor
 
     def start(self) -> None:
         self.rig.platform.engage(self.rig.clock)
@@ -191,19 +210,17 @@ class PlatformActuator:
         self.rig.clock.wait_until(lambda: p.state in ("parked", "fault", "off"), _PARK_WAIT_S)
 
 
+_ACTUATORS: dict[str, type[ShakerActuator] | type[PlatformActuator]] = {
+    ShakerActuator.kind: ShakerActuator, PlatformActuator.kind: PlatformActuator}
+
+
+def actuator_class(kind: str) -> type[ShakerActuator] | type[PlatformActuator]:
+    """The actuator an excitation of ``kind`` ("shaker" or "platform") drives."""
+    return _ACTUATORS[kind]
+
+
 def actuator_for(excitation: Excitation, rig: RigConnection) -> Actuator:
-    return ShakerActuator(rig) if excitation.kind == "shaker" else PlatformActuator(rig)
-
-
-def drive_peak_limits(d: TestDefinition, excitation: Excitation, rig: RigConnection
-                      ) -> tuple[float, float]:
-    """(peak, rms) the drive loop must keep its drive under, for one excitation of ``d``."""
-    limits = rig.config.limits
-    if excitation.kind == "shaker":
-        peak = min(limits.drive_v, d.limits.drive_v or limits.drive_v)
-        return peak, min(limits.drive_rms_v, peak / excitation.crest_factor)
-    peak = limits.heave_accel_m_s2
-    return peak, peak / excitation.crest_factor
+    return actuator_class(excitation.kind)(rig)
 
 
 def _num(x: float) -> float | None:

@@ -21,19 +21,28 @@ import numpy as np
 
 from bench.analysis.decomposition import Comparison, Decomposition, compare, decompose
 from bench.analysis.lever import LeverParams
-from protocols.definition import COMBINED_TEST, TEST_NAMES, TestDefinition
+from protocols.definition import CAMPAIGN_PROTOCOLS, TEST_NAMES, TestDefinition, \
+    builtin_definitions
 from protocols.runner import RunResult, TestRunner
 
 __all__ = ["PROTOCOLS", "CampaignResult", "decompose_runs", "decomposition_document",
            "run_campaign"]
 
 #: The tests each campaign protocol runs, in order.
-PROTOCOLS: dict[str, tuple[str, ...]] = {"separate": TEST_NAMES,
-                                         "combined": ("cd", "b2fol", COMBINED_TEST)}
-#: Where each FRF of the decomposition comes from: (test, FRF name in that run).
-_SOURCES = {"separate": {t: (t, f"h_{t}") for t in TEST_NAMES},
-            "combined": {"cd": ("cd", "h_cd"), "fdft": (COMBINED_TEST, "h_fdft"),
-                         "b2fol": ("b2fol", "h_b2fol"), "bdft": (COMBINED_TEST, "h_bdft")}}
+PROTOCOLS = CAMPAIGN_PROTOCOLS
+
+
+def _sources(protocol: str) -> dict[str, tuple[str, str]]:
+    """Where each FRF of the decomposition (named by the separate test that defines it) comes
+    from in ``protocol``: (test, FRF name in that run)."""
+    defs = builtin_definitions()
+    frf_names = {t: [name for _, _, _, name in defs[t].parts] for t in PROTOCOLS[protocol]}
+    return {role: next((t, name) for t, names in frf_names.items()
+                       for name in names if name == defs[role].test.frf_name)
+            for role in TEST_NAMES}
+
+
+_SOURCES = {p: _sources(p) for p in PROTOCOLS}
 
 _BAND_KEYS = {"0.5-4 Hz": "0.5-4", "4-7.5 Hz": "4-7.5", "0.5-7.5 Hz": "0.5-7.5"}
 

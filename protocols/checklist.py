@@ -5,6 +5,7 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
+from protocols.actuators import actuator_class
 from protocols.definition import ALL_TESTS, load_definition
 
 __all__ = ["checklist_markdown", "render_all"]
@@ -26,7 +27,7 @@ def checklist_markdown(test: str) -> str:
     a = d.acquisition
     lines += ["", "## Run", ""]
     for e, ctl, frf, name in d.parts:
-        unit = "N rms stinger force" if e.kind == "shaker" else "m/s² rms seat acceleration"
+        unit = actuator_class(e.kind).level_text
         signal = ("band-limited random" if e.signal == "random"
                   else f"periodic multisine ({e.lines} lines)")
         lines += [f"- Excitation ({e.kind}): {signal}, {e.band_hz[0]}–{e.band_hz[1]} Hz, "

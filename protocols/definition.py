@@ -9,13 +9,14 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-__all__ = ["ALL_TESTS", "COMBINED_TEST", "TEST_NAMES", "TestDefinition", "load_definition"]
+__all__ = ["ALL_TESTS", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TEST_NAMES", "TestDefinition",
+           "builtin_definitions", "load_definition"]
 
-#: The paper's four tests: a separate campaign runs them in this order.
-TEST_NAMES = ("cd", "fdft", "b2fol", "bdft")
-#: FDFT and BDFT in one run, both actuators at once (a combined campaign: cd, b2fol, fdbt).
-COMBINED_TEST = "fdbt"
-ALL_TESTS = (*TEST_NAMES, COMBINED_TEST)
+CampaignProtocol = Literal["separate", "combined"]
+
+
+#: The channel each kind of excitation controls.
+CONTROLLED_CHANNEL = {"shaker": "stinger_force", "platform": "seat_accel"}
 
 
 class _Model(BaseModel):
@@ -94,9 +95,12 @@ class Limits(_Model):
 
 
 class TestMeta(_Model):
-    name: Literal["cd", "fdft", "b2fol", "bdft", "fdbt"]
+    name: str = Field(pattern=r"^[a-z][a-z0-9_]*$")
     title: str
     frf_name: str
+    campaigns: tuple[CampaignProtocol, ...] = Field(
+        (), description="the campaign protocols that run this test")
+    order: int = Field(0, description="its place in those campaigns (smaller first)")
 
 
 class SecondExcitation(_Model):
@@ -140,7 +144,7 @@ class TestDefinition(_Model):
     @model_validator(mode="after")
     def _consistent(self) -> TestDefinition:
         for exc, ctl, _, _ in self.parts:
-            if (exc.kind == "shaker") != (ctl.channel == "stinger_force"):
+            if ctl.channel != CONTROLLED_CHANNEL[exc.kind]:
                 raise ValueError("a shaker excitation controls stinger_force, a platform one "
                                  "seat_accel")
         if self.second is not None:
@@ -233,16 +237,7 @@ class TestDefinition(_Model):
                                        for e in exc_.errors(include_url=False))) from None
 
 
-def definition_text(name: str) -> str:
-    if name not in ALL_TESTS:
-        raise ValueError(f"unknown test {name!r}; one of {', '.join(ALL_TESTS)}")
-    return resources.files("protocols").joinpath("definitions", f"{name}.toml").read_text()
-
-
-def load_definition(name_or_path: str | Path) -> TestDefinition:
-    """A built-in test by name (cd, fdft, b2fol, bdft, fdbt) or a definition file."""
-    source = str(name_or_path)
-    text = definition_text(source) if source in ALL_TESTS else Path(source).read_text()
+def _read(source: str, text: str) -> TestDefinition:
     try:
         return TestDefinition.model_validate(tomllib.loads(text))
     except tomllib.TOMLDecodeError as exc:
@@ -251,3 +246,55 @@ def load_definition(name_or_path: str | Path) -> TestDefinition:
         msgs = [f"{source}: {'.'.join(map(str, e['loc']))}: {e['msg']}"
                 for e in exc.errors(include_url=False)]
         raise ValueError("\n".join(msgs)) from exc
+
+
+def _builtin_texts() -> dict[str, str]:
+    folder = resources.files("protocols").joinpath("definitions")
+    return {f.name.removesuffix(".toml"): f.read_text()
+            for f in folder.iterdir() if f.name.endswith(".toml")}
+
+
+def _load_builtins(texts: dict[str, str]) -> dict[str, TestDefinition]:
+    """Every built-in test (one file each, named after the test), in campaign order."""
+    found = {}
+    for stem, text in texts.items():
+        d = _read(f"definitions/{stem}.toml", text)
+        if d.name != stem:
+            raise ValueError(f"definitions/{stem}.toml: test.name is {d.name!r}, not {stem!r}")
+        found[stem] = d
+    return dict(sorted(found.items(), key=lambda item: (item[1].test.order, item[0])))
+
+
+_TEXTS = _builtin_texts()
+_BUILTINS = _load_builtins(_TEXTS)
+
+#: Every built-in test, in campaign order: the registry the service, the command line and the
+#: simulated rig read.
+ALL_TESTS: tuple[str, ...] = tuple(_BUILTINS)
+#: The tests each campaign protocol runs, in order.
+CAMPAIGN_PROTOCOLS: dict[str, tuple[str, ...]] = {
+    p: tuple(t for t, d in _BUILTINS.items() if p in d.test.campaigns)
+    for p in CampaignProtocol.__args__}
+#: The paper's four tests: the separate campaign.
+TEST_NAMES = CAMPAIGN_PROTOCOLS["separate"]
+#: FDFT and BDFT in one run, both actuators at once (the test with a second excitation).
+COMBINED_TEST = next(t for t, d in _BUILTINS.items() if d.second is not None)
+
+
+def builtin_definitions() -> dict[str, TestDefinition]:
+    """The built-in tests by name, in campaign order."""
+    return dict(_BUILTINS)
+
+
+def definition_text(name: str) -> str:
+    if name not in ALL_TESTS:
+        raise ValueError(f"unknown test {name!r}; one of {', '.join(ALL_TESTS)}")
+    return _TEXTS[name]
+
+
+def load_definition(name_or_path: str | Path) -> TestDefinition:
+    """A built-in test by name (:data:`ALL_TESTS`) or a definition file."""
+    source = str(name_or_path)
+    if source in ALL_TESTS:
+        return _BUILTINS[source]
+    return _read(source, Path(source).read_text())

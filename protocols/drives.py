@@ -24,7 +24,7 @@ from bench.analysis.multisine import (band_lines, crest_factor, low_crest_phases
                                       synthesize)
 from protocols.control import ControlStatus, RandomController
 from protocols.definition import Control, Excitation, TestDefinition
-from protocols.excitation import RandomSynth
+from protocols.random_synth import RandomSynth
 
 __all__ = ["DriveLoop", "MultisineDrive", "RandomDrive", "drive_for", "frf_lines_hz"]
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -13,14 +14,29 @@ LINT = Path(sys.executable).with_name("lint-imports")
 
 
 def _lint(config: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([str(LINT), "--config", str(config), "--no-cache"], cwd=ROOT,
+    return subprocess.run([str(LINT), str(config), "--no-cache"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
 
 
 def test_every_contract_is_kept():
     out = _lint(ROOT / "pyproject.toml")
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "Contracts: 5 kept, 0 broken." in out.stdout
+    n = len(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+            ["contracts"])
+    assert n >= 6 and f"Contracts: {n} kept, 0 broken." in out.stdout
+
+
+def test_the_simulated_rig_reads_only_the_registry_of_the_protocol_layer(tmp_path):
+    """Without its one allowed import, the simulated rig's contract breaks: it is checked."""
+    doc = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    contract = next(c for c in doc["contracts"] if c.get("source_modules") == ["sim_hw"])
+    assert contract["ignore_imports"] == ["sim_hw.model.linear -> protocols.definition"]
+    cfg = tmp_path / "strict.toml"
+    cfg.write_text('[tool.importlinter]\nroot_packages = ["sim_hw", "protocols"]\n'
+                   '[[tool.importlinter.contracts]]\nname = "x"\ntype = "forbidden"\n'
+                   'source_modules = ["sim_hw"]\nforbidden_modules = ["protocols"]\n')
+    out = _lint(cfg)
+    assert out.returncode != 0 and "sim_hw.model.linear -> protocols.definition" in out.stdout
 
 
 def test_a_broken_contract_fails(tmp_path):

@@ -10,9 +10,11 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from fastapi import Path
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema
+from jsonschema import Draft202012Validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema, \
+    model_validator
 
-from protocols.definition import ALL_TESTS
+from protocols.definition import ALL_TESTS, builtin_definitions
 
 __all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "Confirmed", "Created", "Decomposition",
            "ErrorItem", "ErrorOut", "EstopOut", "FrfName", "FrfOut", "Health", "Id", "RigStatus",
@@ -23,7 +25,8 @@ MAX_ID = 2**53 - 1  # exact in every JSON parser (a float beyond it is ambiguous
 Id = Annotated[int, Path(ge=1, le=MAX_ID)]
 TestName = Literal[ALL_TESTS]  # type: ignore[valid-type]
 #: FRF names a run can have (``h_<test>``; the combined fdbt: h_fdft and h_bdft).
-FrfName = Literal["h_cd", "h_fdft", "h_b2fol", "h_bdft"]
+FrfName = Literal[tuple(dict.fromkeys(  # type: ignore[misc]
+    name for d in builtin_definitions().values() for _, _, _, name in d.parts))]
 #: How an FRF was estimated (``FRF.from_json`` reads each).
 Estimator = Literal["welch", "periodic", "mimo-periodic"]
 
@@ -106,8 +109,33 @@ class SubjectOut(_Out):
     created: str
 
 
+#: Tests that excite with multisines only (those with a second, simultaneous excitation).
+_MULTISINE_ONLY = tuple(t for t, d in builtin_definitions().items() if d.second is not None)
+
+
+def _given(**fields: Any) -> dict[str, Any]:
+    """JSON Schema: these properties are present and have these schemas."""
+    return {"required": sorted(fields), "properties": fields}
+
+
+#: Combinations of fields that are each valid alone but not together: (schema, why).
+_EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
+    (_given(signal={"const": "random"}, match={"const": "peak"}),
+     "excitation.match = 'peak' applies to a multisine"),
+    (_given(signal={"const": "random"}, lines={"const": "random-odd"}),
+     "excitation.lines applies to a multisine: set signal to 'multisine' or lines to 'all'"),
+    (_given(signal={"const": "random"}, test={"enum": list(_MULTISINE_ONLY)}),
+     f"{', '.join(_MULTISINE_ONLY)} excite(s) with multisines only: signal 'multisine' or none"),
+    ({**_given(precision_deg={"type": "number"}),
+      "not": _given(precision_db={"type": "number"})},
+     "precision_deg needs precision_db"),
+)
+
+
 class RunIn(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)  # no false for 0.0
+    model_config = ConfigDict(
+        extra="forbid", strict=True,  # no false for 0.0
+        json_schema_extra={"allOf": [{"not": schema} for schema, _ in _EXCLUDED]})
 
     test: TestName
     subject_id: json_int(1, MAX_ID)  # type: ignore[valid-type]
@@ -128,6 +156,14 @@ class RunIn(BaseModel):
         "stop once every line's 95 % gain bound is within ±dB; averages is the ceiling"))
     precision_deg: float | None = Field(None, ge=0.01, le=90.0, description=(
         "and its 95 % phase bound within ±degrees (needs precision_db)"))
+
+    @model_validator(mode="after")
+    def _compatible(self) -> RunIn:
+        doc = self.model_dump()
+        for schema, why in _EXCLUDED:
+            if Draft202012Validator(schema).is_valid(doc):
+                raise ValueError(why)
+        return self
 
 
 class RunParams(_Out):

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
+from protocols.definition import ALL_TESTS, load_definition
 from sim_hw.model.params import RigPhysics
 
 __all__ = ["INPUTS", "OUTPUTS", "ContinuousModel", "PhysicalSetup", "build_model", "pade_delay"]
@@ -73,17 +74,12 @@ class PhysicalSetup:
 
     @classmethod
     def for_test(cls, test: str) -> PhysicalSetup:
-        """The set-up each experimental test requires (science.md §2)."""
-        setups = {
-            "cd": cls(hand_on_grip=False, lever_locked=False, shaker_attached=True),
-            "fdft": cls(hand_on_grip=True, lever_locked=False, shaker_attached=True),
-            "b2fol": cls(hand_on_grip=True, lever_locked=True, shaker_attached=False),
-            "bdft": cls(hand_on_grip=True, lever_locked=False, shaker_attached=False),
-        }
-        try:
-            return setups[test.lower()]
-        except KeyError:
-            raise ValueError(f"unknown test {test!r}; expected one of {sorted(setups)}") from None
+        """The set-up a built-in test requires, as its definition file says (science.md §2)."""
+        if test.lower() not in ALL_TESTS:
+            raise ValueError(f"unknown test {test!r}; expected one of {list(ALL_TESTS)}")
+        s = load_definition(test.lower()).setup
+        return cls(hand_on_grip=s.hand_on_grip, lever_locked=s.lever_locked,
+                   shaker_attached=s.shaker_attached)
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from scipy import signal
 from bench.analysis.frf import estimate
 from protocols.control import RandomController
 from protocols.definition import Control, Excitation, load_definition
-from protocols.excitation import RandomSynth
+from protocols.random_synth import RandomSynth
 
 FS = 512.0
 

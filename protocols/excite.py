@@ -1,0 +1,276 @@
+"""The excitation steps of a plan: switch the actuators on, control and acquire step by step,
+estimate, ramp down.
+
+Every actuator of the test (one, or two for the combined test) is an
+:class:`~protocols.acquisition.ExcitedPart`: its :class:`~protocols.actuators.Actuator`, its
+drive loop and the drive and control it has played and measured. The steps here never ask
+which actuator a part is; what differs between the shaker and the platform is the actuator's
+business.
+
+Each clock step: feed the heartbeat, write the drive ahead, advance, run the abort checks,
+file the data (gaps and limits end the run), close the control frames that are complete
+(ramping → converging → acquiring, or an abort when the control leaves its band), and once
+acquiring feed the estimator and decide whether to stop. An abort ramps the excitation down
+from the step the rig has run: it is off within 0.3 s of rig time of the cause.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.can_layer import RigLinkLost
+from drivers.platform import PlatformError
+from drivers.shaker import ShakerError
+from drivers.streams import Block
+from protocols.aborts import Abort, data_problem, limit_problem
+from protocols.acquisition import (ExcitedPart, acquisition_for, estimate_summary,
+                                   stop_reason)
+from protocols.actuators import Actuator, actuator_for
+from protocols.control import ControlStatus
+from protocols.drives import drive_for
+from protocols.engine import RunContext
+from protocols.states import EXCITING, RunState
+
+__all__ = ["RunExcitation", "control_and_acquire", "estimate", "ramp_down", "start_excitation"]
+
+_RAMP_DOWN_S = 0.1
+_HEARTBEATS_S = 0.3  # the module accepts enable only from a host it has heard for a while
+_PLAY_DELAY_S = 0.05  # the first drive sample plays this long after the actuators start
+
+
+@dataclass
+class RunExcitation:
+    """The run's excitation: its parts, and how far the drive has been written."""
+
+    parts: list[ExcitedPart]
+    frame_n: int
+    control_meta: list[dict]
+    actuators: list[Actuator] = field(default_factory=list)  #: those switched on
+    on: bool = False
+    k_start: int = 0
+    drive_written: int = 0
+
+    def write_ahead(self, ctx: RunContext, k_to: int) -> None:
+        """Write every part's drive up to ``k_to`` plus the actuators' lead, and record it."""
+        if not self.on:
+            return
+        clock = ctx.rig.clock
+        upto = k_to + clock.seconds(max(p.actuator.lead_s for p in self.parts))
+        n = upto - self.drive_written
+        if n <= 0:
+            return
+        for part in self.parts:
+            played = part.actuator.play(self.drive_written, part.loop.take(n), upto)
+            ctx.recorder.write("/drive", self.drive_written, {
+                "k0": self.drive_written, "kind": part.actuator.drive_kind,
+                "values": np.round(played, 6).tolist()})
+            part.drive.append(played)
+        self.drive_written = upto
+
+
+def _excitation_parts(ctx: RunContext) -> RunExcitation:
+    d, rig = ctx.definition, ctx.rig
+    rng = np.random.default_rng(ctx.seed)
+    combined = d.second is not None
+    parts: list[ExcitedPart] = []
+    for i, (exc, ctl, _, _) in enumerate(d.parts):
+        actuator = actuator_for(exc, rig)
+        peak, rms = actuator.drive_limits(d, exc)
+        signs = ((1.0, 1.0) if i == 0 else (1.0, -1.0)) if combined else (1.0,)
+        loop = drive_for(exc, ctl, d.acquisition.record_s, ctx.rig.config.fs_hz, rng,
+                         drive_peak_limit=peak, drive_rms_limit=rms, signs=signs,
+                         block_periods=d.second.block_periods if combined else 0,
+                         settle_periods=d.second.settle_periods if combined else 1)
+        parts.append(ExcitedPart(actuator, loop, ctl.channel))
+    frame_n = parts[0].loop.frame_n
+    if any(p.loop.frame_n != frame_n for p in parts):
+        raise Abort("the excitations' control frames differ")  # definitions prevent it
+    meta = [{"freq_hz": np.round(p.loop.freq_hz, 6).tolist(), "tolerance_db": ctl.tolerance_db,
+             "abort_db": ctl.abort_db} for p, (_, ctl, _, _) in zip(parts, d.parts)]
+    return RunExcitation(parts, frame_n, meta)
+
+
+def start_excitation(ctx: RunContext) -> None:
+    """Build the drive loops, then switch the actuators on in their start order."""
+    excitation = _excitation_parts(ctx)
+    clock = ctx.rig.clock
+    ctx.rig.health.feed()
+    clock.advance(clock.seconds(_HEARTBEATS_S))
+    ctx.excitation = excitation
+    ctx.enter(RunState.RAMPING)
+    for part in sorted(excitation.parts, key=lambda p: p.actuator.start_rank):
+        part.actuator.start()
+        excitation.actuators.append(part.actuator)
+    excitation.on = True
+    excitation.k_start = excitation.drive_written = clock.k + clock.seconds(_PLAY_DELAY_S)
+    ctx.result.k_excitation_on = excitation.k_start
+
+
+@dataclass
+class _Progress:
+    """Where the control-and-acquire loop stands."""
+
+    ctl_k_next: int
+    frames_done: int = 0
+    estimated: int = 0  # periods or averages in the last estimate event
+
+
+def control_and_acquire(ctx: RunContext) -> None:
+    """Step by step until the acquisition stops. The drive is written ahead after each step's
+    data are handled (not as a clock hook, which a pipelined clock runs before), so what is
+    played at every sample is what a step-by-step clock would play."""
+    excitation, clock = ctx.excitation, ctx.rig.clock
+    progress = _Progress(ctl_k_next=excitation.k_start)
+    for part in excitation.parts:
+        clock.add_hook(part.actuator.before_grant)
+    try:
+        with clock.pipelined():  # the rig simulates the next step while this one is handled
+            while not _one_step(ctx, excitation, progress):
+                pass
+    finally:
+        for part in excitation.parts:
+            clock.remove_hook(part.actuator.before_grant)
+
+
+def _one_step(ctx: RunContext, excitation: RunExcitation, progress: _Progress) -> bool:
+    """One clock step; True once the acquisition may stop."""
+    rig, clock = ctx.rig, ctx.rig.clock
+    rig.health.feed()
+    excitation.write_ahead(ctx, clock.k + clock.step_n)
+    clock.advance(clock.step_n)
+    for part in excitation.parts:
+        part.actuator.record(ctx.recorder, clock.k)
+    ctx.check_aborts()
+    blocks = _file_data(ctx, excitation, progress)
+    _close_control_frames(ctx, excitation, progress)
+    # after the frames: the block that completes the converged frame holds the first acquired
+    # samples, so acquisition starts exactly at its frame boundary
+    return ctx.acquisition is not None and _acquire(ctx, excitation, blocks, progress)
+
+
+def _file_data(ctx: RunContext, excitation: RunExcitation, progress: _Progress) -> list[Block]:
+    """Record the step's blocks, check them, and hand each part its control samples."""
+    blocks = []
+    for item in ctx.rig.streams.poll(until_clock_k=ctx.rig.clock.k):
+        reason = data_problem(item)
+        if reason:
+            raise Abort(reason)
+        ctx.recorder.block(item.k0, item.data)
+        reason = limit_problem(ctx.rig.config.limits, ctx.definition, item)
+        if reason:
+            raise Abort(reason)
+        blocks.append(item)
+        ks = item.k0 + np.arange(item.n)
+        sel = ks >= progress.ctl_k_next
+        if np.any(sel):
+            for part in excitation.parts:
+                part.control.append(item.data[part.control_channel][sel])
+            progress.ctl_k_next = int(ks[-1]) + 1
+    return blocks
+
+
+def _close_control_frames(ctx: RunContext, excitation: RunExcitation,
+                          progress: _Progress) -> None:
+    """Every control frame complete for all parts: correct the drives, move the state on."""
+    parts, frame_n = excitation.parts, excitation.frame_n
+    while all(p.has_frame(progress.frames_done, frame_n) for p in parts):
+        statuses = [p.frame(progress.frames_done, frame_n) for p in parts]
+        progress.frames_done += 1
+        for i, status in enumerate(statuses):
+            _report_control(ctx, excitation, status, i)
+        bad = next((st for st in statuses if st.abort), None)
+        if bad is not None and ctx.state is RunState.ACQUIRING:
+            raise Abort(f"control outside its abort band: max line error "
+                        f"{bad.max_error_db:.1f} dB, rms {bad.rms_error_db:+.1f} dB")
+        if ctx.state in (RunState.RAMPING, RunState.CONVERGING):
+            _converge(ctx, excitation, statuses, progress)
+
+
+def _converge(ctx: RunContext, excitation: RunExcitation, statuses: list[ControlStatus],
+              progress: _Progress) -> None:
+    d, parts = ctx.definition, excitation.parts
+    if ctx.state is RunState.RAMPING and all(p.loop.at_full_level for p in parts):
+        ctx.enter(RunState.CONVERGING)
+    if all(st.converged for st in statuses):
+        for part in parts:
+            part.loop.hold()
+        ctx.acquisition = acquisition_for(d, ctx.rig.config.fs_hz, parts, excitation.k_start,
+                                          progress.frames_done, excitation.frame_n)
+        ctx.enter(RunState.ACQUIRING, f"converged after {progress.frames_done} control frames")
+    elif progress.frames_done >= max(c.max_converge_frames for _, c, _, _ in d.parts) \
+            + d.excitation.ramp_frames:
+        worst = max(st.max_error_db for st in statuses)
+        raise Abort(f"control did not converge in {progress.frames_done} frames "
+                    f"(max line error {worst:.1f} dB)")
+
+
+def _report_control(ctx: RunContext, excitation: RunExcitation, status: ControlStatus,
+                    part: int) -> None:
+    meta = excitation.control_meta
+    doc = status.to_dict() | ({"part": part} if len(meta) > 1 else {})
+    ctx.result.control.append({k: v for k, v in doc.items() if k != "error_db"})
+    ctx.recorder.write("/control", ctx.rig.clock.k, doc)
+    ctx.on_event({"type": "control", "state": ctx.state, **meta[part], **doc})
+
+
+def _acquire(ctx: RunContext, excitation: RunExcitation, blocks: list[Block],
+             progress: _Progress) -> bool:
+    """Feed the estimator with the step's acquired samples; True once it may stop."""
+    acquisition, acq = ctx.acquisition, ctx.definition.acquisition
+    for item in blocks:
+        use = item.k0 + np.arange(item.n) >= acquisition.k0
+        acquisition.feed(item.data, use)
+        for part in excitation.parts:
+            part.crest.add(item.data[part.control_channel][use])
+    ctx.on_event({"type": "progress", "state": ctx.state,
+                  "averages": acquisition.n_averages, "of": acq.averages,
+                  "coherence": acquisition.median_coherence(),
+                  "rig_s_left": (acq.averages - acquisition.n_averages)
+                  * acquisition.averages_s})
+    if acquisition.n_received > progress.estimated and acquisition.n_averages > 0:
+        progress.estimated = acquisition.n_received
+        estimates = acquisition.result()
+        ctx.on_event({"type": "estimate", **estimate_summary(estimates[0])})
+        stop = stop_reason(estimates, acq)
+        if stop is not None:
+            ctx.result.stop_reason = stop
+            return True
+    return False
+
+
+def estimate(ctx: RunContext) -> None:
+    """The final estimates of every FRF of the test, and the crest factors played."""
+    result, parts = ctx.result, ctx.excitation.parts
+    estimates = ctx.acquisition.result()
+    result.frf = estimates[0]
+    result.frfs = {name: frf for (_, _, _, name), frf in zip(ctx.definition.parts, estimates)}
+    result.crest_factors = {p.control_channel: p.crest.value for p in parts}
+    result.crest_factor = parts[0].crest.value
+    ctx.enter(RunState.RAMPING_DOWN, f"acquisition complete: {result.stop_reason}")
+
+
+def ramp_down(ctx: RunContext) -> None:
+    """Ramp every actuator to zero over the same 0.1 s and switch it off (clean-up: runs
+    whatever happened; nothing to do if no actuator was about to start)."""
+    excitation = ctx.excitation
+    if excitation is None:
+        return
+    if ctx.state in EXCITING:
+        ctx.enter(RunState.RAMPING_DOWN, ctx.result.reason)
+    clock = ctx.rig.clock
+    excitation.on = False
+    n_ramp = clock.seconds(_RAMP_DOWN_S)
+    try:
+        k = clock.k
+        for actuator in excitation.actuators:
+            actuator.begin_stop(k, n_ramp, excitation.drive_written)
+        clock.advance(n_ramp)
+        ctx.result.k_excitation_off = clock.k
+        for actuator in excitation.actuators:
+            actuator.end_stop()
+    except (ShakerError, PlatformError, RigLinkLost) as exc:
+        ctx.enter(RunState.RAMP_DOWN_ERROR, str(exc))
+    if ctx.result.k_excitation_off is None:
+        ctx.result.k_excitation_off = clock.k

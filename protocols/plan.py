@@ -1,0 +1,134 @@
+"""The plan of a test, built from its definition, and the steps that prepare and finish a run.
+
+Every test runs the same plan::
+
+    describe → prepare → [tare] → set up → preconditions → excite → control and acquire
+             → estimate;  clean-up: ramp down → finish
+
+``tare`` is in the plan of a test that measures or uses the grip (the load cell is tared with
+the hand off the grip). A new kind of test is a new definition file; a new kind of step is a
+function taking the :class:`~protocols.engine.RunContext`, placed in :func:`plan_for`.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from bench import __version__
+from drivers.streams import Block
+from protocols.aborts import Abort, precondition_problem
+from protocols.definition import TestDefinition
+from protocols.engine import Plan, RunContext, Step
+from protocols.excite import control_and_acquire, estimate, ramp_down, start_excitation
+from protocols.states import RunState
+
+__all__ = ["plan_for"]
+
+_TARE_S = 2.0
+_HAND_OFF_WAIT_S = 1.0
+_PRECONDITIONS_WAIT_S = 2.0
+
+
+def plan_for(d: TestDefinition) -> Plan:
+    """The steps of test ``d``, in order, and its clean-up."""
+    tare = (Step("tare", tare_grip),) if _uses_grip(d) else ()
+    return Plan(d.name, steps=(
+        Step("describe", describe),
+        Step("prepare", prepare),
+        *tare,
+        Step("set up", set_up),
+        Step("preconditions", check_preconditions),
+        Step("excite", start_excitation),
+        Step("control and acquire", control_and_acquire),
+        Step("estimate", estimate),
+    ), cleanup=(Step("ramp down", ramp_down), Step("finish", finish)))
+
+
+def _uses_grip(d: TestDefinition) -> bool:
+    return d.setup.hand_on_grip or "grip" in d.frf.output
+
+
+def describe(ctx: RunContext) -> None:
+    """The run, subject, protocol, calibration and configuration, into the recording."""
+    d, rec, result = ctx.definition, ctx.recorder, ctx.result
+    rec.metadata("run", {"id": result.run_id, "test": d.name, "software": __version__,
+                         "started_at": result.started_at})
+    rec.metadata("subject", {k: str(v) for k, v in ctx.subject.items()})
+    rec.metadata("protocol", {"title": d.test.title, "definition": d.model_dump_json()})
+    rec.metadata("calibration", json.loads(ctx.rig.config.calibration.model_dump_json()))
+    rec.attach(f"{d.name}.toml", "application/toml", d.model_dump_json().encode())
+    rec.attach("rig.json", "application/json", ctx.rig.config.model_dump_json().encode())
+
+
+def prepare(ctx: RunContext) -> None:
+    ctx.enter(RunState.PREPARING, ctx.definition.test.title)
+
+
+def tare_grip(ctx: RunContext) -> None:
+    """Hand off the grip, then tare its load cell on the mean of 2 s of data."""
+    rig, clock = ctx.rig, ctx.rig.clock
+    hands_off = ctx.definition.setup.model_copy(update={"hand_on_grip": False})
+    ctx.perform("Hands off the grip for the load-cell tare", hands_off)
+    clock.wait_until(lambda: rig.layer.safety is not None
+                     and not rig.layer.safety.grip_contact, _HAND_OFF_WAIT_S)
+    raws = []
+    end = clock.k + clock.seconds(_TARE_S)
+    while clock.k < end:
+        rig.health.feed()
+        clock.advance(clock.step_n)
+        for item in rig.streams.poll():
+            if isinstance(item, Block) and item.grip_raw is not None:
+                raws.append(item.grip_raw)
+                ctx.recorder.block(item.k0, item.data)
+    if not raws:
+        raise Abort("no grip load-cell data for the tare")
+    rig.streams.set_grip_tare(np.hstack(raws).mean(axis=1))
+    ctx.enter(RunState.TARED, f"grip load cell tared on {_TARE_S:g} s, hand off")
+
+
+def set_up(ctx: RunContext) -> None:
+    """The definition's physical steps, each carried out (or confirmed) by the operator."""
+    for step in ctx.definition.steps:
+        ctx.perform(step.text, ctx.definition.setup)
+
+
+def check_preconditions(ctx: RunContext) -> None:
+    """Wait up to 2 s for SAFETY to agree with the definition's preconditions."""
+    pre = ctx.definition.preconditions
+    if not ctx.rig.clock.wait_until(lambda: precondition_problem(ctx.rig, pre) is None,
+                                    _PRECONDITIONS_WAIT_S):
+        raise Abort(precondition_problem(ctx.rig, pre) or "precondition failed")
+    _drain(ctx)
+
+
+def finish(ctx: RunContext) -> None:
+    """The FRF files, the outcome and audit trail, the final state; the recording closed."""
+    rec, result = ctx.recorder, ctx.result
+    _drain(ctx)
+    doc = result.run_doc(ctx.subject)
+    several = len(result.frfs) > 1
+    for i, (name, frf) in enumerate(result.frfs.items()):
+        frf_doc = frf.to_dict() | {
+            "name": name, "crest_factor": result.crest_factor,
+            "crest_factors": result.crest_factors, "stop_reason": result.stop_reason,
+            "run": doc}
+        rec.write("/frf", ctx.rig.clock.k, frf_doc)
+        path = ctx.out_dir / (f"{result.run_id}.{name}.frf.json" if several
+                              else f"{result.run_id}.frf.json")
+        path.write_text(json.dumps(frf_doc))
+        result.frf_paths[name] = path
+        if i == 0:
+            result.frf_path = path
+    rec.metadata("outcome", {"state": result.state, "reason": result.reason})
+    if ctx.trail is not None:
+        rec.metadata("audit", {"trail": json.dumps(ctx.trail())})
+    ctx.enter(result.state, result.reason)
+    rec.close()
+
+
+def _drain(ctx: RunContext) -> None:
+    for item in ctx.rig.streams.poll():
+        if isinstance(item, Block):
+            ctx.recorder.block(item.k0, item.data)
