@@ -94,6 +94,9 @@ class PlatformSim:
         self._engaged_k = 0.0
         self._arrival_k = 0.0  # last setpoint arrival (rig samples)
         self.arrivals_k: deque[float] = deque(maxlen=1_000_000)
+        #: (k0, heave acceleration m/s² per sample) played from the host's setpoints (not
+        #: from the platform's own engage and park moves), for diagnostics
+        self.played: deque[tuple[int, NDArray[np.float64]]] = deque(maxlen=100_000)
         self.last_host_hb_k: int | None = None
         self.link_cut = False
         self.statustexts: list[str] = []
@@ -254,6 +257,7 @@ class PlatformSim:
             ref[0, before], ref[1:, before] = self._hold_z, 0.0
             after = k > sp_k[-1]
             ref[1:, after] = 0.0
+            self.played.append((k0, ref[2]))
             return ref
         return np.vstack([np.full(n, self._hold_z), np.zeros(n), np.zeros(n)])
 

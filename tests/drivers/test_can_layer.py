@@ -11,7 +11,7 @@ import pytest
 import icd
 from icd.calibration import Calibration
 from drivers.config import RigConfig
-from drivers.streams import Block, Gap
+from drivers.streams import Block
 from sim_hw.model.linear import OUTPUTS
 from sim_hw.model.params import RealismParams, RigPhysics
 from sim_hw.rig import FaultRequest, SimRigConfig

@@ -1,10 +1,10 @@
-"""Each test on the simulated rig, every abort path, and the recording read back."""
+"""Each test on the simulated rig, a limit and a precondition, and the recording read back
+(every abort cause on every kind of excitation: ``test_engine.py``)."""
 
 from __future__ import annotations
 
 import json
 import random
-import threading
 
 import numpy as np
 import pytest
@@ -15,7 +15,6 @@ from protocols.definition import load_definition
 from protocols.recording import recover
 from protocols.runner import TestRunner
 from sim_hw.model.exact import exact_frf
-from sim_hw.rig import FaultRequest
 
 SHORT = dict(averages=8, record_s=10.0)
 
@@ -59,75 +58,11 @@ def test_each_test_reproduces_the_exact_frf(session, tmp_path, test):
     assert all(c["max_error_db"] <= 2.0 for c in result.control[first:])
 
 
-def _abort_after_first_average(action):
-    """An on_event hook that performs ``action(k)`` once acquisition has started."""
-    fired = {"k": None}
-
-    def on_event(e):
-        if fired["k"] is None and e["type"] == "progress" and e["averages"] >= 1:
-            fired["k"] = e.get("k", 0)
-            action()
-    return on_event, fired
-
-
-def _drive_off_sample(path, k_after):
-    """First sample ≥ k_after from which the monitored drive voltage stays at 0 V."""
-    ks, v = [], []
-    with open(path, "rb") as f:
-        for _, ch, m in make_reader(f).iter_messages(topics=["/raw/block"]):
-            d = json.loads(m.data)
-            if "drive_voltage" in d["channels"]:
-                ks.append(d["k0"] + np.arange(d["n"]))
-                v.append(np.array(d["channels"]["drive_voltage"]))
-    k, v = np.concatenate(ks), np.concatenate(v)
-    on = np.flatnonzero((k >= k_after) & (np.abs(v) > 0))
-    return int(k[on[-1]] + 1) if on.size else k_after
-
-
-@pytest.mark.parametrize("fault, reason", [
-    ("operator", "operator abort"),
-    ("estop", "e-stop pressed"),
-    ("node", "node lost: encoder"),
-    ("amplifier", "shaker module fault"),
-])
-def test_shaker_test_aborts(session, tmp_path, fault, reason):
-    abort_event = threading.Event()
-    sim = session.sim.rig
-    actions = {
-        "operator": abort_event.set,
-        "estop": lambda: sim.set_estop(True),
-        "node": lambda: sim.inject(FaultRequest(kind="node_silent", node="encoder")),
-        "amplifier": lambda: sim.inject(FaultRequest(kind="amplifier")),
-    }
-    on_event, fired = _abort_after_first_average(actions[fault])
-    result = run(session, tmp_path, "cd", on_event=on_event, abort_event=abort_event)
-    assert result.state == "aborted" and reason in result.reason
-    assert result.frf is None and result.frf_path is None
-    # the excitation is off within 300 ms of rig time of the abort
-    assert result.k_excitation_off - result.k_abort <= 0.3 * 512
-    off = _drive_off_sample(result.recording, result.k_abort - 512)
-    assert off - result.k_abort <= 0.3 * 512
-    with open(result.recording, "rb") as f:  # closed properly: the summary reads
-        reader = make_reader(f)
-        assert reader.get_summary().statistics.message_count > 100
-        outcome = {m.name: m.metadata for m in reader.iter_metadata()}["outcome"]
-    assert outcome["state"] == "aborted" and reason in outcome["reason"]
-
-
 def test_limit_exceeded_aborts(session, tmp_path):
     d = load_definition("cd").with_acquisition(**SHORT)
     d = d.model_copy(update={"limits": d.limits.model_copy(update={"lever_angle_deg": 0.05})})
     result = run(session, tmp_path, "cd", definition=d)
     assert result.state == "aborted" and "limit exceeded: theta_cd" in result.reason
-
-
-@pytest.mark.parametrize("fault, reason", [("platform", "platform"),
-                                           ("mavlink_cut", "platform")])
-def test_platform_test_aborts(session, tmp_path, fault, reason):
-    sim = session.sim.rig
-    on_event, _ = _abort_after_first_average(lambda: sim.inject(FaultRequest(kind=fault)))
-    result = run(session, tmp_path, "bdft", on_event=on_event)
-    assert result.state == "aborted" and reason in result.reason.lower()
 
 
 def test_failed_precondition_stops_before_excitation(session, tmp_path):
