@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/bench campaign --out out
 
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.frf

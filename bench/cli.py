@@ -115,6 +115,7 @@ def rig_check(
     """Read S seconds of rig time and report channels, nodes, SAFETY bits and platform."""
     import json
 
+    from drivers.can_layer import NODE_FAILED
     from drivers.check import check_rig
     from drivers.config import RigConfig, RigConfigError, load_rig_config
     from drivers.rig import RigConnection
@@ -143,7 +144,7 @@ def rig_check(
     except (ClockStalled, CanError, OSError) as exc:
         console.print(f"[red]cannot read the rig at {cfg.can}:[/red] {exc}")
         raise typer.Exit(1) from exc
-    bad = [n for n, h in report["nodes"].items() if h["state"] in ("missing", "lost", "fault")]
+    bad = [n for n, h in report["nodes"].items() if h["state"] in NODE_FAILED]
     if as_json:
         print(json.dumps(report, indent=2, default=str))
     else:

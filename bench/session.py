@@ -21,7 +21,7 @@ from sim_hw.model.exact import exact_frfs
 from sim_hw.model.params import RealismParams, RigPhysics, Subject
 from sim_hw.process import RigProcess
 from sim_hw.rig import SimRigConfig
-from sim_hw.runner import EmbeddedSimRig
+from sim_hw.pacing import EmbeddedSimRig
 
 __all__ = ["REALISM_ON", "Session", "free_loopback_port", "open_session"]
 

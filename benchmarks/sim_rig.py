@@ -26,7 +26,7 @@ from bench.session import free_loopback_port
 from sim_hw.model import INPUTS, DiscretePlant, PhysicalSetup, RigPhysics, build_model
 from sim_hw.process import RigProcess
 from sim_hw.rig import SimRigConfig
-from sim_hw.runner import EmbeddedSimRig
+from sim_hw.pacing import EmbeddedSimRig
 
 FS = 512
 TRIPLET = struct.Struct("<Hhhh")

@@ -24,6 +24,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
+from enum import StrEnum
 
 import can
 import numpy as np
@@ -32,7 +33,8 @@ from numpy.typing import NDArray
 import icd
 from icd.frame_ring import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, frames_array
 
-__all__ = ["DATA_IDS", "NODE_FRAMES", "CanLayer", "NodeHealth", "RigLinkLost"]
+__all__ = ["DATA_IDS", "NODE_FAILED", "NODE_FRAMES", "CanLayer", "NodeHealth", "NodeStatus",
+           "RigLinkLost"]
 
 #: Sensor data frames decoded in bulk; each payload is k16 + three int16.
 DATA_IDS = icd.DATA_IDS
@@ -63,12 +65,36 @@ class RigLinkLost(RuntimeError):
     """The host can no longer talk to the rig: its bus failed or its hub clock stopped."""
 
 
+class NodeStatus(StrEnum):
+    """A node's health as the host judges it: the state its STATUS frame reports (the ICD's
+    :class:`~icd.frames.NodeState`, by name), or lost (silent too long) or missing (never
+    heard). A state the ICD does not define counts as a fault."""
+
+    BOOT = "boot"
+    OK = "ok"
+    WARNING = "warning"
+    FAULT = "fault"
+    LOST = "lost"
+    MISSING = "missing"
+
+    @classmethod
+    def reported(cls, code: int) -> NodeStatus:
+        try:
+            return cls(icd.NodeState(code).name.lower())
+        except ValueError:
+            return cls.FAULT
+
+
+#: What ends a run: the node cannot be trusted.
+NODE_FAILED = frozenset({NodeStatus.FAULT, NodeStatus.LOST, NodeStatus.MISSING})
+
+
 @dataclass(frozen=True)
 class NodeHealth:
     """What the host knows of one node."""
 
     name: str
-    state: str  # boot / ok / warning / fault / lost / missing
+    state: NodeStatus
     error: str  # none / sensor_open / over_range / internal
     last_k: int | None
 
@@ -332,13 +358,13 @@ class CanLayer(can.Listener):
                 last = self.last_seen_k.get(name)
                 st = self.status.get(name)
                 if last is None:
-                    state = "missing"
+                    state = NodeStatus.MISSING
                 elif k_now is not None and k_now - last > self.node_lost_n:
-                    state = "lost"
+                    state = NodeStatus.LOST
                 elif st is None:
-                    state = "ok"
+                    state = NodeStatus.OK
                 else:
-                    state = icd.state_name(icd.NodeState, st.state)
+                    state = NodeStatus.reported(st.state)
                 error = icd.state_name(icd.NodeError, st.error) if st is not None else "none"
                 out[name] = NodeHealth(name, state, error, last)
             return out

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from icd import mavlink as mav_icd  # selects MAVLink 2 before pymavlink.mavutil loads
+from icd.frames import transition_problem  # noqa: E402
 
 import numpy as np  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
@@ -249,6 +250,7 @@ class PlatformDriver:
         self.heave = (np.nan, np.nan, np.nan)  # z, vz, accel (up) from telemetry
         self.telemetry_k: int | None = None  # rig sample of the last position report
         self.events: list[str] = []
+        self._state_code: int | None = None  # the latest HEARTBEAT's custom_mode
         self._acks: dict[int, int] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -284,6 +286,7 @@ class PlatformDriver:
         kind = msg.get_type()
         with self._lock:
             if kind == "HEARTBEAT" and msg.get_srcSystem() == mav_icd.PLATFORM_SYSTEM:
+                self._check_transition(msg.custom_mode)
                 self.state = mav_icd.platform_state_name(msg.custom_mode)
                 self.armed = bool(msg.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED)
                 self.last_heartbeat_k = self.layer.k_now
@@ -296,6 +299,18 @@ class PlatformDriver:
                 self.telemetry_k = mav_icd.k_from_ms(msg.time_boot_ms, self.fs_hz)
             elif kind == "HIGHRES_IMU":
                 self.heave = (self.heave[0], self.heave[1], -msg.zacc)
+
+    def _check_transition(self, custom_mode: int) -> None:
+        """A state change the ICD's state machine does not allow is kept as an event (the
+        platform is believed; the record says it broke the ICD)."""
+        codes = {m.value for m in mav_icd.PlatformState}
+        old, self._state_code = self._state_code, custom_mode
+        if old is None or old not in codes or custom_mode not in codes:
+            return
+        problem = transition_problem(mav_icd.PLATFORM_TRANSITIONS, mav_icd.PlatformState(old),
+                                     mav_icd.PlatformState(custom_mode))
+        if problem:
+            self.events.append(f"unexpected platform state change: {problem}")
 
     # -- link --------------------------------------------------------------------------------
 

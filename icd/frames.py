@@ -21,9 +21,9 @@ __all__ = [
     "ACC_DATA", "CLOCK", "ENC_DATA", "FORCE_DATA", "FRAME_NAMES", "FT6_A", "FT6_B", "HOST_HB", "NODE_IDS",
     "SAFETY", "SHK_ACK", "SHK_BUF", "SHK_CMD", "SHK_DRIVE", "SHK_MON", "SIM_GRANT",
     "INT16_MAX", "INT16_MIN", "STATUS_BASE", "TRIPLET_DTYPE", "DATA_IDS", "HOST_IDS", "RIG_IDS", "AckResult", "Clock", "HostHeartbeat", "HostState", "HubState", "Interlock",
-    "ModuleState", "NodeError", "NodeState", "Safety", "ShakerAck", "ShakerBuffer", "ShakerCmd",
+    "MODULE_TRANSITIONS", "ModuleState", "NodeError", "NodeState", "Safety", "ShakerAck", "ShakerBuffer", "ShakerCmd",
     "ShakerCommand", "Status", "decode_grant", "decode_triplet", "encode_grant",
-    "encode_triplet", "encode_triplets", "state_name", "unwrap_k16", "unwrap_k16_array",
+    "encode_triplet", "encode_triplets", "state_name", "transition_problem", "unwrap_k16", "unwrap_k16_array",
 ]
 
 CLOCK = 0x080
@@ -129,6 +129,23 @@ class ModuleState(IntEnum):
     DISABLED = 0
     ENABLED = 1
     FAULT = 3
+
+
+#: The shaker module's state machine (ICD §5): enable from disabled, disable or fault from
+#: enabled, a fault whatever the state, reset fault back to disabled.
+MODULE_TRANSITIONS: dict[ModuleState, frozenset[ModuleState]] = {
+    ModuleState.DISABLED: frozenset({ModuleState.ENABLED, ModuleState.FAULT}),
+    ModuleState.ENABLED: frozenset({ModuleState.DISABLED, ModuleState.FAULT}),
+    ModuleState.FAULT: frozenset({ModuleState.DISABLED}),
+}
+
+
+def transition_problem(table: dict, old: IntEnum, new: IntEnum) -> str | None:
+    """Why ``old`` → ``new`` breaks the state machine ``table`` (None if it does not; staying
+    in a state is always allowed)."""
+    if new == old or new in table.get(old, ()):
+        return None
+    return f"{old.name.lower()} cannot be followed by {new.name.lower()}"
 
 
 class Interlock(IntFlag):

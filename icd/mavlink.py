@@ -19,7 +19,7 @@ from icd.frames import state_name  # noqa: E402
 
 __all__ = ["CMD_CLEAR_FAULT", "CMD_ENGAGE", "HEAVE_FRAME", "HEAVE_TYPE_MASK", "HOST_COMPONENT",
            "HOST_SYSTEM", "PLATFORM_COMPONENT", "PLATFORM_SYSTEM", "SETPOINT_STALL_S",
-           "PlatformState", "k_from_ms", "ms_from_k", "mavlink", "platform_state_name",
+           "PLATFORM_TRANSITIONS", "PlatformState", "k_from_ms", "ms_from_k", "mavlink", "platform_state_name",
            "us_from_k"]
 
 PLATFORM_SYSTEM, PLATFORM_COMPONENT = 1, 1
@@ -47,6 +47,19 @@ class PlatformState(IntEnum):
     ENGAGED = 3
     PARKING = 4
     FAULT = 5
+
+
+#: The platform's state machine (ICD §6): engage from parked, park from engaging or engaged, a
+#: fault whatever the state, clear fault back to parked; off only at power-up.
+PLATFORM_TRANSITIONS: dict[PlatformState, frozenset[PlatformState]] = {
+    PlatformState.OFF: frozenset({PlatformState.PARKED, PlatformState.FAULT}),
+    PlatformState.PARKED: frozenset({PlatformState.ENGAGING, PlatformState.FAULT}),
+    PlatformState.ENGAGING: frozenset({PlatformState.ENGAGED, PlatformState.PARKING,
+                                       PlatformState.FAULT}),
+    PlatformState.ENGAGED: frozenset({PlatformState.PARKING, PlatformState.FAULT}),
+    PlatformState.PARKING: frozenset({PlatformState.PARKED, PlatformState.FAULT}),
+    PlatformState.FAULT: frozenset({PlatformState.PARKED}),
+}
 
 
 def platform_state_name(custom_mode: int) -> str:

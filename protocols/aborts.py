@@ -13,6 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
+from drivers.can_layer import NODE_FAILED, NodeStatus
 from drivers.config import SafetyLimits
 from drivers.rig import RigConnection
 from drivers.streams import Block, Gap
@@ -46,9 +47,9 @@ def rig_problem(rig: RigConnection, abort_event: threading.Event,
     if s is not None and s.estop:
         return "e-stop pressed"
     for name, h in rig.layer.nodes().items():
-        if h.state in ("lost", "missing"):
+        if h.state in (NodeStatus.LOST, NodeStatus.MISSING):
             return f"node lost: {name}"
-        if h.state == "fault":
+        if h.state in NODE_FAILED:
             return f"node fault: {name} ({h.error})"
     for actuator in actuators:
         reason = actuator.fault()

@@ -19,11 +19,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from bench.analysis.decomposition import Comparison, Decomposition, compare, decompose
+from bench.analysis.decomposition import DEFAULT_BANDS_HZ, Comparison, Decomposition, compare, \
+    decompose
 from bench.analysis.lever import LeverParams
 from protocols.definition import CAMPAIGN_PROTOCOLS, TEST_NAMES, TestDefinition, \
     builtin_definitions
 from protocols.runner import RunResult, TestRunner
+from protocols.states import RunState
 
 __all__ = ["PROTOCOLS", "CampaignResult", "decompose_runs", "decomposition_document",
            "run_campaign"]
@@ -44,7 +46,8 @@ def _sources(protocol: str) -> dict[str, tuple[str, str]]:
 
 _SOURCES = {p: _sources(p) for p in PROTOCOLS}
 
-_BAND_KEYS = {"0.5-4 Hz": "0.5-4", "4-7.5 Hz": "4-7.5", "0.5-7.5 Hz": "0.5-7.5"}
+#: decomposition.json's key of each band: its name without the unit
+_BAND_KEYS = {name: name.removesuffix(" Hz") for name, _, _ in DEFAULT_BANDS_HZ}
 
 
 @dataclass
@@ -58,7 +61,7 @@ class CampaignResult:
 
     @property
     def complete(self) -> bool:
-        return all(self.runs.get(t) is not None and self.runs[t].state == "done"
+        return all(self.runs.get(t) is not None and self.runs[t].state == RunState.DONE
                    for t in PROTOCOLS[self.protocol])
 
     @property

@@ -9,6 +9,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from bench.analysis.frf import DEFAULT_BAND_HZ
+
 __all__ = ["ALL_TESTS", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TEST_NAMES", "TestDefinition",
            "builtin_definitions", "load_definition"]
 
@@ -42,7 +44,7 @@ class Step(_Model):
 
 class Excitation(_Model):
     kind: Literal["shaker", "platform"]
-    band_hz: tuple[float, float] = (0.5, 7.5)
+    band_hz: tuple[float, float] = DEFAULT_BAND_HZ
     level_rms: float = Field(gt=0)
     start_db: float = Field(-12.0, le=0)
     ramp_frames: int = Field(2, ge=0, le=10)

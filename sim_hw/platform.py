@@ -23,9 +23,10 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from icd.frames import transition_problem
 from icd.mavlink import (CMD_CLEAR_FAULT, CMD_ENGAGE, HEAVE_FRAME, HEAVE_TYPE_MASK,
-                         SETPOINT_STALL_S, PlatformState, k_from_ms, mavlink, ms_from_k,
-                         us_from_k)
+                         PLATFORM_TRANSITIONS, SETPOINT_STALL_S, PlatformState, k_from_ms,
+                         mavlink, ms_from_k, us_from_k)
 
 __all__ = ["PlatformControllerParams", "PlatformSim", "PlatformState", "arrival_gaps_s"]
 
@@ -87,7 +88,7 @@ class PlatformSim:
         self.fs_hz = fs_hz
         self.p = params
         self.mav = mav
-        self.state = PlatformState.PARKED
+        self.state = PlatformState.PARKED  # at power-up
         self._move: _Move | None = None
         self._hold_z = params.parked_heave_m
         self._sp: list[tuple[float, float, float, float]] = []  # (k, z, vz, az), sorted
@@ -105,6 +106,13 @@ class PlatformSim:
         self._hb_timeout_n = params.host_heartbeat_timeout_s * fs_hz
 
     # -- messages ----------------------------------------------------------------------------
+
+    def _enter(self, state: PlatformState) -> None:
+        """Change state as the ICD's state machine allows (anything else is a bug here)."""
+        problem = transition_problem(PLATFORM_TRANSITIONS, self.state, state)
+        if problem:
+            raise RuntimeError(f"simulated platform: {problem}")
+        self.state = state
 
     def _text(self, severity: int, text: str) -> None:
         self.statustexts.append(text)
@@ -143,7 +151,7 @@ class PlatformSim:
                     self._text(mavlink.MAV_SEVERITY_WARNING, "engage refused: e-stop pressed")
                 elif self.state == PlatformState.PARKED:
                     self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
-                    self.state = PlatformState.ENGAGING
+                    self._enter(PlatformState.ENGAGING)
                     self._move = _Move(k, self.p.engage_s * self.fs_hz, self._hold_z, 0.0)
                 elif self.state in (PlatformState.ENGAGING, PlatformState.ENGAGED):
                     self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
@@ -157,7 +165,7 @@ class PlatformSim:
                 self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
         elif cmd == CMD_CLEAR_FAULT:
             if self.state == PlatformState.FAULT and (self._move is None or self._move.done(k)):
-                self.state = PlatformState.PARKED
+                self._enter(PlatformState.PARKED)
                 self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
             else:
                 self._ack(cmd, mavlink.MAV_RESULT_DENIED)
@@ -197,7 +205,7 @@ class PlatformSim:
         dur_s = max(math.pi * math.sqrt(dist / (2.0 * self.p.washout_accel_m_s2)), 0.05)
         self._move = _Move(k, dur_s * self.fs_hz, z0, self.p.parked_heave_m)
         self._sp = []
-        self.state = state
+        self._enter(state)
         sev = mavlink.MAV_SEVERITY_CRITICAL if state == PlatformState.FAULT else (
             mavlink.MAV_SEVERITY_NOTICE)
         self._text(sev, reason)
@@ -223,12 +231,12 @@ class PlatformSim:
     def check(self, k: int) -> None:
         """Time-driven transitions at sample ``k``."""
         if self.state == PlatformState.ENGAGING and self._move is not None and self._move.done(k):
-            self.state = PlatformState.ENGAGED
+            self._enter(PlatformState.ENGAGED)
             self._engaged_k = float(k)
             self._hold_z = 0.0
             self._move = None
         elif self.state == PlatformState.PARKING and self._move is not None and self._move.done(k):
-            self.state = PlatformState.PARKED
+            self._enter(PlatformState.PARKED)
             self._hold_z = self.p.parked_heave_m
             self._move = None
         elif self.state == PlatformState.ENGAGED:

@@ -1,6 +1,6 @@
 """The simulated rig in a process of its own, supervised by the host that started it.
 
-:class:`RigProcess` starts a :class:`~sim_hw.rig.SimRig` with its :class:`~sim_hw.runner.
+:class:`RigProcess` starts a :class:`~sim_hw.rig.SimRig` with its :class:`~sim_hw.pacing.
 SimRigRunner` in a child process (a fresh interpreter, ``python -m sim_hw.process``, given its
 configuration on standard input and its two sockets as inherited descriptors; never a fork of
 a host with threads), so rig and host run on two cores. CAN
@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from icd import frame_ring
 from sim_hw.model.linear import PhysicalSetup
 from sim_hw.rig import FaultRequest, SimRig, SimRigConfig
-from sim_hw.runner import SimRigRunner, open_platform_link
+from sim_hw.pacing import SimRigRunner, open_platform_link
 
 __all__ = ["RigProcess", "RigProxy", "RingLink"]
 

@@ -4,7 +4,7 @@
 MAVLink messages through :meth:`SimRig.handle_mavlink`; :meth:`SimRig.advance` simulates the
 next samples and returns every CAN frame the rig's nodes put on the bus in that span, in
 sample order (MAVLink goes out through the platform's encoder). The runner
-(:mod:`sim_hw.runner`) moves frames between this object and a real python-can bus or a
+(:mod:`sim_hw.pacing`) moves frames between this object and a real python-can bus or a
 socketcand server, paced by the wall clock or by SIM_GRANT.
 
 Frame schedule in rig time (rig-icd.md §3): data triplets (encoder, stinger load cell, seat

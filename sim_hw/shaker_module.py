@@ -17,7 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from icd import AckResult, Interlock, ModuleState, ShakerCommand
+from icd import MODULE_TRANSITIONS, AckResult, Interlock, ModuleState, ShakerCommand, \
+    transition_problem
 
 __all__ = ["ShakerModule", "ShakerModuleParams", "PlayResult"]
 
@@ -54,7 +55,7 @@ class ShakerModule:
         self._ramp_n = max(1, int(round(params.ramp_s * fs_hz)))
         self._underrun_trip_n = int(round(params.underrun_trip_s * fs_hz))
         self._watchdog_n = int(round(params.host_watchdog_s * fs_hz))
-        self.state = ModuleState.DISABLED
+        self.state = ModuleState.DISABLED  # at power-up
         self.k_play = 0  # next sample to play
         self.underruns = 0
         self._underrun_run = 0
@@ -66,6 +67,13 @@ class ShakerModule:
         self.amplifier_fault = False
 
     # -- host-facing -------------------------------------------------------------------------
+
+    def _enter(self, state: ModuleState) -> None:
+        """Change state as the ICD's state machine allows (anything else is a bug here)."""
+        problem = transition_problem(MODULE_TRANSITIONS, self.state, state)
+        if problem:
+            raise RuntimeError(f"simulated shaker module: {problem}")
+        self.state = state
 
     def host_alive(self, k: int) -> bool:
         return self.last_host_hb_k is not None and k - self.last_host_hb_k < self._watchdog_n
@@ -82,7 +90,7 @@ class ShakerModule:
                 return AckResult.FAULT, self.state
             if estop or not attached or not self.host_alive(k) or self.amplifier_fault:
                 return AckResult.REFUSED, self.state
-            self.state = ModuleState.ENABLED
+            self._enter(ModuleState.ENABLED)
             self._underrun_run = 0
             return AckResult.DONE, self.state
         if cmd == ShakerCommand.DISABLE:
@@ -94,7 +102,7 @@ class ShakerModule:
                 return AckResult.REFUSED, self.state
             if self.amplifier_fault:
                 return AckResult.FAULT, self.state
-            self.state = ModuleState.DISABLED
+            self._enter(ModuleState.DISABLED)
             self.interlocks = Interlock(0)
             return AckResult.DONE, self.state
         return AckResult.REFUSED, self.state
@@ -129,7 +137,7 @@ class ShakerModule:
         self.trip(Interlock(0))
 
     def _stop(self, state: ModuleState) -> None:
-        self.state = state
+        self._enter(state)
         self._valid[:] = False
         self._ramp_from_v = self.last_output_v
         self._ramp_left = self._ramp_n if self.last_output_v != 0.0 else 0

@@ -10,10 +10,10 @@ import logging
 import signal
 import time
 
-from sim_hw.control import ControlServer
+from sim_hw.fault_api import ControlServer
 from sim_hw.model.linear import PhysicalSetup
 from sim_hw.rig import SimRig, SimRigConfig
-from sim_hw.runner import Mode, SimRigRunner, open_platform_link
+from sim_hw.pacing import Mode, SimRigRunner, open_platform_link
 from sim_hw.socketcand import SocketcandServer
 
 __all__ = ["StandaloneRig", "serve"]

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bench.analysis.frf import FRF
+from bench.analysis.frf import DEFAULT_BAND_HZ, FRF
 
 __all__ = [
     "DEFAULT_BANDS_HZ",
@@ -27,12 +27,18 @@ __all__ = [
     "decompose",
 ]
 
-#: Bands over which reconstruction errors are summarised: (name, low, high), Hz, ends included.
+_SPLIT_HZ = 4.0  # the paper's reconstruction departs from the direct measurement above it
+
+
+def _band(lo_hz: float, hi_hz: float) -> tuple[str, float, float]:
+    return f"{lo_hz:g}-{hi_hz:g} Hz", lo_hz, hi_hz
+
+
+#: Bands over which reconstruction errors are summarised: (name, low, high), Hz, ends included:
+#: below and above 4 Hz, and the whole excitation band.
 DEFAULT_BANDS_HZ: tuple[tuple[str, float, float], ...] = (
-    ("0.5-4 Hz", 0.5, 4.0),
-    ("4-7.5 Hz", 4.0, 7.5),
-    ("0.5-7.5 Hz", 0.5, 7.5),
-)
+    _band(DEFAULT_BAND_HZ[0], _SPLIT_HZ), _band(_SPLIT_HZ, DEFAULT_BAND_HZ[1]),
+    _band(*DEFAULT_BAND_HZ))
 
 FrfLike = ArrayLike | FRF
 

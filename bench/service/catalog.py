@@ -4,13 +4,39 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+from enum import StrEnum
+from types import MappingProxyType
 from typing import Any
 
 from sqlalchemy import (JSON, DateTime, Float, ForeignKey, Integer, String, Text, create_engine,
                         select)
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 
-__all__ = ["AuditRow", "Catalog", "RunRow", "SubjectRow"]
+from protocols.states import IllegalTransition
+
+__all__ = ["RUN_ROW_TRANSITIONS", "AuditRow", "Catalog", "RunRow", "RunRowState", "SubjectRow"]
+
+
+class RunRowState(StrEnum):
+    """A run as the catalog (and the API) knows it: queued, running, then its outcome — or
+    interrupted when the service stopped before the run ended."""
+
+    QUEUED = "queued"
+    RUNNING = "running"
+    DONE = "done"
+    ABORTED = "aborted"
+    FAILED = "failed"
+    INTERRUPTED = "interrupted"
+
+
+_R = RunRowState
+#: The states each catalog state may be followed by.
+RUN_ROW_TRANSITIONS = MappingProxyType({
+    _R.QUEUED: frozenset({_R.RUNNING, _R.FAILED, _R.INTERRUPTED}),
+    _R.RUNNING: frozenset({_R.DONE, _R.ABORTED, _R.FAILED, _R.INTERRUPTED}),
+    _R.DONE: frozenset(), _R.ABORTED: frozenset(), _R.FAILED: frozenset(),
+    _R.INTERRUPTED: frozenset(),
+})
 
 
 def _now() -> dt.datetime:
@@ -43,7 +69,7 @@ class RunRow(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     test: Mapped[str] = mapped_column(String(8))
     subject_id: Mapped[int] = mapped_column(ForeignKey("subjects.id"))
-    state: Mapped[str] = mapped_column(String(16), default="queued")
+    state: Mapped[str] = mapped_column(String(16), default=RunRowState.QUEUED)
     reason: Mapped[str] = mapped_column(Text, default="")
     params: Mapped[dict] = mapped_column(JSON, default=dict)
     progress: Mapped[dict] = mapped_column(JSON, default=dict)
@@ -112,7 +138,8 @@ class Catalog:
 
     def add_run(self, test: str, subject_id: int, params: dict) -> RunRow:
         with self.session() as s:
-            row = RunRow(test=test, subject_id=subject_id, params=params, state="queued")
+            row = RunRow(test=test, subject_id=subject_id, params=params,
+                         state=RunRowState.QUEUED)
             s.add(row)
             s.commit()
             return row
@@ -133,6 +160,12 @@ class Catalog:
             row = s.get(RunRow, run_id)
             if row is None:
                 return
+            if "state" in fields:  # refused unless the table allows it
+                old, new = RunRowState(row.state), RunRowState(fields["state"])
+                if new != old and new not in RUN_ROW_TRANSITIONS[old]:
+                    raise IllegalTransition(f"run {run_id}: catalog state {old} cannot be "
+                                            f"followed by {new}")
+                fields = {**fields, "state": str(new)}
             for k, v in fields.items():
                 setattr(row, k, json.loads(json.dumps(v)) if isinstance(v, dict) else v)
             s.commit()

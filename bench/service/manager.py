@@ -20,7 +20,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from bench.analysis.frf import FRF
-from bench.service.catalog import Catalog, RunRow
+from bench.service.catalog import Catalog, RunRow, RunRowState
 from bench.service.config import ServiceConfig
 from bench.session import Session, open_session
 from protocols.campaign import (PROTOCOLS, CampaignResult, decompose_runs,
@@ -28,6 +28,7 @@ from protocols.campaign import (PROTOCOLS, CampaignResult, decompose_runs,
 from protocols.definition import load_definition
 from protocols.recording import recover
 from protocols.runner import RIG_LOCK, RunResult, TestRunner
+from protocols.states import RunState
 from sim_hw.model.params import Subject
 
 __all__ = ["DROP", "Busy", "EventHub", "LiveRun", "PreconditionFailed", "RunManager"]
@@ -151,7 +152,7 @@ class RunManager:
 
     def _mark_interrupted(self) -> None:
         for row in self.catalog.runs():
-            if row.state not in ("queued", "running"):
+            if row.state not in (RunRowState.QUEUED, RunRowState.RUNNING):
                 continue
             recording = row.recording
             if recording and Path(recording).exists() and not _readable(Path(recording)):
@@ -160,7 +161,7 @@ class RunManager:
                 reason = f"interrupted: service stopped mid-run; {saved} messages recovered"
             else:
                 reason = "interrupted: service stopped mid-run"
-            self.catalog.update_run(row.id, state="interrupted", reason=reason,
+            self.catalog.update_run(row.id, state=RunRowState.INTERRUPTED, reason=reason,
                                     recording=recording, finished=_now())
             self.recovered.append(row.id)
 
@@ -214,8 +215,8 @@ class RunManager:
     def _work(self, run_id: int, run_key: str, definition, subject: dict, operator,
               abort: threading.Event,
               trail: Callable[[int], list[dict[str, Any]]] | None = None) -> None:
-        self.catalog.update_run(run_id, state="running")
-        self.hub.publish({"type": "run", "id": run_id, "state": "running"})
+        self.catalog.update_run(run_id, state=RunRowState.RUNNING)
+        self.hub.publish({"type": "run", "id": run_id, "state": RunRowState.RUNNING})
         progress: dict[str, Any] = {}
 
         def on_event(e: dict) -> None:
@@ -240,9 +241,9 @@ class RunManager:
             result = runner.run(definition, subject, run_key,
                                 trail=(lambda: trail(run_id)) if trail else None)
         except Exception as exc:  # noqa: BLE001 - the run fails, the service stays up
-            self.catalog.update_run(run_id, state="failed", reason=f"internal error: {exc}",
-                                    finished=_now())
-            self.hub.publish({"type": "run", "id": run_id, "state": "failed"})
+            self.catalog.update_run(run_id, state=RunRowState.FAILED,
+                                    reason=f"internal error: {exc}", finished=_now())
+            self.hub.publish({"type": "run", "id": run_id, "state": RunRowState.FAILED})
             return
         summary = {}
         if result.frf is not None:
@@ -309,7 +310,7 @@ class RunManager:
         return op.pending if isinstance(op, _ApiOperator) else None
 
     def decomposition_ready(self, subject_id: int) -> bool:
-        done = {r.test for r in self.catalog.runs(subject_id) if r.state == "done"}
+        done = {r.test for r in self.catalog.runs(subject_id) if r.state == RunRowState.DONE}
         return any(set(tests) <= done for tests in PROTOCOLS.values())
 
     def exact_decomposition(self, freq_hz: list[float]) -> dict[str, dict] | None:
@@ -352,14 +353,14 @@ class RunManager:
         """The subject's latest done run of each test, with its FRF(s) read back."""
         out: dict[str, RunResult] = {}
         for row in self.catalog.runs(subject_id):
-            if row.state != "done":
+            if row.state != RunRowState.DONE:
                 continue
             names = (row.summary or {}).get("frfs") or [f"h_{row.test}"]
             files = {name: _frf_file(row, name) for name in names}
             if not all(p is not None and p.exists() for p in files.values()):
                 continue
             frfs = {name: FRF.from_json(Path(p).read_text()) for name, p in files.items()}
-            out[row.test] = RunResult(f"run-{row.id}-{row.test}", row.test, "done",
+            out[row.test] = RunResult(f"run-{row.id}-{row.test}", row.test, RunState.DONE,
                                       frf=next(iter(frfs.values())), frfs=frfs)
         return out
 

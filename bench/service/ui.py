@@ -27,6 +27,7 @@ from bench.service.auth import ROLES, Principal, TokenStore
 from bench.service.catalog import Catalog
 from bench.service.manager import DROP, RunManager
 from bench.service.schemas import RunIn, SubjectIn
+from drivers.can_layer import NODE_FAILED
 from protocols.definition import ALL_TESTS, load_definition
 
 __all__ = ["mount_ui"]
@@ -46,7 +47,7 @@ def _faults(rig: dict[str, Any]) -> list[str]:
     elif s["estop"]:
         out.append("e-stop pressed")
     for name, n in rig["nodes"].items():
-        if n["state"] in ("lost", "missing", "fault"):
+        if n["state"] in NODE_FAILED:
             out.append(f"{name.replace('_', ' ')} {n['state']}"
                        + (f" ({n['error']})" if n["error"] not in ("none", "") else ""))
     if rig["shaker"]["state"] == "fault":

@@ -14,7 +14,7 @@ from bench.session import free_loopback_port
 from drivers.dump import describe_frame, parse_ids
 import icd
 from sim_hw.model.linear import PhysicalSetup
-from sim_hw.runner import EmbeddedSimRig
+from sim_hw.pacing import EmbeddedSimRig
 
 
 def test_rig_dump_decodes_the_bus_and_the_platform_link():

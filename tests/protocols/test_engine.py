@@ -152,7 +152,7 @@ def test_every_abort_turns_every_excitation_off_and_closes_the_recording(session
     fired: list[int] = []
 
     def on_event(e):
-        if not fired and e["type"] == "progress" and e["averages"] >= 1:
+        if not fired and e["type"] == "progress":  # the first acquiring step
             fired.append(1)
             act(session, abort_event)
 

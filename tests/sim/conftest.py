@@ -6,7 +6,7 @@ import can
 import pytest
 
 from sim_hw.rig import SimRigConfig
-from sim_hw.runner import EmbeddedSimRig
+from sim_hw.pacing import EmbeddedSimRig
 from tests.sim.host import Host, free_port
 
 _names = itertools.count()

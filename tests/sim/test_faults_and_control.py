@@ -9,7 +9,7 @@ import urllib.request
 
 import pytest
 
-from sim_hw.control import ControlServer
+from sim_hw.fault_api import ControlServer
 from sim_hw.rig import FaultRequest
 from tests.sim.host import FS, ID_ENC, ID_SAFETY
 

@@ -7,7 +7,7 @@ import threading
 import can
 import pytest
 
-from sim_hw.runner import EmbeddedSimRig
+from sim_hw.pacing import EmbeddedSimRig
 from tests.sim.host import ID_CLOCK, ID_FT6A, Host, free_port
 
 
