@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/bench campaign --out out
+	$(BIN)/bench demo --out out
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2

@@ -29,40 +29,6 @@ def version() -> None:
     console.print(__version__)
 
 
-@app.command()
-def demo(
-    averages: int = typer.Option(60, min=1, help="Welch averages"),
-    record_s: float = typer.Option(10.0, min=0.1, help="segment length, s"),
-    seed: int = typer.Option(1, help="random seed"),
-    every: int = typer.Option(5, min=1, help="print every N-th line"),
-) -> None:
-    """Estimate the model lever's H_CD from a synthetic random-torque test."""
-    from bench.demo import run_lever_demo
-
-    result = run_lever_demo(averages=averages, record_s=record_s, seed=seed)
-    frf, exact = result.frf, result.exact
-    lo, hi = frf.gain_ci95
-    table = Table(title=f"H_CD of the model lever: Hv from {frf.n_averages} averages vs exact")
-    for col in ("f Hz", "|Hv| rad/(N m)", "|H| exact", "gain err %", "phase err °", "γ²",
-                "95 % gain bounds", "inside"):
-        table.add_column(col, justify="right")
-    err = np.abs(frf.hv) / np.abs(exact) - 1.0
-    phase_err = np.degrees(np.angle(frf.hv / exact))
-    inside = np.abs(frf.hv - exact) <= frf.ci95_radius()
-    for i in range(0, frf.freq_hz.size, every):
-        table.add_row(
-            f"{frf.freq_hz[i]:.1f}", f"{abs(frf.hv[i]):.4g}", f"{abs(exact[i]):.4g}",
-            f"{100 * err[i]:+.2f}", f"{phase_err[i]:+.2f}", f"{frf.coherence[i]:.4f}",
-            f"{lo[i]:.4g} … {hi[i]:.4g}", "yes" if inside[i] else "no",
-        )
-    console.print(table)
-    console.print(
-        f"max |gain error| {100 * np.max(np.abs(err)):.2f} %, max |phase error| "
-        f"{np.max(np.abs(phase_err)):.2f}°, exact FRF inside the 95 % region on "
-        f"{100 * np.mean(inside):.0f} % of {frf.freq_hz.size} lines"
-    )
-
-
 @app.command("sim-rig")
 def sim_rig(
     realtime: bool = typer.Option(False, "--realtime", help="pace the rig by the wall clock"),
@@ -570,5 +536,16 @@ def token_revoke(token_id: str = typer.Argument(..., help="public id from `bench
     console.print(f"revoked {token_id}")
 
 
+@app.command()
+def demo(out: str = _OUT) -> None:
+    """The main job, as ``make demo`` runs it: the default campaign on the embedded simulated
+    rig (its own process, virtual time), written to OUT."""
+    campaign(sim="fast", sim_transport="process", can_url=None, mavlink=None, config=None,
+             pilot="", averages=None, record_s=None, overlap=None, level=None, signal=None,
+             lines=None, match=None, precision_db=None, precision_deg=None, seed=0,
+             realism="off", yes=False, out=out, combined=False)
+
+
 if __name__ == "__main__":
     app()
+

@@ -1,13 +1,17 @@
-"""Who performs the physical steps of a test: a person, a yes-to-everything flag, or the
-simulated operator that changes the simulated rig's set-up (the SAFETY frame then follows)."""
+"""Who performs the physical steps of a test: a person at the terminal, a person confirming
+through the API, a yes-to-everything flag, or the simulated operator that changes the
+simulated rig's set-up (the SAFETY frame then follows)."""
 
 from __future__ import annotations
 
+import threading
+import time
 from typing import Protocol
 
 from protocols.definition import Setup
 
-__all__ = ["AutoConfirmOperator", "Operator", "SimulatedOperator", "TerminalOperator"]
+__all__ = ["AutoConfirmOperator", "ConfirmedOperator", "Operator", "SimulatedOperator",
+           "TerminalOperator"]
 
 
 class Operator(Protocol):
@@ -36,6 +40,42 @@ class TerminalOperator:
 
     def perform(self, step: str, setup: Setup) -> bool:
         return bool(self._ask(step))
+
+
+_ABORT_POLL_S = 0.1
+
+
+class ConfirmedOperator:
+    """Waits for each step to be confirmed from elsewhere (``POST /runs/{id}/confirm``); an
+    abort, or no confirmation within ``timeout_s``, declines it."""
+
+    name = "operator via the API"
+
+    def __init__(self, abort_event: threading.Event, timeout_s: float = 600.0) -> None:
+        self.pending: str | None = None
+        self.abort_event = abort_event
+        self.timeout_s = timeout_s
+        self._changed = threading.Condition()
+        self._confirmed = False
+
+    def perform(self, step: str, setup: Setup) -> bool:
+        deadline = time.monotonic() + self.timeout_s
+        with self._changed:
+            self.pending, self._confirmed = step, False
+            while not (self._confirmed or self.abort_event.is_set()) \
+                    and time.monotonic() < deadline:
+                self._changed.wait(_ABORT_POLL_S)  # an abort sets an event, not this condition
+            ok = self._confirmed and not self.abort_event.is_set()
+            self.pending = None
+            return ok
+
+    def confirm(self) -> bool:
+        with self._changed:
+            if self.pending is None:
+                return False
+            self._confirmed = True
+            self._changed.notify_all()
+            return True
 
 
 class SimulatedOperator:

@@ -4,6 +4,8 @@ state machines that refuse what their tables do not allow."""
 from __future__ import annotations
 
 import io
+import threading
+import time
 
 import pytest
 
@@ -11,6 +13,7 @@ import icd
 from bench.service.catalog import RUN_ROW_TRANSITIONS, Catalog, RunRowState
 from drivers.can_layer import NODE_FAILED, NodeStatus
 from icd.mavlink import PLATFORM_TRANSITIONS, PlatformState, mavlink
+from protocols.operator import ConfirmedOperator
 from protocols.states import FINAL, IllegalTransition, RunState
 from sim_hw.platform import PlatformSim
 from sim_hw.shaker_module import ShakerModule
@@ -60,3 +63,16 @@ def test_the_simulated_platform_follows_the_icd_state_machine():
         p._enter(PlatformState.ENGAGED)
     p.fault(0, "test")  # a fault from any state
     assert p.state == PlatformState.FAULT
+
+
+def test_a_step_waiting_for_confirmation_ends_on_confirm_or_abort():
+    abort = threading.Event()
+    op = ConfirmedOperator(abort, timeout_s=5.0)
+    assert not op.confirm()  # nothing pending
+    t = threading.Timer(0.2, op.confirm)
+    t.start()
+    assert op.perform("Attach the stinger", None) and op.pending is None
+    threading.Timer(0.2, abort.set).start()
+    t0 = time.monotonic()
+    assert not op.perform("Hand on the grip", None)  # an abort declines the step
+    assert time.monotonic() - t0 < 1.0

@@ -26,6 +26,7 @@ from bench.session import Session, open_session
 from protocols.campaign import (PROTOCOLS, CampaignResult, decompose_runs,
                                 decomposition_document)
 from protocols.definition import load_definition
+from protocols.operator import ConfirmedOperator
 from protocols.recording import recover
 from protocols.runner import RIG_LOCK, RunResult, TestRunner
 from protocols.states import RunState
@@ -91,30 +92,6 @@ class LiveRun:
     estimate: dict[str, Any] | None = None
     estimate_sent_s: float = float("-inf")
     control: dict[str, Any] | None = None
-
-
-class _ApiOperator:
-    """Steps confirmed through ``POST /runs/{id}/confirm`` (real rig)."""
-
-    name = "operator via the API"
-
-    def __init__(self, timeout_s: float = 600.0) -> None:
-        self.pending: str | None = None
-        self._confirmed = threading.Event()
-        self.timeout_s = timeout_s
-
-    def perform(self, step: str, setup) -> bool:
-        self.pending = step
-        self._confirmed.clear()
-        ok = self._confirmed.wait(self.timeout_s)
-        self.pending = None
-        return ok
-
-    def confirm(self) -> bool:
-        if self.pending is None:
-            return False
-        self._confirmed.set()
-        return True
 
 
 class RunManager:
@@ -201,7 +178,7 @@ class RunManager:
                                                           / f"{run_key}.mcap"))
             abort = threading.Event()
             operator = (self.session.operator if self.session.sim is not None
-                        else _ApiOperator())
+                        else ConfirmedOperator(abort))
             thread = threading.Thread(
                 target=self._work, args=(row.id, run_key, definition, subject.to_dict(),
                                          operator, abort, trail), daemon=True,
@@ -294,7 +271,7 @@ class RunManager:
         if cur is None or cur["id"] != run_id:
             return False
         op = cur["operator"]
-        return op.confirm() if isinstance(op, _ApiOperator) else True
+        return op.confirm() if isinstance(op, ConfirmedOperator) else True
 
     def current_run(self) -> int | None:
         """The id of the run in progress, if any."""
@@ -307,7 +284,7 @@ class RunManager:
         if cur is None or not cur["thread"].is_alive():
             return None
         op = cur["operator"]
-        return op.pending if isinstance(op, _ApiOperator) else None
+        return op.pending if isinstance(op, ConfirmedOperator) else None
 
     def decomposition_ready(self, subject_id: int) -> bool:
         done = {r.test for r in self.catalog.runs(subject_id) if r.state == RunRowState.DONE}
