@@ -37,7 +37,7 @@ CHANNELS: dict[str, tuple[str, tuple[str, ...]]] = {
     "theta_cd": ("rad", ("enc",)),
     "stinger_force": ("N", ("force",)),
     "stinger_torque": ("N m", ("force",)),
-    "seat_accel": ("m/s^2", ("acc",)),
+    "seat_accel": ("m/s²", ("acc",)),
     **{f"grip_{c}": ("N" if c.startswith("f") else "N m", ("ft6_a", "ft6_b"))
        for c in ("fx", "fy", "fz", "mx", "my", "mz")},
     "grip_torque": ("N m", ("ft6_a", "ft6_b")),
