@@ -19,6 +19,8 @@ CampaignProtocol = Literal["separate", "combined"]
 
 #: The channel each kind of excitation controls.
 CONTROLLED_CHANNEL = {"shaker": "stinger_force", "platform": "seat_accel"}
+#: The kinds of excitation that act through the stinger.
+NEEDS_STINGER = frozenset({"shaker"})
 
 
 class _Model(BaseModel):
@@ -165,8 +167,9 @@ class TestDefinition(_Model):
                 raise ValueError("second.settle_periods must be fewer than block_periods")
             if s.frf.output != self.frf.output:
                 raise ValueError("both FRFs of a combined test share one output")
-        if self.excitation.kind == "shaker" and not self.setup.shaker_attached:
-            raise ValueError("a shaker test needs the stinger attached")
+        for exc, _, _, _ in self.parts:
+            if exc.kind in NEEDS_STINGER and not self.setup.shaker_attached:
+                raise ValueError(f"a {exc.kind} excitation needs the stinger attached")
         if self.acquisition.precision_deg is not None and self.acquisition.precision_db is None:
             raise ValueError("acquisition.precision_deg needs acquisition.precision_db")
         if self.excitation.signal == "random" and self.excitation.match != "rms":

@@ -12,6 +12,7 @@ import httpx
 from mcap.reader import make_reader
 
 from bench.service.auth import TokenStore
+from protocols.recording import recover
 from tests.sim.host import free_port
 
 SUBJECT = {"code": "K1", "sex": "male", "age_years": 40, "mass_kg": 80, "height_m": 1.8}
@@ -36,6 +37,18 @@ def _wait_up(url, proc):
     raise AssertionError("service did not come up")
 
 
+def _blocks_on_disk(path, scratch) -> int:
+    """/raw/block messages a recovery of ``path`` as it is now would save."""
+    if not path.exists() or path.stat().st_size == 0:
+        return 0
+    try:
+        fixed, _ = recover(path, scratch)
+    except ValueError:  # not even the header yet
+        return 0
+    with open(fixed, "rb") as f:
+        return sum(1 for _ in make_reader(f).iter_messages(topics=["/raw/block"]))
+
+
 def test_kill_and_restart_marks_the_run_interrupted(tmp_path):
     token = TokenStore(tmp_path / "tokens.json").add("operator")
     headers = {"Authorization": f"Bearer {token}"}
@@ -52,7 +65,12 @@ def test_kill_and_restart_marks_the_run_interrupted(tmp_path):
                 "state") not in ("converging", "acquiring"):
             assert time.monotonic() < end
             time.sleep(0.2)
-        time.sleep(2.5)  # more than one flush period of data on disk
+        # until what is on disk already holds more than 20 blocks (the recorder flushes
+        # periodically): that much must survive the kill
+        on_disk = tmp_path / "data" / f"run-{run_id}-cd.mcap"
+        while _blocks_on_disk(on_disk, tmp_path / "probe.mcap") <= 20:
+            assert time.monotonic() < end, "no data reached the disk"
+            time.sleep(0.2)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
