@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from bench.analysis.frf import FRF
+from bench.analysis.frf import FRF, scatter_radius, scatter_radius_any_shape
 from bench.analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
 from bench.analysis.multisine import low_crest_phases, multisine_lines, synthesize
 from tests.conftest import FS_HZ
@@ -84,3 +84,22 @@ def test_json_round_trip():
     assert np.allclose(back.hv, f2.hv) and np.allclose(back.ci95_radius(), f2.ci95_radius())
     with pytest.raises(ValueError, match="h_pairs"):
         FRF.from_json(json.dumps({**doc, "condition": [1.0]}))
+
+
+@pytest.mark.parametrize("shape, circular_alone", [("circular", (0.94, 0.96)),
+                                                   ("elongated", (0.85, 0.92))])
+def test_the_scatter_bound_covers_95_percent_whatever_the_shape(shape, circular_alone):
+    """4 pairs per trial, 20 000 trials: a circular scatter is covered as by the circular
+    bound; one elongated along a line (a gain error) is covered ≥ 94 %, where the circular
+    bound alone covers 85–92 %."""
+    rng = np.random.default_rng(3)
+    n, trials = 4, 20_000
+    noise = rng.standard_normal((n, trials)) + (1j * rng.standard_normal((n, trials))
+                                                if shape == "circular" else 0.0)
+    h = (1.0 + 0.5j) * (1.0 + 0.1 * noise)  # truth 1 + 0.5j
+    err = np.abs(h.mean(axis=0) - (1.0 + 0.5j))
+    var = np.sum(np.abs(h - h.mean(axis=0)) ** 2, axis=0) / (n - 1) / n
+    covered = np.mean(err <= scatter_radius_any_shape(h))
+    circle = np.mean(err <= scatter_radius(var, n))
+    assert circular_alone[0] <= circle <= circular_alone[1]
+    assert 0.94 <= covered <= (0.995 if shape == "circular" else 0.97)

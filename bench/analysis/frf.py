@@ -36,6 +36,7 @@ __all__ = [
     "estimate",
     "goodman_radius",
     "scatter_radius",
+    "scatter_radius_any_shape",
     "within_precision",
 ]
 
@@ -122,6 +123,28 @@ def scatter_radius(variance: NDArray[np.float64], n: int,
     if n < 2:
         return np.full(variance.shape, np.inf)
     return np.sqrt(variance * stats.f.ppf(confidence, 2.0, 2.0 * n - 2.0))
+
+
+def scatter_radius_any_shape(estimates: NDArray[np.complex128],
+                             confidence: float = 0.95) -> NDArray[np.float64]:
+    """Radius of a confidence circle of the mean of ``estimates`` (n × lines) that holds
+    whatever the shape of their scatter: the larger of the circular radius
+    (:func:`scatter_radius`) and the one-dimensional bound along the scatter's principal
+    axis, ``r² = λ_max·F(1, n−1; confidence)`` with ``λ_max`` the largest eigenvalue of the
+    2 × 2 covariance of the mean of (Re, Im). A scatter elongated in one direction (a gain
+    error, say) has n−1 degrees of freedom there, not 2n−2, and the circular radius alone
+    then covers less than ``confidence``. Infinite with fewer than two estimates."""
+    h = np.asarray(estimates, dtype=complex)
+    n = h.shape[0]
+    if n < 2:
+        return np.full(h.shape[1:], np.inf)
+    e = h - h.mean(axis=0)
+    sxx = np.sum(e.real ** 2, axis=0) / (n - 1) / n
+    syy = np.sum(e.imag ** 2, axis=0) / (n - 1) / n
+    sxy = np.sum(e.real * e.imag, axis=0) / (n - 1) / n
+    lam_max = 0.5 * (sxx + syy) + np.sqrt(0.25 * (sxx - syy) ** 2 + sxy ** 2)
+    axis = np.sqrt(lam_max * stats.f.ppf(confidence, 1.0, n - 1.0))
+    return np.maximum(scatter_radius(sxx + syy, n, confidence), axis)
 
 
 class CircleBounds:

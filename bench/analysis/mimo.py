@@ -12,8 +12,11 @@ is well conditioned and ``[H1, H2] = [Y(+), Y(−)] · U⁻¹`` (Dobrowiecki, Sc
 IEEE TIM 55(3), 2006). The first ``settle_periods`` periods of every block follow a switch and
 hold its transient: they are discarded; the others are averaged into the block's spectra. Every complete (+, −) pair of
 blocks gives one estimate of ``(H1, H2)``; their mean is the result, its variance the sample
-variance over pairs divided by their number, and the 95 % circle
-``r² = σ² · F(2, 2P−2; 0.95)`` as for the periodic estimator. The 2-norm condition number of
+variance over pairs divided by their number. The 95 % circle is the larger of
+``r² = σ² · F(2, 2P−2; 0.95)`` (as for the periodic estimator, right for a circular scatter)
+and ``r² = λ_max · F(1, P−1; 0.95)`` along the principal axis of the pairs' scatter: the
+feedthrough's scatter over pairs is elongated (a gain-like error), and the circle alone then
+held the exact H_BDFT on 83–87 % of lines instead of 95 %. The 2-norm condition number of
 ``U`` is reported per line (the largest over pairs); lines above ``max_condition`` are flagged.
 """
 
@@ -27,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bench.analysis.frf import (Channel, CircleBounds, _complex_from_dict, _complex_to_dict,
-                                scatter_radius)
+                                scatter_radius_any_shape)
 
 __all__ = ["MimoFRF", "TwoInputPeriodicAccumulator", "solve_pairs"]
 
@@ -99,7 +102,7 @@ class MimoFRF(CircleBounds):
         return self.condition > self.max_condition
 
     def ci95_radius(self) -> NDArray[np.float64]:
-        return scatter_radius(self.variance, self.n_averages)
+        return scatter_radius_any_shape(self.h_pairs)
 
     def to_dict(self) -> dict[str, Any]:
         """The FRF JSON layout, plus ``h_pairs`` (from which it is rebuilt), ``condition``

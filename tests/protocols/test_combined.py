@@ -44,15 +44,7 @@ def _inside(combined, name):
     return np.mean(np.abs(frf.hv - truth) <= frf.ci95_radius())
 
 
-_BDFT_COVERAGE = (
-    "combined H_BDFT, 4 experiment pairs, realism off: inside its 95 % bounds on 88.7 % of "
-    "lines here (seeds 7/4; 87.3 % and 88.7 % on seeds 8/5 and 9/6; before the pipelined "
-    "clock 90.1 %, 84.5 %, 84.5 %), asked ≥ 90 %: the scatter bounds of the platform "
-    "experiment are too narrow or biased on a few lines; not yet found")
-
-
-@pytest.mark.parametrize("name", ["h_fdft", pytest.param(
-    "h_bdft", marks=pytest.mark.xfail(strict=True, reason=_BDFT_COVERAGE))])
+@pytest.mark.parametrize("name", ["h_fdft", "h_bdft"])
 def test_fdbt_frfs_are_inside_their_bounds(combined, name):
     assert _inside(combined, name) >= 0.9
 
