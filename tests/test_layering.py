@@ -18,6 +18,15 @@ def _lint(config: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=120)
 
 
+def _lint_forbidding(tmp_path: Path, source: str, forbidden: str) -> subprocess.CompletedProcess:
+    """lint-imports with one contract only: ``source`` must not import ``forbidden``."""
+    cfg = tmp_path / "one-contract.toml"
+    cfg.write_text(f'[tool.importlinter]\nroot_packages = ["{source}", "{forbidden}"]\n'
+                   '[[tool.importlinter.contracts]]\nname = "x"\ntype = "forbidden"\n'
+                   f'source_modules = ["{source}"]\nforbidden_modules = ["{forbidden}"]\n')
+    return _lint(cfg)
+
+
 def test_every_contract_is_kept():
     out = _lint(ROOT / "pyproject.toml")
     assert out.returncode == 0, out.stdout + out.stderr
@@ -31,19 +40,11 @@ def test_the_simulated_rig_reads_only_the_registry_of_the_protocol_layer(tmp_pat
     doc = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
     contract = next(c for c in doc["contracts"] if c.get("source_modules") == ["sim_hw"])
     assert contract["ignore_imports"] == ["sim_hw.model.linear -> protocols.definition"]
-    cfg = tmp_path / "strict.toml"
-    cfg.write_text('[tool.importlinter]\nroot_packages = ["sim_hw", "protocols"]\n'
-                   '[[tool.importlinter.contracts]]\nname = "x"\ntype = "forbidden"\n'
-                   'source_modules = ["sim_hw"]\nforbidden_modules = ["protocols"]\n')
-    out = _lint(cfg)
+    out = _lint_forbidding(tmp_path, "sim_hw", "protocols")
     assert out.returncode != 0 and "sim_hw.model.linear -> protocols.definition" in out.stdout
 
 
 def test_a_broken_contract_fails(tmp_path):
     """The check can fail: drivers do import icd, so forbidding it must break."""
-    cfg = tmp_path / "broken.toml"
-    cfg.write_text('[tool.importlinter]\nroot_packages = ["drivers", "icd"]\n'
-                   '[[tool.importlinter.contracts]]\nname = "x"\ntype = "forbidden"\n'
-                   'source_modules = ["drivers"]\nforbidden_modules = ["icd"]\n')
-    out = _lint(cfg)
+    out = _lint_forbidding(tmp_path, "drivers", "icd")
     assert out.returncode != 0 and "BROKEN" in out.stdout
