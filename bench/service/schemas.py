@@ -125,7 +125,8 @@ _EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
     (_given(signal={"const": "random"}, lines={"const": "random-odd"}),
      "excitation.lines applies to a multisine: set signal to 'multisine' or lines to 'all'"),
     (_given(signal={"const": "random"}, test={"enum": list(_MULTISINE_ONLY)}),
-     f"{', '.join(_MULTISINE_ONLY)} excite(s) with multisines only: signal 'multisine' or none"),
+     f"the combined test ({', '.join(_MULTISINE_ONLY)}) excites with multisines only: set "
+     "signal to 'multisine' or leave it out"),
     ({**_given(precision_deg={"type": "number"}),
       "not": _given(precision_db={"type": "number"})},
      "precision_deg needs precision_db"),
