@@ -12,7 +12,10 @@ stimulus). Pilot time is the excitation time of the tests in which the pilot hol
 (FDFT + B2FOL + BDFT; combined: B2FOL + fdbt), from the excitation's start to its ramp-down's
 end, ramp, control and transient periods included. Errors are those of H_ADM (from CD and FDFT) and of the direct H_BDFT against
 the exact model with the pilot the simulated rig drew for *that* run, as the 90th percentile
-(and the median) over the band's lines of |error| in dB and in degrees.
+(and the median) over the band's lines of |error| in dB and in degrees. The reconstruction
+error (``rec.``) is the H_BDFT of eq. 2 against the direct H_BDFT, the decomposition's own check:
+the pilot's gains differ from test to test (realism's variability), so it grows when H_FDFT
+and H_BDFT come from different runs, and the combined campaign measures both in one.
 With ``--peak-precision-db`` the multisine also runs at the random test's *peak* (higher rms,
 the same actuator and envelope peaks) in the pilot's tests, on rows of its own (CD stays at
 equal rms: at equal peak its free lever passes the 8° angle limit).
@@ -79,6 +82,7 @@ def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "
     bdft_exact = exact_frfs(f, physics, pilots["bdft"])["h_bdft"]
     return {"pilot_s": pilot_s, "adm": _errors(d.h_adm, adm_exact),
             "bdft": _errors(frfs["bdft"].hv, bdft_exact),
+            "reconstruction": _errors(d.h_bdft, frfs["bdft"].hv),
             "averages": {t: frfs[t].n_averages for t in TEST_NAMES}}
 
 
@@ -107,16 +111,16 @@ def main() -> None:
           f"({time.perf_counter() - t0:.0f} s wall)")
     head = (f"{'protocol':<26}{'pilot s':>9}{'ratio':>7}  {'H_ADM p90 dB':>12}{'°':>6}"
             f"{'med dB':>8}{'°':>6}  {'H_BDFT p90 dB':>13}{'°':>6}{'med dB':>8}{'°':>6}"
-            "  averages cd/fdft/b2fol/bdft")
+            f"  {'rec. p90 dB':>11}{'°':>6}  averages cd/fdft/b2fol/bdft")
     print(head)
     paper_s = np.mean([r["pilot_s"] for r in rows[protocols[0][0]]])
     for name, *_ in protocols:
         for seed, r in zip(args.seeds, rows[name]):
-            a, b = r["adm"], r["bdft"]
+            a, b, c = r["adm"], r["bdft"], r["reconstruction"]
             avg = "/".join(str(r["averages"][t]) for t in TEST_NAMES)
             print(f"{name + f' s{seed}':<26}{r['pilot_s']:>9.0f}{r['pilot_s'] / paper_s:>7.3f}  "
                   f"{a[0]:>12.3f}{a[2]:>6.2f}{a[1]:>8.3f}{a[3]:>6.2f}  "
-                  f"{b[0]:>13.3f}{b[2]:>6.2f}{b[1]:>8.3f}{b[3]:>6.2f}  {avg}")
+                  f"{b[0]:>13.3f}{b[2]:>6.2f}{b[1]:>8.3f}{b[3]:>6.2f}  {c[0]:>11.3f}{c[2]:>6.2f}  {avg}")
 
 
 if __name__ == "__main__":
