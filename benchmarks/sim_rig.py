@@ -140,7 +140,7 @@ def main() -> None:
     print(f"{'what':<58}{'rig s / wall s':>16}{'target':>9}")
     print(f"{'virtual time, drive streamed, frames sent+decoded (0.1 s grants)':<58}"
           f"{v_rate:>16.1f}{'>= 100':>9}")
-    print(f"{'  the same on the copy-free bdft_inproc bus':<58}{i_rate:>16.1f}{'>= 100':>9}")
+    print(f"{'  the same on the in-process frame-array bus (bdft_inproc)':<58}{i_rate:>16.1f}{'>= 100':>9}")
     print(f"{'  the rig in its own process, shared-memory rings':<58}{r_rate:>16.1f}"
           f"{'>= 100':>9}")
     print(f"{'  ratio rings / bdft_inproc':<58}{r_rate / i_rate:>16.2f}")

@@ -43,10 +43,13 @@ class CanLink(Protocol):
 
 
 class BusLink:
-    """A python-can bus as the rig's CAN link."""
+    """A python-can bus as the rig's CAN link (one that carries frame arrays takes the rig's
+    frames as arrays: :meth:`send_frames`)."""
 
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
+        if hasattr(bus, "send_array"):
+            self.send_frames = bus.send_array
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         return self.bus.recv(timeout=timeout or 0.0)
@@ -162,7 +165,7 @@ class EmbeddedSimRig:
 
     ``with EmbeddedSimRig(channel="rig0", mavlink_port=14560) as sim:`` starts it; a host opens
     ``can.Bus(interface="virtual", channel="rig0")`` and ``udpout:127.0.0.1:14560``.
-    ``interface="bdft_inproc"`` uses the copy-free in-process bus instead (about 3× faster).
+    ``interface="bdft_inproc"`` uses the in-process frame-array bus instead (about 3× faster).
     """
 
     def __init__(self, config: SimRigConfig = SimRigConfig(), *, channel: str = "bdft-sim",

@@ -1,4 +1,4 @@
-"""The copy-free in-process python-can backend."""
+"""The in-process python-can backend, which carries frame arrays."""
 
 from __future__ import annotations
 
@@ -20,12 +20,14 @@ def test_frames_reach_every_other_endpoint_in_order():
                 for i in range(5)]
         a.send_many(msgs)
         assert a.recv(0.0) is None  # no echo of its own frames
-        assert [m.arbitration_id for m in b.recv_many(0.1)] == [0x100 + i for i in range(5)]
+        frames = b.recv_array(0.1)
+        assert (frames["can_id"] == [0x100 + i for i in range(5)]).all()
+        assert frames["len"].tolist() == [1] * 5 and frames["data"][:, 0].tolist() == [0, 1, 2, 3, 4]
         assert [c.recv(0.1).arbitration_id for _ in range(5)] == [0x100 + i for i in range(5)]
         assert b.recv(0.01) is None
         b.set_filters([{"can_id": 0x102, "can_mask": 0x7FF}])
         a.send_many(msgs)
-        assert [m.arbitration_id for m in b.recv_many(0.1)] == [0x102]
+        assert [b.recv(0.1).arbitration_id, b.recv(0.01)] == [0x102, None]
     finally:
         for bus in (a, b, c):
             bus.shutdown()
