@@ -2,7 +2,7 @@
 
 1. Frames per second through the whole CAN layer — bus, Notifier reader thread, filing, bulk
    numpy decoding, sample-index unwrapping and alignment into calibrated blocks — for the rig's
-   own frame mix, on the copy-free ``bdft_inproc`` bus and on python-can's ``virtual`` bus
+   own frame mix, on the in-process ``bdft_inproc`` bus and on python-can's ``virtual`` bus
    (target ≥ 50 000 frames/s, 20× the rig's ≈ 2 400 frames/s).
 2. Decoding alone, per-frame ``struct`` against bulk numpy (why the layer files raw payloads).
 3. Optionally (``--check-s 60``) ``bench rig check`` against the real-time standalone simulated

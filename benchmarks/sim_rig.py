@@ -1,7 +1,7 @@
 """Benchmark: the simulated rig's speed.
 
 1. Virtual time, shaker drive streaming, every sensor frame encoded, sent on python-can's
-   ``virtual`` bus, on the copy-free in-process bus, and over the shared-memory rings to a rig
+   ``virtual`` bus, on the in-process frame-array bus, and over the shared-memory rings to a rig
    in a process of its own, and decoded by a consumer: rig seconds per wall second (target
    ≥ 100×), and the ratio of the rings to the in-process bus measured in the same run.
 2. Physics stepping alone (the FDFT model, 0.1 s blocks): rig seconds per wall second

@@ -1,7 +1,7 @@
 """CAN transport URLs to python-can buses.
 
 ``socketcan://can0`` (the real rig), ``virtual://NAME`` (python-can's in-process bus),
-``inproc://NAME`` (the copy-free in-process bus ``bdft_inproc``), ``ring://NAME`` (a rig in
+``inproc://NAME`` (the in-process frame-array bus ``bdft_inproc``), ``ring://NAME`` (a rig in
 another process over shared-memory rings, ``bdft_ring``) and
 ``socketcand://HOST:PORT/CHANNEL`` (a socketcand server, e.g. the standalone simulated rig).
 """
