@@ -14,15 +14,18 @@ _names = itertools.count()
 
 @pytest.fixture
 def make_sim():
-    """Start embedded simulated rigs (virtual time) with a struct-level host attached."""
+    """Start embedded simulated rigs (virtual time) with a struct-level host attached, on the
+    in-process frame-array bus (``interface="virtual"``: python-can's own virtual bus)."""
     started: list[tuple[EmbeddedSimRig, can.BusABC]] = []
 
-    def make(config: SimRigConfig = SimRigConfig(), *, setup=None, mavlink: bool = False):
+    def make(config: SimRigConfig = SimRigConfig(), *, setup=None, mavlink: bool = False,
+             interface: str = "bdft_inproc"):
         channel = f"test-rig-{next(_names)}"
         port = free_port(2)
-        sim = EmbeddedSimRig(config, channel=channel, mavlink_port=port, setup=setup)
+        sim = EmbeddedSimRig(config, channel=channel, mavlink_port=port, setup=setup,
+                             interface=interface)
         sim.__enter__()
-        bus = can.Bus(interface="virtual", channel=channel)
+        bus = can.Bus(interface=interface, channel=channel)
         started.append((sim, bus))
         return sim, Host(bus, port if mavlink else None)
 

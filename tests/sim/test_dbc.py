@@ -25,8 +25,9 @@ def db():
 
 
 def _capture(make_sim) -> list[can.Message]:
-    """3 s of traffic per set-up (12 s), shaker enabled and driven, faults on the way."""
-    sim, host = make_sim()
+    """3 s of traffic per set-up (12 s), shaker enabled and driven, faults on the way, on
+    python-can's own virtual bus (a sniffer is one more endpoint)."""
+    sim, host = make_sim(interface="virtual")
     sniffer = can.Bus(interface="virtual", channel=sim.channel)
     try:
         host.grant(51)
