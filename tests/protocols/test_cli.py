@@ -22,7 +22,7 @@ def test_protocol_show_and_render(tmp_path):
     combined = (tmp_path / "fdbt.md").read_text()
     assert "Excitation (shaker): periodic multisine" in combined
     assert "Excitation (platform): periodic multisine" in combined
-    assert "blocks of 4 periods" in combined and "FRF h_bdft: seat_accel → theta_cd" in combined
+    assert "blocks of 3 periods" in combined and "FRF h_bdft: seat_accel → theta_cd" in combined
 
 
 def test_run_then_recover_a_truncated_copy(tmp_path):
