@@ -15,7 +15,7 @@ ST = Path(sys.executable).with_name("st")
 
 
 @pytest.mark.skipif(not ST.exists(), reason="schemathesis is a test dependency")
-@pytest.mark.parametrize(("role", "examples"), [("operator", 6), ("viewer", 3)])
+@pytest.mark.parametrize(("role", "examples"), [("operator", 20), ("viewer", 10)])
 def test_schemathesis_finds_nothing(live, role, examples):
     out = subprocess.run(
         [str(ST), "run", f"{live.url}/openapi.json", "-H",
