@@ -149,7 +149,8 @@ def test_multisine_run_with_precision_through_the_api(live):
 def test_the_combined_test_through_the_api_gives_both_frfs(live):
     op = live.client("operator")
     sid = op.post("/subjects", json=SUBJECT).json()["id"]
-    r = op.post("/runs", json={"test": "fdbt", "subject_id": sid, "averages": 2})
+    r = op.post("/runs", json={"test": "fdbt", "subject_id": sid, "averages": 2,
+                               "record_s": 5.0})  # 5 s periods: sooner converged
     assert r.status_code == 202, r.json()
     run = wait_state(op, r.json()["id"], {"done", "aborted", "failed"})
     assert run["state"] == "done", run["reason"]
