@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/bench demo --out out
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2
+	$(BIN)/python -m pytest -n 2 --dist worksteal
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.frf
