@@ -1,4 +1,4 @@
-"""Shared helpers: synthetic linear systems with exactly known FRFs."""
+"""Shared helpers: synthetic linear systems with exactly known FRFs, shorter test frames."""
 
 from __future__ import annotations
 
@@ -6,7 +6,20 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from protocols.definition import TestDefinition
+
 FS_HZ = 512.0
+
+
+def short_frames(d: TestDefinition, seconds: float = 5.0) -> TestDefinition:
+    """The same test with records and every control frame ``seconds`` long: it converges and
+    reaches acquisition in fewer rig seconds (what the test checks does not depend on them)."""
+    doc = d.model_dump()
+    doc["acquisition"]["record_s"] = seconds
+    for part in (doc, doc["second"] or {}):
+        if "control" in part:
+            part["control"]["frame_s"] = seconds
+    return TestDefinition.model_validate(doc)
 
 
 def second_order_ba(f0_hz: float = 3.0, zeta: float = 0.2, fs_hz: float = FS_HZ):

@@ -14,12 +14,13 @@ from mcap.reader import make_reader
 from bench.session import open_session
 from drivers.streams import Block
 from icd.mavlink import PlatformState
-from protocols.definition import ALL_TESTS, TestDefinition, load_definition
+from protocols.definition import ALL_TESTS, load_definition
 from protocols.plan import plan_for
 from protocols.runner import TestRunner
 from protocols.states import (EXCITING, FINAL, TRANSITIONS, IllegalTransition, RunState,
                               RunStateMachine)
 from sim_hw.rig import FaultRequest
+from tests.conftest import short_frames
 
 FS = 512
 
@@ -144,16 +145,6 @@ _MATRIX = [(test, cause) for test, kinds in _KINDS.items() for cause in _CAUSES
            and not (cause in ("platform", "mavlink_cut") and "platform" not in kinds)]
 
 
-def _short_frames(d: TestDefinition) -> TestDefinition:
-    """The same test with 5 s records and control frames: it reaches acquisition sooner."""
-    doc = d.model_dump()
-    doc["acquisition"]["record_s"] = 5.0
-    for part in (doc, doc["second"] or {}):
-        if "control" in part:
-            part["control"]["frame_s"] = 5.0
-    return TestDefinition.model_validate(doc)
-
-
 @pytest.mark.parametrize("test, cause", _MATRIX)
 def test_every_abort_turns_every_excitation_off_and_closes_the_recording(session, tmp_path,
                                                                          test, cause):
@@ -166,7 +157,7 @@ def test_every_abort_turns_every_excitation_off_and_closes_the_recording(session
             fired.append(1)
             act(session, abort_event)
 
-    d = _short_frames(load_definition(test).with_acquisition(averages=6))
+    d = short_frames(load_definition(test).with_acquisition(averages=6))
     result = TestRunner(session.rig, session.operator, tmp_path, seed=1, on_event=on_event,
                         abort_event=abort_event).run(d, {"code": "S01"}, f"{test}-{cause}")
     assert fired and result.state == "aborted" and reason in result.reason, result.reason

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from bench.session import open_session
-from protocols.definition import TestDefinition, load_definition
+from protocols.definition import load_definition
 from protocols.runner import TestRunner
 from sim_hw.platform import arrival_gaps_s
+from tests.conftest import short_frames
 
 
 def test_realtime_bdft_is_never_parked_and_setpoints_arrive_evenly(tmp_path):
@@ -15,9 +16,7 @@ def test_realtime_bdft_is_never_parked_and_setpoints_arrive_evenly(tmp_path):
     its own) on a platform whose watchdog counts arrivals: it completes, and the gaps between
     arrivals stay ≤ 50 ms (largest) and ≤ 25 ms (p99)."""
     with open_session(sim="realtime", seed=2, transport="process") as s:
-        doc = load_definition("bdft").with_acquisition(averages=2, record_s=5.0).model_dump()
-        doc["control"]["frame_s"] = 5.0
-        d = TestDefinition.model_validate(doc)
+        d = short_frames(load_definition("bdft").with_acquisition(averages=2))
         result = TestRunner(s.rig, s.operator, tmp_path, seed=1).run(d, {"code": "S01"}, "rt")
         arrivals = np.array(s.sim.rig.get("platform.arrivals_k"))  # from the rig's process
         texts = list(s.sim.rig.get("platform.statustexts"))
