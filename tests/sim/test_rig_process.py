@@ -24,6 +24,7 @@ from drivers.can_layer import CanLayer
 from icd import frame_ring
 from protocols.definition import load_definition
 from protocols.runner import TestRunner
+from tests.conftest import short_frames
 
 _CAP = 64
 
@@ -179,7 +180,7 @@ def test_array_ingest_equals_frame_by_frame_ingest(spec):
 
 def _run(transport: str, test: str, tmp_path, on_event=None, averages: int = 4):
     with open_session(sim="fast", seed=11, transport=transport) as s:
-        d = load_definition(test).with_acquisition(averages=averages)
+        d = short_frames(load_definition(test).with_acquisition(averages=averages))
         result = TestRunner(s.rig, s.operator, tmp_path / transport, seed=2,
                             on_event=on_event).run(d, {"code": "S01"}, "r")
         return result, s
@@ -217,7 +218,7 @@ def test_a_killed_rig_process_ends_the_run_as_a_rig_fault(tmp_path):
 
     with open_session(sim="fast", seed=11, transport="process") as s:
         session_box["s"] = s
-        d = load_definition("cd").with_acquisition(averages=6)
+        d = short_frames(load_definition("cd").with_acquisition(averages=6))
         result = TestRunner(s.rig, s.operator, tmp_path, seed=2, on_event=on_event).run(
             d, {"code": "S01"}, "killed")
         ended = time.monotonic()
@@ -238,7 +239,7 @@ from protocols.definition import load_definition
 from protocols.runner import TestRunner
 with open_session(sim="fast", seed=1, transport="process") as s:
     print(s.sim.pid, flush=True)
-    d = load_definition("cd").with_acquisition(averages=60)
+    d = load_definition("bdft").with_acquisition(averages=60)  # acquiring after 4 frames
     def on_event(ev):
         if ev.get("type") == "progress" and ev.get("averages") == 1:
             print("acquiring", flush=True)
