@@ -88,7 +88,8 @@ def _excitation_parts(ctx: RunContext) -> RunExcitation:
     if any(p.loop.frame_n != frame_n for p in parts):
         raise Abort("the excitations' control frames differ")  # definitions prevent it
     meta = [{"freq_hz": np.round(p.loop.freq_hz, 6).tolist(), "tolerance_db": ctl.tolerance_db,
-             "abort_db": ctl.abort_db} for p, (_, ctl, _, _) in zip(parts, d.parts)]
+             "abort_db": ctl.abort_db, "channel": ctl.channel}
+            for p, (_, ctl, _, _) in zip(parts, d.parts)]
     return RunExcitation(parts, frame_n, meta)
 
 

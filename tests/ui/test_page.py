@@ -141,3 +141,30 @@ def test_a_random_odd_multisine_run_with_precision_from_the_form(page_as, server
     assert "distortion" in result and "precision: every line within ±1 dB" in result, result
     frf = page.request.get(server.url + row.locator("a.dl-frf").get_attribute("href")).json()
     assert frf["estimator"] == "periodic" and len(frf["freq_hz"]) == 27
+
+
+def test_the_combined_run_shows_both_controls_and_both_frfs(page_as, server, tmp_path):
+    page = page_as("operator")
+    _add_subject(page, "S04")
+    page.select_option("#start-signal", "multisine")  # the combined test is periodic only
+    _start(page, "S04", "fdbt", averages=2, record_s=5.0)
+    page.wait_for_selector("#run-state.state-done", timeout=90_000)
+    # one control plot per excited part, each titled with its channel
+    titles = page.evaluate("['control-plot', 'control-plot-1'].map("
+                           "id => window.BENCH.plots[id] && window.BENCH.plots[id].root"
+                           ".querySelector('.u-title').textContent)")
+    assert "stinger_force" in titles[0] and "seat_accel" in titles[1], titles
+    page.wait_for_selector("#runs-table tr:has-text('FDBT') button.plot-run[data-frf=h_bdft]",
+                           timeout=10_000)
+    page.screenshot(path=str(tmp_path / "fdbt-done.png"), full_page=True)
+    row = page.locator("#runs-table tr", has_text="FDBT").first
+    for name, pair in (("h_fdft", "theta_cd / stinger_torque"),
+                       ("h_bdft", "theta_cd / seat_accel")):
+        row.locator(f"button.plot-run[data-frf={name}]").click()
+        page.wait_for_function(f"document.getElementById('bode-title').textContent"
+                               f".includes('{name}): {pair}')")
+    n_lines = page.evaluate("window.BENCH.plots['bode-gain'].data[0].length")
+    frf = page.request.get(server.url + row.locator("a.dl-frf-h_bdft").get_attribute("href"))
+    doc = frf.json()
+    assert doc["name"] == "h_bdft" and doc["estimator"] == "mimo-periodic"
+    assert n_lines == len(doc["freq_hz"]) == 35  # 0.6 … 7.4 Hz at 0.2 Hz: the seat's FRF drawn

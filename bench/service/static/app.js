@@ -61,11 +61,16 @@
     document.getElementById("bode-panel").dataset.averages = String(e.n_averages);
   }
 
+  // one plot per excited part (the combined test has two: stinger force and seat acceleration)
   function onControl(e) {
     if (!e || !e.freq_hz || !e.error_db) return;
+    const part = e.part || 0, id = part ? "control-plot-" + part : "control-plot";
+    if (e.part === undefined && plots["control-plot-1"]) {  // a one-part run: no stale second plot
+      plots["control-plot-1"].destroy(); delete plots["control-plot-1"];
+    }
     const n = e.freq_hz.length, c = (v) => new Array(n).fill(v);
-    makePlot("control-plot", {
-      title: "frame " + e.frame + ": predicted control PSD error (dB)",
+    makePlot(id, {
+      title: "frame " + e.frame + (e.channel ? ", " + e.channel : "") + ": control error per line (dB)",
       scales: { x: { time: false }, y: { range: [-Math.max(8, e.abort_db + 1), Math.max(8, e.abort_db + 1)] } },
       series: [{ label: "f (Hz)" }, { label: "error (dB)", stroke: "#9467bd", width: 2 },
         Object.assign({ label: "+" + e.tolerance_db + " dB" }, band("#2ca02c")), Object.assign({ label: "−" + e.tolerance_db + " dB" }, band("#2ca02c")),
@@ -85,12 +90,13 @@
     });
   }
 
-  async function plotRun(id) {
-    const r = await fetch("/runs/" + id + "/frf", { credentials: "same-origin" });
+  async function plotRun(id, name) {
+    const query = name ? "?name=" + encodeURIComponent(name) : "";
+    const r = await fetch("/runs/" + id + "/frf" + query, { credentials: "same-origin" });
     if (!r.ok) { showError((await r.json()).detail); return; }
     const d = await r.json(), h = cplx(d.hv);
     window.BENCH.unit = d.output.unit + "/(" + d.input.unit + ")";
-    drawBode("run #" + id + " (final): " + d.output.name + " / " + d.input.name + ", " + d.n_averages + " averages",
+    drawBode("run #" + id + " (final" + (name ? ", " + name : "") + "): " + d.output.name + " / " + d.input.name + ", " + d.n_averages + " averages",
       d.freq_hz, mag(h), d.gain_ci95.lo, d.gain_ci95.hi, deg(h), d.phase_ci95_deg.map((v) => (v === null ? 180 : v)), d.coherence);
   }
 
@@ -144,7 +150,7 @@
   });
   document.body.addEventListener("click", function (evt) {
     const t = evt.target;
-    if (t.classList.contains("plot-run")) plotRun(t.dataset.run);
+    if (t.classList.contains("plot-run")) plotRun(t.dataset.run, t.dataset.frf);
     if (t.classList.contains("plot-decomp")) plotDecomposition(t.dataset.subject);
   });
   if (!window.BENCH.canAct) {  // a viewer: every action disabled (the server refuses them too)
