@@ -12,11 +12,11 @@ from tests.conftest import short_frames
 
 
 def test_realtime_bdft_is_never_parked_and_setpoints_arrive_evenly(tmp_path):
-    """A real-time BDFT run (≈ 30 s: 5 s control frames and records, the rig in a process of
+    """A real-time BDFT run (≈ 25 s: 2.5 s control frames and records, the rig in a process of
     its own) on a platform whose watchdog counts arrivals: it completes, and the gaps between
     arrivals stay ≤ 50 ms (largest) and ≤ 25 ms (p99)."""
     with open_session(sim="realtime", seed=2, transport="process") as s:
-        d = short_frames(load_definition("bdft").with_acquisition(averages=2))
+        d = short_frames(load_definition("bdft").with_acquisition(averages=2), 2.5)
         result = TestRunner(s.rig, s.operator, tmp_path, seed=1).run(d, {"code": "S01"}, "rt")
         arrivals = np.array(s.sim.rig.get("platform.arrivals_k"))  # from the rig's process
         texts = list(s.sim.rig.get("platform.statustexts"))
