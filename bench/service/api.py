@@ -29,7 +29,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from bench import __version__
 from bench.service.auth import ROLES, Principal, TokenStore
-from bench.service.catalog import Catalog
+from bench.service.catalog import Catalog, RunRowState
 from bench.service.config import ServiceConfig
 from bench.service.actions import Actions
 from bench.service.manager import RunManager, frf_document
@@ -271,6 +271,10 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
         row = _run(run_id)
         if not row.recording or not Path(row.recording).exists():
             raise HTTPException(409, f"run {run_id} has no recording (yet)")
+        if RunRowState(row.state) in (RunRowState.QUEUED, RunRowState.RUNNING):
+            # the file grows while it is sent: its length would not match Content-Length
+            raise HTTPException(409, f"run {run_id} is still recording: its MCAP can be "
+                                     "downloaded once the run has ended")
         return FileResponse(row.recording, media_type="application/x-mcap",
                             filename=Path(row.recording).name)
 

@@ -212,23 +212,33 @@ def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore
                         last_rig = loop.time()
                         yield _sse("rig", rig_html())
                     try:
-                        e = await asyncio.to_thread(q.get, True, 0.2)
+                        batch = [await asyncio.to_thread(q.get, True, 0.2)]
                     except queue.Empty:
                         continue
-                    kind = e.get("type")
-                    if e is DROP or kind == "drop":
+                    while True:  # everything waiting, in one hop: a fast run outpaces one a hop
+                        try:
+                            batch.append(q.get_nowait())
+                        except queue.Empty:
+                            break
+                    if any(e is DROP or e.get("type") == "drop" for e in batch):
                         return
-                    if kind == "estimate":
-                        yield _sse("estimate", json.dumps(e))
-                    elif kind == "control":
-                        yield _sse("control", json.dumps(e))
-                    elif kind in ("run", "state"):
-                        last_run = loop.time()
-                        yield _sse("run", run_html(who))
-                        yield _sse("runs", runs_html(who))
-                    elif kind == "progress" and loop.time() - last_run >= _RUN_PERIOD_S:
+                    # the newest estimate and the newest control frame of each part are drawn
+                    # over the older ones: only they are sent
+                    newest: dict[tuple[str, int], dict] = {}
+                    changed = progressed = False
+                    for e in batch:
+                        kind = e.get("type")
+                        if kind in ("estimate", "control"):
+                            newest[(kind, e.get("part", 0))] = e
+                        changed |= kind in ("run", "state")
+                        progressed |= kind == "progress"
+                    for (kind, _), e in newest.items():
+                        yield _sse(kind, json.dumps(e))
+                    if changed or (progressed and loop.time() - last_run >= _RUN_PERIOD_S):
                         last_run = loop.time()  # averages: a few redraws a second suffice
                         yield _sse("run", run_html(who))
+                        if changed:
+                            yield _sse("runs", runs_html(who))
             finally:
                 mgr.hub.unsubscribe(q)
 

@@ -8,6 +8,8 @@ import time
 import numpy as np
 from mcap.reader import make_reader
 
+from protocols.states import EXCITING
+
 SUBJECT = {"code": "S01", "sex": "female", "age_years": 26, "mass_kg": 53, "height_m": 1.72,
            "notes": ""}
 SHORT = {"averages": 3, "record_s": 10.0}
@@ -21,9 +23,6 @@ def wait_state(client, run_id, states, timeout_s=120):
             return run
         time.sleep(0.2)
     raise AssertionError(f"run {run_id} still {run['state']}")
-
-
-EXCITING = {"ramping", "converging", "acquiring"}
 
 
 def wait_phase(client, run_id, phases, timeout_s=120):
@@ -73,6 +72,9 @@ def test_full_run_busy_live_stream_and_results(live):
     run_id = r.json()["id"]
     busy = op.post("/runs", json={"test": "fdft", "subject_id": sid, **SHORT})
     assert busy.status_code == 409 and "busy" in busy.json()["detail"]
+    # a recording still being written is not sent (its length would not match the header)
+    growing = op.get(f"/runs/{run_id}/recording")
+    assert growing.status_code == 409 and "still recording" in growing.json()["detail"]
     # live status: server-sent events with rig state and run progress
     seen = []
     with live.client("viewer").stream("GET", "/events", params={"limit": 40}) as stream:

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from bench.cli import app
 from bench.service.auth import TokenStore
-from tests.service.test_api import SUBJECT, wait_state
+from tests.service.test_api import EXCITING, SUBJECT, wait_phase, wait_state
 
 
 def test_trail_names_who_started_and_who_stopped_the_run(live):
@@ -20,7 +20,7 @@ def test_trail_names_who_started_and_who_stopped_the_run(live):
     op2.headers["Authorization"] = f"Bearer {second}"
     sid = op.post("/subjects", json=SUBJECT).json()["id"]
     run_id = op.post("/runs", json={"test": "cd", "subject_id": sid, "averages": 30}).json()["id"]
-    wait_state(op, run_id, {"running"})
+    wait_phase(op, run_id, EXCITING)  # an abort before the excitation starts ends "failed"
     assert op2.post(f"/runs/{run_id}/abort").status_code == 202
     run = wait_state(op, run_id, {"done", "aborted", "failed"})
     assert run["state"] == "aborted"

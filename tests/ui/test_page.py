@@ -146,14 +146,20 @@ def test_a_random_odd_multisine_run_with_precision_from_the_form(page_as, server
 def test_the_combined_run_shows_both_controls_and_both_frfs(page_as, server, tmp_path):
     page = page_as("operator")
     _add_subject(page, "S04")
+    before = max((r["id"] for r in server.client("viewer").get("/runs").json()), default=0)
     page.select_option("#start-signal", "multisine")  # the combined test is periodic only
     _start(page, "S04", "fdbt", averages=2, record_s=5.0)
+    page.wait_for_function(  # this run, whatever ran before it
+        f"document.getElementById('run-id').textContent.includes('#{before + 1}')")
     page.wait_for_selector("#run-state.state-done", timeout=90_000)
-    # one control plot per excited part, each titled with its channel
-    titles = page.evaluate("['control-plot', 'control-plot-1'].map("
-                           "id => window.BENCH.plots[id] && window.BENCH.plots[id].root"
-                           ".querySelector('.u-title').textContent)")
-    assert "stinger_force" in titles[0] and "seat_accel" in titles[1], titles
+    # one control plot per excited part, each titled with its channel (in virtual time the
+    # run outpaces the page: its last frames may be drawn after the run has ended)
+    titles_js = ("['control-plot', 'control-plot-1'].map(id => window.BENCH.plots[id] ? "
+                 "window.BENCH.plots[id].root.querySelector('.u-title').textContent : '')")
+    page.wait_for_function(f"(t => t[0].includes('stinger_force') && t[1].includes('seat_accel')"
+                           f")({titles_js})", timeout=30_000)
+    titles = page.evaluate(titles_js)
+    assert all(t.startswith("frame ") for t in titles), titles
     page.wait_for_selector("#runs-table tr:has-text('FDBT') button.plot-run[data-frf=h_bdft]",
                            timeout=10_000)
     page.screenshot(path=str(tmp_path / "fdbt-done.png"), full_page=True)
