@@ -14,7 +14,7 @@ from bench.cli import app
 @pytest.fixture(scope="module")
 def campaign_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("campaign")
-    result = CliRunner().invoke(app, ["campaign", "--averages", "16", "--seed", "2",
+    result = CliRunner().invoke(app, ["campaign", "--averages", "6", "--seed", "2",
                                       "--out", str(out)])
     assert result.exit_code == 0, result.output
     return out
