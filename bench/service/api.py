@@ -32,7 +32,7 @@ from bench.service.auth import ROLES, Principal, TokenStore
 from bench.service.catalog import Catalog, RunRowState
 from bench.service.config import ServiceConfig
 from bench.service.actions import Actions
-from bench.service.manager import RunManager, frf_document
+from bench.service.manager import DROP, RunManager, frf_document
 from bench.service.schemas import (Aborting, Confirmed, Created, Decomposition, ErrorItem,
                                    ErrorOut, EstopOut, FrfName, FrfOut, Health, Id, RigStatus,
                                    RunIn, RunOut, SSE_EVENT_SCHEMA, SubjectIn, SubjectOut,
@@ -341,6 +341,8 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
                             event = await asyncio.to_thread(q.get, True, 0.2)
                         except queue.Empty:
                             continue
+                        if event is DROP:  # this client fell behind: it reconnects
+                            return
                     yield f"data: {json.dumps(event, default=str)}\n\n"
                     sent += 1
             finally:

@@ -12,7 +12,7 @@ import json
 import queue
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -48,7 +48,9 @@ DROP: dict[str, Any] = {"type": "drop"}
 
 
 class EventHub:
-    """Fan-out of events to any number of subscribers (bounded queues; slow ones drop)."""
+    """Fan-out of events to any number of subscribers. Queues are bounded: a subscriber that
+    falls 1000 events behind loses what it had not read and gets :data:`DROP`, which ends its
+    stream — it reconnects and starts from a snapshot instead of going on with a gap."""
 
     def __init__(self) -> None:
         self._subs: list[queue.Queue] = []
@@ -76,7 +78,9 @@ class EventHub:
             try:
                 q.put_nowait(event)
             except queue.Full:
-                pass
+                with q.mutex:  # what it had not read is lost anyway: make room for DROP
+                    q.queue.clear()
+                q.put_nowait(DROP)
 
 
 #: Live FRF estimates go to subscribers at most this often (≤ 2 per second).
@@ -91,7 +95,7 @@ class LiveRun:
     test: str = ""
     estimate: dict[str, Any] | None = None
     estimate_sent_s: float = float("-inf")
-    control: dict[str, Any] | None = None
+    controls: dict[int, dict[str, Any]] = field(default_factory=dict)  # the last, per part
 
 
 class RunManager:
@@ -203,7 +207,7 @@ class RunManager:
                 self._publish_estimate()
                 return
             if kind == "control":
-                self.live.control = {"run_id": run_id, **e}
+                self.live.controls[e.get("part", 0)] = {"run_id": run_id, **e}
             progress.update({k: v for k, v in e.items()
                              if k not in ("type", "error_db", "freq_hz", "tolerance_db",
                                           "abort_db")})

@@ -205,7 +205,8 @@ def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore
                 yield _sse("runs", runs_html(who))
                 live = mgr.live
                 yield _sse("estimate", json.dumps(live.estimate or {}))
-                yield _sse("control", json.dumps(live.control or {}))
+                for control in list(live.controls.values()) or [{}]:
+                    yield _sse("control", json.dumps(control))
                 last_rig = last_run = loop.time()
                 while True:
                     if loop.time() - last_rig >= _RIG_PERIOD_S:

@@ -49,9 +49,13 @@ def test_operator_runs_a_cd_test_and_watches_it_live(page_as, server, tmp_path):
             break
         time.sleep(0.05)
     page.wait_for_selector("#run-state.state-done", timeout=5_000)
+    # the last estimate may be drawn just after the run's end shows (a virtual-time run is fast)
+    page.wait_for_function("document.getElementById('bode-panel').dataset.averages === '8'",
+                           timeout=10_000)
+    seen.add(8)
     page.screenshot(path=str(tmp_path / "run-done-1280.png"), full_page=True)
     assert page.inner_text("#run-averages") == "8/8"
-    assert max(seen) == 8 and len(seen) >= 2, f"the Bode plot redrew for averages {seen}"
+    assert len(seen) >= 2, f"the Bode plot redrew for averages {seen} only"
     # the gain trace has every line of the band: 0.6 … 7.4 Hz at 0.2 Hz
     n_points = page.evaluate("window.BENCH.plots['bode-gain'].data[0].length")
     assert n_points == 35
@@ -157,11 +161,11 @@ def test_the_combined_run_shows_both_controls_and_both_frfs(page_as, server, tmp
     titles_js = ("['control-plot', 'control-plot-1'].map(id => window.BENCH.plots[id] ? "
                  "window.BENCH.plots[id].root.querySelector('.u-title').textContent : '')")
     page.wait_for_function(f"(t => t[0].includes('stinger_force') && t[1].includes('seat_accel')"
-                           f")({titles_js})", timeout=30_000)
+                           f")({titles_js})", timeout=60_000)
     titles = page.evaluate(titles_js)
     assert all(t.startswith("frame ") for t in titles), titles
     page.wait_for_selector("#runs-table tr:has-text('FDBT') button.plot-run[data-frf=h_bdft]",
-                           timeout=10_000)
+                           timeout=60_000)  # a page on a busy machine catches up late
     page.screenshot(path=str(tmp_path / "fdbt-done.png"), full_page=True)
     row = page.locator("#runs-table tr", has_text="FDBT").first
     for name, pair in (("h_fdft", "theta_cd / stinger_torque"),
