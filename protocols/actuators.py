@@ -18,7 +18,6 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 from scipy.linalg import expm
 
 from drivers.platform import HeaveProfile, check_envelope
@@ -117,6 +116,8 @@ class _Washout:
         e = expm(big / fs_hz)
         self.phi, self.gam = e[:2, :2], e[:2, 2]
         # x[i+1] = Φ x[i] + Γ a[i]: forced part by lfilter, free part by Φ's eigenvalues
+        from scipy import signal  # ≈ 1 s to import: paid only where used
+        self._lfilter = signal.lfilter
         self._num, self._den = signal.ss2tf(self.phi, self.gam[:, None], np.eye(2),
                                             np.zeros((2, 1)))
         self._lam, self._vec = np.linalg.eig(self.phi)
@@ -130,8 +131,8 @@ class _Washout:
             return np.zeros(0), np.zeros(0), np.zeros(0)
         free = (self._vec @ (self._lam[:, None] ** np.arange(n)[None, :]
                              * (self._vec_inv @ self.x)[:, None])).real
-        z = free[0] + signal.lfilter(self._num[0], self._den, accel)
-        v = free[1] + signal.lfilter(self._num[1], self._den, accel)
+        z = free[0] + self._lfilter(self._num[0], self._den, accel)
+        v = free[1] + self._lfilter(self._num[1], self._den, accel)
         self.x = self.phi @ np.array([z[-1], v[-1]]) + self.gam * accel[-1]
         a_cmd = accel + self.a[1, 0] * z + self.a[1, 1] * v
         return z, v, a_cmd

@@ -24,7 +24,6 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
-from scipy import signal
 
 import icd
 from icd.calibration import Calibration
@@ -85,11 +84,23 @@ class RigFaults:
     garbage_per_s: float = 0.0
 
 
-def _ticks(k0: int, n: int, rate_hz: float, fs_hz: float) -> NDArray[np.int64]:
-    """Samples in ``[k0, k0+n)`` at which a ``rate_hz`` periodic event falls due."""
-    k = np.arange(k0, k0 + n, dtype=np.int64)
-    prev = np.floor((k - 1) * rate_hz / fs_hz)
-    return k[np.floor(k * rate_hz / fs_hz) > prev]
+def _ticks(k0: int, n: int, rate_hz: float, fs_hz: float) -> list[int]:
+    """Samples ``k`` in ``[k0, k0+n)`` at which a ``rate_hz`` periodic event falls due: where
+    ``floor(k·rate/fs)`` steps up (``rate_hz ≤ fs_hz``). One event per step of the count, found
+    from its estimate and corrected with that same expression, so float rounding never moves
+    an event."""
+    def count(k: int) -> int:
+        return math.floor(k * rate_hz / fs_hz)
+
+    out = []
+    for m in range(count(k0 - 1) + 1, count(k0 + n - 1) + 1):
+        k = math.ceil(m * fs_hz / rate_hz)
+        while count(k - 1) >= m:
+            k -= 1
+        while count(k) < m:
+            k += 1
+        out.append(k)
+    return out
 
 
 class SimRig:
@@ -118,12 +129,15 @@ class SimRig:
         self._out_rows: list[tuple[NDArray[np.int64], int, int, NDArray[np.uint8]]] = []
         self._safety_changed = False
         realism = config.physics.realism
-        self._remnant_sos = signal.butter(2, realism.remnant_corner_hz, fs=self.fs_hz,
-                                          output="sos")
-        self._remnant_zi = np.zeros((self._remnant_sos.shape[0], 2))
         self._remnant_gain = realism.remnant_torque_nm * math.sqrt(
             self.fs_hz / (2.0 * realism.remnant_corner_hz)
         )
+        if self._remnant_gain > 0:
+            from scipy import signal  # ≈ 1 s to import: paid only where used
+            self._sosfilt = signal.sosfilt
+            self._remnant_sos = signal.butter(2, realism.remnant_corner_hz, fs=self.fs_hz,
+                                              output="sos")
+            self._remnant_zi = np.zeros((self._remnant_sos.shape[0], 2))
         c = self.cal.grip_c
         self._grip_c_inv = np.linalg.inv(c)
         lev = config.physics.lever
@@ -340,7 +354,7 @@ class SimRig:
         u[_IN["heave_ref_m"]: _IN["heave_acc_ref_m_s2"] + 1] = self.platform.reference(k0, n)
         if self._remnant_gain > 0 and self.setup.hand_on_grip:
             noise = self.rng.standard_normal(n)
-            rem, self._remnant_zi = signal.sosfilt(self._remnant_sos, noise, zi=self._remnant_zi)
+            rem, self._remnant_zi = self._sosfilt(self._remnant_sos, noise, zi=self._remnant_zi)
             u[_IN["remnant_nm"]] = self._remnant_gain * rem
         return u
 
@@ -403,7 +417,7 @@ class SimRig:
 
     def _periodic(self, k0: int, n: int, y: NDArray) -> None:
         fs, silent = self.fs_hz, self.faults.silent
-        for k in _ticks(k0, n, 10.0, fs).tolist():
+        for k in _ticks(k0, n, 10.0, fs):
             if "hub" not in silent:
                 self._emit(k, 5, icd.CLOCK,
                            icd.Clock(k, int(fs), icd.HubState.RUNNING).encode())
@@ -420,14 +434,14 @@ class SimRig:
             self._emit(k0, 6, icd.SAFETY, self._safety(k0).encode())
         self._safety_changed = False
         if "shaker_module" not in silent:
-            for k in _ticks(k0, n, 20.0, fs).tolist():
+            for k in _ticks(k0, n, 20.0, fs):
                 buf = icd.ShakerBuffer(self.shaker.k_end, self.shaker.underruns,
                                        int(self.shaker.state), int(self.shaker.interlocks))
                 self._emit(k, 8, icd.SHK_BUF, buf.encode())
         heave, vel = y[_OUT["heave_m"]], y[_OUT["heave_vel_m_s"]]
         accel = y[_OUT["seat_accel_m_s2"]]
         self.platform.measured(float(heave[-1]), float(vel[-1]), float(accel[-1]))
-        for k in _ticks(k0, n, self.config.platform.telemetry_hz, fs).tolist():
+        for k in _ticks(k0, n, self.config.platform.telemetry_hz, fs):
             i = k - k0
             self.platform.telemetry(k, float(heave[i]), float(vel[i]), float(accel[i]))
         for _ in _ticks(k0, n, self.config.platform.heartbeat_hz, fs):

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal, stats
+from scipy import special
 
 if TYPE_CHECKING:
     from bench.analysis.mimo import MimoFRF
@@ -106,7 +106,7 @@ def goodman_radius(
     n = 2.0 * n_eff
     if n <= 2.0:
         return np.full_like(gain, np.inf)
-    f_crit = stats.f.ppf(confidence, 2.0, n - 2.0)
+    f_crit = special.fdtri(2.0, n - 2.0, confidence)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(coherence > 0, (1.0 - coherence) / coherence, np.inf)
     ratio = np.clip(ratio, 0.0, None)
@@ -122,7 +122,7 @@ def scatter_radius(variance: NDArray[np.float64], n: int,
     variance = np.asarray(variance, dtype=float)
     if n < 2:
         return np.full(variance.shape, np.inf)
-    return np.sqrt(variance * stats.f.ppf(confidence, 2.0, 2.0 * n - 2.0))
+    return np.sqrt(variance * special.fdtri(2.0, 2.0 * n - 2.0, confidence))
 
 
 def scatter_radius_any_shape(estimates: NDArray[np.complex128],
@@ -143,7 +143,7 @@ def scatter_radius_any_shape(estimates: NDArray[np.complex128],
     syy = np.sum(e.imag ** 2, axis=0) / (n - 1) / n
     sxy = np.sum(e.real * e.imag, axis=0) / (n - 1) / n
     lam_max = 0.5 * (sxx + syy) + np.sqrt(0.25 * (sxx - syy) ** 2 + sxy ** 2)
-    axis = np.sqrt(lam_max * stats.f.ppf(confidence, 1.0, n - 1.0))
+    axis = np.sqrt(lam_max * special.fdtri(1.0, n - 1.0, confidence))
     return np.maximum(scatter_radius(sxx + syy, n, confidence), axis)
 
 
@@ -426,8 +426,9 @@ class WelchAccumulator:
             )
         if n_outputs < 1:
             raise ValueError(f"n_outputs must be >= 1, got {n_outputs}")
+        from scipy.signal import get_window  # ≈ 1 s to import: paid only where used
         try:
-            win = signal.get_window(window, nperseg, fftbins=True).astype(float)
+            win = get_window(window, nperseg, fftbins=True).astype(float)
         except ValueError as exc:
             raise ValueError(f"window {window!r}: {exc}") from exc
 

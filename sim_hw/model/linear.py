@@ -30,7 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 from protocols.definition import ALL_TESTS, load_definition
 from sim_hw.model.params import RigPhysics
@@ -178,7 +177,10 @@ def build_model(physics: RigPhysics, setup: PhysicalSetup, pilot=None) -> Contin
     pn, pd = pade_delay(pil.tau_s, physics.reflex_pade_order)
     num = np.polymul([pil.k_v_ns_per_m, pil.k_p_n_per_m], pn)
     den = np.polymul([pil.reflex_lag_s, 1.0], pd)
-    ar, br, cr, dr = signal.tf2ss(num, den) if hand and np.any(num) else (None,) * 4
+    ar = br = cr = dr = None
+    if hand and np.any(num):
+        from scipy.signal import tf2ss  # ≈ 1 s to import: paid only where used
+        ar, br, cr, dr = tf2ss(num, den)
     n_reflex = 0 if ar is None else ar.shape[0]
 
     states = ["heave", "heave_vel", "torso", "torso_vel"]
