@@ -1,28 +1,31 @@
 """The host's CAN layer: one reader thread, ICD decoding, sample-index unwrapping, supervision.
 
-A :class:`can.Notifier` runs the bus's reader thread and hands every frame to
-:class:`CanLayer` (on a bus that delivers batches, ``recv_many``, the layer's own reader thread
-takes whole batches instead; on one that delivers SocketCAN frame arrays, ``recv_array``, the
-data frames of a batch are filed as arrays, without a Python object per frame). If the bus
-fails (the rig process died), :attr:`CanLayer.link_error` says why and clock waits end at
-once. Control frames (CLOCK, SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded at once; sensor
-data frames are only filed, with the rig time they arrived at, and decoded in bulk
-by numpy when a consumer takes them (:meth:`CanLayer.take`): that keeps the per-frame cost to a
-dictionary lookup and two list appends.
+The layer's reader thread takes whatever the bus has as one batch of SocketCAN frames: the
+bus's own frame arrays where it delivers them (``recv_array``), else the python-can messages
+waiting, converted at the edge. If the bus fails (the rig process died),
+:attr:`CanLayer.link_error` says why and clock waits end at once. Control frames (CLOCK,
+SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded one by one, in order; the batch's sensor data
+frames are decoded and filed per stream with numpy, all at once, each unwrapped against the
+CLOCK it arrived after — the same result as frame by frame. A consumer takes a stream's
+frames with :meth:`CanLayer.take`.
 
 Sample indices: data frames carry the low 16 bits ``k16``; each is unwrapped against the last
 CLOCK's full ``k_now`` (the nearest index with those low bits). Frames that arrive before the
 first CLOCK cannot be placed and are counted as ``unsynced``.
 
 Supervision (rig-icd.md §3): a node is lost once the rig time (the last CLOCK's ``k_now``) has
-moved ``node_lost_s`` past the last sample index it reported (a data frame's last sample, a
-STATUS frame's ``k_now``); its STATUS state and error code are kept as reported.
+moved ``node_lost_s`` past the last sample index it reported: the later of its latest data
+frame's last sample and the ``k_now`` of its latest STATUS (shaker module: SHK_ACK/SHK_BUF,
+at the ``k_now`` they arrived at). Each is the latest report, not the largest ever, so one
+corrupt index cannot keep a silent node alive. Its STATUS state and error code are kept as
+reported.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -31,7 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 import icd
-from icd.frame_ring import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, frames_array
+from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, frames_array,
+                            frames_from_messages)
 
 __all__ = ["DATA_IDS", "NODE_FAILED", "NODE_FRAMES", "CanLayer", "NodeHealth", "NodeStatus",
            "RigLinkLost"]
@@ -56,9 +60,11 @@ _LAST_OFFSET = {icd.ENC_DATA: 2, icd.FORCE_DATA: 2, icd.ACC_DATA: 2, icd.FT6_A: 
 _STATUS_NODE = {icd.STATUS_BASE + n: name for name, n in icd.NODE_IDS.items()}
 _FRAME_NODE = {aid: name for name, ids in NODE_FRAMES.items() for aid in ids}
 _FRAME_NODE.update(_STATUS_NODE)
-_IS_DATA = np.zeros(0x800, dtype=bool)  # standard identifier → is a bulk data frame
-_IS_DATA[list(DATA_IDS)] = True
+_STREAMS = tuple(DATA_IDS)
+_STREAM_OF = np.full(0x800, -1, dtype=np.int64)  # standard identifier → data stream, or −1
+_STREAM_OF[list(_STREAMS)] = np.arange(len(_STREAMS))
 _FLAGS = CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG
+_MAX_BATCH = 4096  # messages read from a bus without frame arrays before they are filed
 
 
 class RigLinkLost(RuntimeError):
@@ -99,7 +105,7 @@ class NodeHealth:
     last_k: int | None
 
 
-class CanLayer(can.Listener):
+class CanLayer:
     """Decodes and supervises everything the rig sends on one bus."""
 
     def __init__(self, bus: can.BusABC, fs_hz: float, node_lost_s: float = 0.2) -> None:
@@ -109,11 +115,15 @@ class CanLayer(can.Listener):
         self._lock = threading.Lock()
         self._clock_changed = threading.Condition(self._lock)
         self._ack_arrived = threading.Condition(self._lock)
-        self._data: dict[int, list[bytes]] = {aid: [] for aid in DATA_IDS}
-        self._kref: dict[int, list[int]] = {aid: [] for aid in DATA_IDS}
-        # per CLOCK k_now (the first frame with that value): how many chunks and frames of
-        # each data stream had arrived before it, so a consumer can stop at that CLOCK
-        self._marks: dict[int, dict[int, tuple[int, int]]] = {}
+        # per data stream: chunks of (full k of each frame's first sample, raw values (n, 3)),
+        # and how many frames were filed and taken in all
+        self._chunks: dict[int, deque[tuple[NDArray[np.int64], NDArray[np.int16]]]] = {
+            aid: deque() for aid in DATA_IDS}
+        self._filed = dict.fromkeys(DATA_IDS, 0)
+        self._taken = dict.fromkeys(DATA_IDS, 0)
+        # per CLOCK k_now (the first frame with that value): how many frames of each data
+        # stream had been filed before it, so a consumer can stop at that CLOCK
+        self._marks: dict[int, dict[int, int]] = {}
         self.k_now: int | None = None
         self.k_now_wall_s: float | None = None  # time.monotonic() when k_now last changed
         self.hub_state: int | None = None
@@ -122,7 +132,8 @@ class CanLayer(can.Listener):
         self.shaker_module_state: int | None = None  # latest of SHK_BUF and SHK_ACK
         self._acks: dict[int, icd.ShakerAck] = {}
         self.status: dict[str, icd.Status] = {}
-        self.last_seen_k: dict[str, int] = {}
+        self._data_k: dict[str, int] = {}  # node → last sample of its latest data frame
+        self._report_k: dict[str, int] = {}  # node → k of its latest STATUS / CLOCK / …
         self.counters = {"frames": 0, "malformed": 0, "unknown": 0, "unsynced": 0}
         self._handlers = {
             icd.CLOCK: self._on_clock,
@@ -132,32 +143,35 @@ class CanLayer(can.Listener):
             **{aid: self._on_status for aid in _STATUS_NODE},
         }
         self.link_error: str | None = None
+        self._clocked = False  # a CLOCK frame was just handled
         self._stop = threading.Event()
-        if hasattr(bus, "recv_array"):  # frame arrays: read and file them in our own thread
-            self.notifier = None
-            self._reader = threading.Thread(target=self._read_batches, daemon=True,
-                                            args=(bus.recv_array, self._ingest_array),
-                                            name="can-reader")
-            self._reader.start()
-        elif hasattr(bus, "recv_many"):  # a batching bus: read whole batches in our own thread
-            self.notifier = None
-            self._reader = threading.Thread(target=self._read_batches, daemon=True,
-                                            args=(bus.recv_many, self._ingest),
-                                            name="can-reader")
-            self._reader.start()
-        else:
-            self.notifier = can.Notifier(bus, [self], timeout=0.05)
+        receive = getattr(bus, "recv_array", self._receive_messages)
+        self._reader = threading.Thread(target=self._read_batches, args=(receive,),
+                                        daemon=True, name="can-reader")
+        self._reader.start()
 
-    def _read_batches(self, receive, handle) -> None:
+    def _receive_messages(self, timeout_s: float) -> NDArray:
+        """The messages waiting on a bus without frame arrays (after up to ``timeout_s`` for
+        the first), as a frame array."""
+        msgs: list[can.Message] = []
+        msg = self.bus.recv(timeout_s)
+        while msg is not None:
+            msgs.append(msg)
+            if len(msgs) >= _MAX_BATCH:
+                break
+            msg = self.bus.recv(0.0)
+        return frames_from_messages(msgs)
+
+    def _read_batches(self, receive) -> None:
         while not self._stop.is_set():
             try:
                 batch = receive(0.05)
-            except can.CanError as exc:
+            except Exception as exc:  # noqa: BLE001 - a bus that cannot be read is a lost link
                 if not self._stop.is_set():
-                    self._link_failed(str(exc))
+                    self._link_failed(str(exc) or type(exc).__name__)
                 return
             if len(batch):
-                handle(batch)
+                self._ingest_array(batch)
 
     def _link_failed(self, why: str) -> None:
         with self._lock:
@@ -167,58 +181,80 @@ class CanLayer(can.Listener):
 
     # -- reader thread -----------------------------------------------------------------------
 
-    def on_message_received(self, msg: can.Message) -> None:
-        self._ingest((msg,))
-
-    def _ingest(self, batch) -> None:
-        """File or decode a batch of frames under one acquisition of the lock."""
-        data_store, krefs, handlers = self._data, self._kref, self._handlers
-        counters, unwrap = self.counters, icd.unwrap_k16
+    @property
+    def last_seen_k(self) -> dict[str, int]:
+        """Node → the last sample index it reported (see the module docstring)."""
         with self._lock:
-            counters["frames"] += len(batch)
-            for msg in batch:
-                aid = msg.arbitration_id
-                data = msg.data
-                if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
-                    counters["malformed"] += 1
-                    continue
-                store = data_store.get(aid)
-                if store is not None:
-                    if len(data) != 8:
-                        counters["malformed"] += 1
-                    elif self.k_now is None:
-                        counters["unsynced"] += 1
-                    else:
-                        store.append(bytes(data))
-                        kref = self.k_now
-                        krefs[aid].append(kref)
-                        k = unwrap(data[0] | (data[1] << 8), kref)
-                        self.last_seen_k[_FRAME_NODE[aid]] = k + _LAST_OFFSET[aid]
-                    continue
-                handler = handlers.get(aid)
-                if handler is None:
-                    if aid not in icd.HOST_IDS:
-                        counters["unknown"] += 1
-                elif len(data) != 8:
-                    counters["malformed"] += 1
-                else:
-                    handler(aid, bytes(data))
+            return self._last_seen()
+
+    def _last_seen(self) -> dict[str, int]:
+        out = dict(self._report_k)
+        for node, k in self._data_k.items():
+            out[node] = max(k, out.get(node, k))
+        return out
 
     def _ingest_array(self, frames: NDArray) -> None:
-        """:meth:`_ingest` for a SocketCAN frame array: runs of data frames are filed as arrays
-        (same result as frame by frame), every other frame is handled on its own, in order."""
+        """File a batch of SocketCAN frames: control frames one by one in order, then every
+        data frame at once, each unwrapped against the ``k_now`` it arrived after."""
         ids = frames["can_id"]
         # a flag bit (or an extended identifier) makes the id fall outside the table
-        is_data = (ids < 0x800) & _IS_DATA[np.minimum(ids, 0x7FF)]
+        stream = np.where(ids < 0x800, _STREAM_OF[np.minimum(ids, 0x7FF)], -1)
+        control_at = np.flatnonzero(stream < 0)
         with self._lock:
             self.counters["frames"] += len(frames)
-            start = 0
-            for j in [*np.flatnonzero(~is_data).tolist(), len(frames)]:
-                if j > start:
-                    self._file_data(frames[start:j])
-                if j < len(frames):
-                    self._ingest_control(int(ids[j]), frames[j])
-                start = j + 1
+            kref = [-1 if self.k_now is None else self.k_now]  # after 0, 1, … control frames
+            new_clocks: dict[int, int] = {}  # k_now of a CLOCK not seen before → its position
+            for j in control_at.tolist():
+                self._clocked = False
+                self._ingest_control(int(ids[j]), frames[j])
+                if self._clocked and self.k_now not in self._marks:
+                    new_clocks.setdefault(self.k_now, j)
+                kref.append(-1 if self.k_now is None else self.k_now)
+            if len(control_at) < len(frames):
+                self._file_data(frames, stream, control_at, np.asarray(kref), new_clocks)
+            else:
+                for k_now in new_clocks:
+                    self._mark(k_now, dict(self._filed))
+
+    def _file_data(self, frames: NDArray, stream: NDArray[np.int64], control_at: NDArray,
+                   kref: NDArray[np.int64], new_clocks: dict[int, int]) -> None:
+        at = np.flatnonzero(stream >= 0)
+        good = frames["len"][at] == 8
+        ref = kref[np.searchsorted(control_at, at)]
+        synced = ref >= 0
+        self.counters["malformed"] += int(at.size - np.count_nonzero(good))
+        self.counters["unsynced"] += int(np.count_nonzero(good & ~synced))
+        keep = good & synced
+        at, ref, stream = at[keep], ref[keep], stream[at[keep]]
+        filed_before = dict(self._filed)
+        if at.size:
+            rec = np.frombuffer(frames["data"][at].tobytes(), dtype=icd.TRIPLET_DTYPE)
+            k = icd.unwrap_k16_array(rec["k"], ref)
+            order = np.argsort(stream, kind="stable")  # by stream, arrival order kept within
+            bounds = np.searchsorted(stream[order], np.arange(len(_STREAMS) + 1)).tolist()
+            last_at: dict[str, tuple[int, int]] = {}  # node → (position, last sample)
+            for i, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
+                if hi == lo:
+                    continue
+                aid, rows = _STREAMS[i], order[lo:hi]
+                self._chunks[aid].append((k[rows], rec["v"][rows]))
+                self._filed[aid] += hi - lo
+                node, last = _FRAME_NODE[aid], int(rows[-1])
+                if node not in last_at or last_at[node][0] < last:
+                    last_at[node] = (last, int(k[last]) + _LAST_OFFSET[aid])
+            for node, (_, k_last) in last_at.items():
+                self._data_k[node] = k_last
+        for k_now, j in new_clocks.items():
+            before = np.searchsorted(at, j)
+            counts = np.bincount(stream[:before], minlength=len(_STREAMS)).tolist()
+            self._mark(k_now, {aid: filed_before[aid] + counts[i]
+                               for i, aid in enumerate(_STREAMS)})
+
+    def _mark(self, k_now: int, filed: dict[int, int]) -> None:
+        self._marks[k_now] = filed
+        if len(self._marks) > 64:  # nobody stops at CLOCKs this old
+            for k in sorted(self._marks)[:-32]:
+                del self._marks[k]
 
     def _ingest_control(self, can_id: int, frame) -> None:
         if can_id & _FLAGS:
@@ -233,74 +269,37 @@ class CanLayer(can.Listener):
         else:
             handler(can_id, frame["data"].tobytes())
 
-    def _file_data(self, run: NDArray) -> None:
-        good = run["len"] == 8
-        self.counters["malformed"] += int(run.size - np.count_nonzero(good))
-        run = run[good]
-        if not run.size:
-            return
-        if self.k_now is None:
-            self.counters["unsynced"] += int(run.size)
-            return
-        kref = self.k_now
-        ids = run["can_id"]
-        order = np.argsort(ids, kind="stable")  # by identifier, arrival order kept within
-        data = run["data"][order]
-        sorted_ids = ids[order]
-        starts = [0, *(np.flatnonzero(np.diff(sorted_ids)) + 1).tolist(), len(order)]
-        last_at: dict[str, tuple[int, int]] = {}  # node → (position, last sample)
-        for lo, hi in zip(starts[:-1], starts[1:]):
-            aid = int(sorted_ids[lo])
-            self._data[aid].append(data[lo:hi].tobytes())
-            self._kref[aid].extend([kref] * (hi - lo))
-            pos = int(order[hi - 1])
-            k16 = int(data[hi - 1, 0]) | (int(data[hi - 1, 1]) << 8)
-            node = _FRAME_NODE[aid]
-            if node not in last_at or last_at[node][0] < pos:
-                last_at[node] = (pos, icd.unwrap_k16(k16, kref) + _LAST_OFFSET[aid])
-        for node, (_, k) in last_at.items():
-            self.last_seen_k[node] = k
-
-    def on_error(self, exc: Exception) -> None:
-        with self._lock:
-            self.counters["malformed"] += 1
-
     def _on_clock(self, aid: int, data: bytes) -> None:
         c = icd.Clock.decode(data)
-        if c.k_now not in self._marks:
-            self._marks[c.k_now] = {a: (len(self._data[a]), len(self._kref[a]))
-                                    for a in DATA_IDS}
-            if len(self._marks) > 64:  # nobody stops at CLOCKs this old
-                for k in sorted(self._marks)[:-32]:
-                    del self._marks[k]
         self.k_now, self.hub_state = c.k_now, c.hub_state
+        self._clocked = True
         self.k_now_wall_s = time.monotonic()
-        self.last_seen_k["hub"] = c.k_now
+        self._report_k["hub"] = c.k_now
         self._clock_changed.notify_all()
 
     def _on_safety(self, aid: int, data: bytes) -> None:
         self.safety = icd.Safety.decode(data)
-        self.last_seen_k["safety"] = self.safety.k_now
+        self._report_k["safety"] = self.safety.k_now
 
     def _on_ack(self, aid: int, data: bytes) -> None:
         ack = icd.ShakerAck.decode(data)
         self._acks[ack.seq] = ack
         self.shaker_module_state = ack.module_state
         if self.k_now is not None:
-            self.last_seen_k["shaker_module"] = self.k_now
+            self._report_k["shaker_module"] = self.k_now
         self._ack_arrived.notify_all()
 
     def _on_buffer(self, aid: int, data: bytes) -> None:
         self.shaker_buffer = icd.ShakerBuffer.decode(data)
         self.shaker_module_state = self.shaker_buffer.module_state
         if self.k_now is not None:
-            self.last_seen_k["shaker_module"] = self.k_now
+            self._report_k["shaker_module"] = self.k_now
 
     def _on_status(self, aid: int, data: bytes) -> None:
         node = _STATUS_NODE[aid]
         st = icd.Status.decode(data)
         self.status[node] = st
-        self.last_seen_k[node] = max(self.last_seen_k.get(node, 0), st.k_now)
+        self._report_k[node] = st.k_now
 
     # -- consumers ---------------------------------------------------------------------------
 
@@ -313,27 +312,26 @@ class CanLayer(can.Listener):
         grant still being simulated."""
         with self._lock:
             mark = None if until_clock_k is None else self._marks.get(until_clock_k)
-            if mark is None:
-                payloads, krefs = self._data[aid], self._kref[aid]
-                self._data[aid], self._kref[aid] = [], []
-                self._shift_marks(aid, len(payloads), len(krefs))
-            else:
-                chunks, frames = mark[aid]
-                payloads, krefs = self._data[aid][:chunks], self._kref[aid][:frames]
-                del self._data[aid][:chunks], self._kref[aid][:frames]
-                self._shift_marks(aid, chunks, frames)
+            want = (self._filed[aid] if mark is None else mark[aid]) - self._taken[aid]
+            chunks, got = self._chunks[aid], []
+            while want > 0:
+                k, v = chunks[0]
+                if len(k) > want:
+                    chunks[0] = (k[want:], v[want:])
+                    k, v = k[:want], v[:want]
+                else:
+                    chunks.popleft()
+                got.append((k, v))
+                want -= len(k)
+                self._taken[aid] += len(k)
             if until_clock_k is not None:  # consumers stop at later CLOCKs from now on
                 for k in [k for k in self._marks if k < until_clock_k]:
                     del self._marks[k]
-        if not payloads:
+        if not got:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int16)
-        rec = np.frombuffer(b"".join(payloads), dtype=icd.TRIPLET_DTYPE)
-        return icd.unwrap_k16_array(rec["k"], np.asarray(krefs, dtype=np.int64)), rec["v"]
-
-    def _shift_marks(self, aid: int, chunks: int, frames: int) -> None:
-        for mark in self._marks.values():
-            c, f = mark[aid]
-            mark[aid] = (max(0, c - chunks), max(0, f - frames))
+        if len(got) == 1:
+            return got[0]
+        return np.concatenate([k for k, _ in got]), np.concatenate([v for _, v in got])
 
     def wait_clock(self, k_target: int, timeout_s: float) -> bool:
         """Block until a CLOCK frame reports ``k_now ≥ k_target`` (wall-clock timeout)."""
@@ -353,9 +351,10 @@ class CanLayer(can.Listener):
         """Health of every ICD node at the current rig time."""
         with self._lock:
             k_now = self.k_now
+            seen = self._last_seen()
             out = {}
             for name in icd.NODE_IDS:
-                last = self.last_seen_k.get(name)
+                last = seen.get(name)
                 st = self.status.get(name)
                 if last is None:
                     state = NodeStatus.MISSING
@@ -403,7 +402,4 @@ class CanLayer(can.Listener):
 
     def close(self) -> None:
         self._stop.set()
-        if self.notifier is not None:
-            self.notifier.stop()
-        else:
-            self._reader.join(timeout=2.0)
+        self._reader.join(timeout=2.0)

@@ -34,6 +34,8 @@ from bench import __version__
 __all__ = ["RunRecorder", "recover", "TOPICS"]
 
 _NUMBER_ARRAY = {"type": "array", "items": {"type": "number"}}
+#: channels whose mean per block also goes to /plot/scalar (a quick look in Foxglove)
+_PLOTTED = ("theta_cd", "stinger_force", "seat_accel", "grip_torque", "drive_voltage")
 TOPICS: dict[str, dict[str, Any]] = {
     "/raw/block": {"type": "object", "properties": {
         "k0": {"type": "integer"}, "n": {"type": "integer"},
@@ -124,22 +126,24 @@ class RunRecorder:
             self._flush()
 
     def block(self, k0: int, data: dict[str, np.ndarray]) -> None:
-        n = next(iter(data.values())).size
-        channels = {name: np.round(np.asarray(v, dtype=np.float64), 7)
-                    for name, v in data.items()}
-        message = {"k0": k0, "n": n, "channels": channels}
-        if all(np.isfinite(v).all() for v in channels.values()):
+        names = list(data)
+        values = np.vstack([np.asarray(v, dtype=np.float64) for v in data.values()])
+        rounded = np.round(values, 7)
+        message = {"k0": k0, "n": values.shape[1], "channels": dict(zip(names, rounded))}
+        if np.isfinite(rounded).all():
             # orjson writes the same shortest round-trip numbers as json, ~15× faster
             self._submit(lambda: self._add(
                 "/raw/block", k0, orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)))
         else:  # NaN stays NaN (orjson would write null)
             self.write("/raw/block", k0, {**message, "channels": {
-                name: v.tolist() for name, v in channels.items()}})
-        for name in ("theta_cd", "stinger_force", "seat_accel", "grip_torque",
-                     "drive_voltage"):
-            if name in data:
-                self.write("/plot/scalar", k0, {"k": k0, "name": name,
-                                                "value": float(np.mean(data[name]))})
+                name: v.tolist() for name, v in zip(names, rounded)}})
+        plotted = [(name, names.index(name)) for name in _PLOTTED if name in data]
+        if plotted:
+            means = values[[i for _, i in plotted]].mean(axis=1).tolist()
+            scalars = [{"k": k0, "name": name, "value": v}
+                       for (name, _), v in zip(plotted, means)]
+            self._submit(lambda: [self._add("/plot/scalar", k0, json.dumps(m).encode())
+                                  for m in scalars])
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         record = {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}

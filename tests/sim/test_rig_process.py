@@ -131,15 +131,16 @@ def _ingest_both(frames: np.ndarray) -> tuple[CanLayer, CanLayer]:
         def send(self, msg, timeout=None):
             pass
 
-    by_message, by_array = CanLayer(_Quiet(), 512.0), CanLayer(_Quiet(), 512.0)
+    by_frame, by_batch = CanLayer(_Quiet(), 512.0), CanLayer(_Quiet(), 512.0)
     try:
-        by_message._ingest(frame_ring.messages_from_frames(frames))
-        by_array._ingest_array(frames)
+        for i in range(len(frames)):
+            by_frame._ingest_array(frames[i:i + 1])
+        by_batch._ingest_array(frames)
     finally:
-        for layer in (by_message, by_array):
+        for layer in (by_frame, by_batch):
             layer.close()
             layer.bus.shutdown()
-    return by_message, by_array
+    return by_frame, by_batch
 
 
 _IDS = [icd.CLOCK, icd.SAFETY, icd.ENC_DATA, icd.FORCE_DATA, icd.ACC_DATA, icd.FT6_A, icd.FT6_B,
@@ -151,9 +152,10 @@ _IDS = [icd.CLOCK, icd.SAFETY, icd.ENC_DATA, icd.FORCE_DATA, icd.ACC_DATA, icd.F
                           st.sampled_from([8, 8, 8, 8, 3]), st.booleans()),
                 min_size=1, max_size=80))
 @settings(max_examples=60, deadline=None)
-def test_array_ingest_equals_frame_by_frame_ingest(spec):
-    """Filing data frames as arrays changes nothing: same streams, references, node times,
-    counters and decoded state as one frame at a time (CLOCK frames move k_now mid-batch)."""
+def test_batch_ingest_equals_frame_by_frame_ingest(spec):
+    """Filing a batch at once changes nothing: same streams, references, node times, CLOCK
+    marks, counters and decoded state as one frame at a time (CLOCK frames move k_now
+    mid-batch)."""
     n = len(spec)
     frames = np.zeros(n, dtype=frame_ring.CAN_FRAME_DTYPE)
     k_clock = 70_000
@@ -172,10 +174,12 @@ def test_array_ingest_equals_frame_by_frame_ingest(spec):
     assert a.counters == b.counters
     assert a.k_now == b.k_now and a.last_seen_k == b.last_seen_k
     assert a.status == b.status and a.safety == b.safety
-    for aid in icd.DATA_IDS:
-        ka, va = a.take(aid)
-        kb, vb = b.take(aid)
-        assert np.array_equal(ka, kb) and np.array_equal(va, vb)
+    clocks = [k for k in range(70_051, k_clock + 1, 51)]
+    for until in [*clocks[-40:], None]:  # what arrived before each CLOCK, then the rest
+        for aid in icd.DATA_IDS:
+            ka, va = a.take(aid, until)
+            kb, vb = b.take(aid, until)
+            assert np.array_equal(ka, kb) and np.array_equal(va, vb)
 
 
 def _run(transport: str, test: str, tmp_path, on_event=None, averages: int = 4):
