@@ -204,9 +204,12 @@ class CanLayer:
             self.counters["frames"] += len(frames)
             kref = [-1 if self.k_now is None else self.k_now]  # after 0, 1, … control frames
             new_clocks: dict[int, int] = {}  # k_now of a CLOCK not seen before → its position
-            for j in control_at.tolist():
+            control = frames[control_at]
+            payload = control["data"].tobytes()
+            for i, (j, can_id, length) in enumerate(zip(
+                    control_at.tolist(), control["can_id"].tolist(), control["len"].tolist())):
                 self._clocked = False
-                self._ingest_control(int(ids[j]), frames[j])
+                self._ingest_control(can_id, length, payload[8 * i: 8 * i + 8])
                 if self._clocked and self.k_now not in self._marks:
                     new_clocks.setdefault(self.k_now, j)
                 kref.append(-1 if self.k_now is None else self.k_now)
@@ -256,7 +259,7 @@ class CanLayer:
             for k in sorted(self._marks)[:-32]:
                 del self._marks[k]
 
-    def _ingest_control(self, can_id: int, frame) -> None:
+    def _ingest_control(self, can_id: int, length: int, data: bytes) -> None:
         if can_id & _FLAGS:
             self.counters["malformed"] += 1
             return
@@ -264,10 +267,10 @@ class CanLayer:
         if handler is None:
             if can_id not in icd.HOST_IDS:
                 self.counters["unknown"] += 1
-        elif frame["len"] != 8:
+        elif length != 8:
             self.counters["malformed"] += 1
         else:
-            handler(can_id, frame["data"].tobytes())
+            handler(can_id, data)
 
     def _on_clock(self, aid: int, data: bytes) -> None:
         c = icd.Clock.decode(data)

@@ -65,7 +65,7 @@ class RunExcitation:
             played = part.actuator.play(self.drive_written, part.loop.take(n), upto)
             ctx.recorder.write("/drive", self.drive_written, {
                 "k0": self.drive_written, "kind": part.actuator.drive_kind,
-                "values": np.round(played, 6).tolist()})
+                "values": np.round(played, 6)})
             part.drive.append(played)
         self.drive_written = upto
 

@@ -17,6 +17,7 @@ raised by the next call.
 from __future__ import annotations
 
 import json
+import math
 import queue
 import threading
 import time
@@ -63,6 +64,17 @@ TOPICS: dict[str, dict[str, Any]] = {
     "/plot/scalar": {"type": "object", "properties": {
         "k": {"type": "integer"}, "name": {"type": "string"}, "value": {"type": "number"}}},
 }
+
+
+def _json(message: dict[str, Any]) -> bytes:
+    """``message`` as JSON. orjson writes the same shortest round-trip numbers as json, ~15×
+    faster, but NaN as null: a message with a non-finite number goes through json, NaN kept."""
+    arrays = [v for v in message.values() if isinstance(v, np.ndarray)]
+    if arrays and all(np.isfinite(a).all() for a in arrays) and all(
+            math.isfinite(v) for v in message.values() if isinstance(v, float)):
+        return orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
+    plain = {key: v.tolist() if isinstance(v, np.ndarray) else v for key, v in message.items()}
+    return json.dumps(plain, allow_nan=True).encode()
 
 
 class RunRecorder:
@@ -115,7 +127,8 @@ class RunRecorder:
         return int(k * 1e9 / self.fs_hz)
 
     def write(self, topic: str, k: int, message: dict[str, Any]) -> None:
-        self._submit(lambda: self._add(topic, k, json.dumps(message, allow_nan=True).encode()))
+        """Queue ``message`` (JSON-able, numpy arrays allowed at its top level) on ``topic``."""
+        self._submit(lambda: self._add(topic, k, _json(message)))
 
     def _add(self, topic: str, k: int, data: bytes) -> None:
         self._seq += 1
@@ -131,10 +144,9 @@ class RunRecorder:
         rounded = np.round(values, 7)
         message = {"k0": k0, "n": values.shape[1], "channels": dict(zip(names, rounded))}
         if np.isfinite(rounded).all():
-            # orjson writes the same shortest round-trip numbers as json, ~15× faster
             self._submit(lambda: self._add(
                 "/raw/block", k0, orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)))
-        else:  # NaN stays NaN (orjson would write null)
+        else:
             self.write("/raw/block", k0, {**message, "channels": {
                 name: v.tolist() for name, v in zip(names, rounded)}})
         plotted = [(name, names.index(name)) for name in _PLOTTED if name in data]
