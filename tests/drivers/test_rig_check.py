@@ -69,6 +69,7 @@ def test_rig_check_against_the_standalone_rig_in_real_time():
         req = urllib.request.Request(f"http://127.0.0.1:{ctl_port}/fault", method="POST",
                                      data=b'{"kind": "node_silent", "node": "encoder"}')
         urllib.request.urlopen(req, timeout=5).read()
+        cmd[cmd.index("--seconds") + 1] = "1"
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
         assert out.returncode == 1
         assert json.loads(out.stdout)["nodes"]["encoder"]["state"] in ("missing", "lost")

@@ -54,7 +54,7 @@ def test_ring_delivers_every_frame_once_in_order_across_wraps(batches, seed):
             f = _frames(rng, n)
             if n > _CAP:  # bigger than the ring: the writer would wait for a reader
                 with pytest.raises(TimeoutError):
-                    host.send(f, timeout_s=0.05)
+                    host.send(f, timeout_s=0.005)
                 got.append(rig.receive(0.0))  # what fitted arrived, in order
                 sent.append(f[:_CAP])
                 continue
