@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/bench demo --out out
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 --dist worksteal
+	$(BIN)/python -m pytest -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.frf

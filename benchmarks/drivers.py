@@ -1,6 +1,6 @@
 """Benchmark: the host's CAN layer.
 
-1. Frames per second through the whole CAN layer — bus, Notifier reader thread, filing, bulk
+1. Frames per second through the whole CAN layer — bus, the layer's reader thread, filing, bulk
    numpy decoding, sample-index unwrapping and alignment into calibrated blocks — for the rig's
    own frame mix, on the in-process ``bdft_inproc`` bus and on python-can's ``virtual`` bus
    (target ≥ 50 000 frames/s, 20× the rig's ≈ 2 400 frames/s).
@@ -137,7 +137,7 @@ def main() -> None:
     print(f"{'path':<58}{'frames/s':>12}{'x rig rate':>12}")
     for interface in ("bdft_inproc", "virtual"):
         rate, frames, samples = through_layer(batches, interface)
-        print(f"{'bus → Notifier → layer → aligned blocks, ' + interface:<58}{rate:>12.0f}"
+        print(f"{'bus → reader thread → layer → aligned blocks, ' + interface:<58}{rate:>12.0f}"
               f"{rate / 2168:>12.1f}")
     s_rate, n_rate = decode_only(batches)
     print(f"{'decode data frames: struct per frame':<58}{s_rate:>12.0f}")

@@ -10,6 +10,30 @@ from protocols.definition import TestDefinition
 
 FS_HZ = 512.0
 
+#: The modules that take longest (seconds on two workers, 2026-12-17), collected first: the
+#: README's test command hands out whole modules (``--dist loadfile``, so a module's fixture
+#: runs once), and longest first the two workers end close together. Order only, no outcome.
+SLOWEST_MODULES = (
+    "tests/protocols/test_record_lengths.py",  # 53
+    "tests/ui/test_page.py",  # 41
+    "tests/service/test_api.py",  # 39
+    "tests/protocols/test_combined.py",  # 33
+    "tests/protocols/test_engine.py",  # 32
+    "tests/protocols/test_multisine_runs.py",  # 32
+    "tests/sim/test_rig_process.py",  # 29
+    "tests/service/test_contract.py",  # 28
+    "tests/protocols/test_platform_stream.py",  # 24, real time
+    "tests/protocols/test_runner.py",  # 23
+    "tests/sim/test_physics_truth.py",  # 20
+    "tests/protocols/test_campaign.py",  # 20
+    "tests/drivers/test_rig_check.py",  # 11
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {module: i for i, module in enumerate(SLOWEST_MODULES)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
+
 
 def short_frames(d: TestDefinition, seconds: float = 5.0) -> TestDefinition:
     """The same test with records and every control frame ``seconds`` long: it converges and
