@@ -16,8 +16,8 @@ first CLOCK cannot be placed and are counted as ``unsynced``.
 Supervision (rig-icd.md §3): a node is lost once the rig time (the last CLOCK's ``k_now``) has
 moved ``node_lost_s`` past the last sample index it reported: the later of its latest data
 frame's last sample and the ``k_now`` of its latest STATUS (shaker module: SHK_ACK/SHK_BUF,
-at the ``k_now`` they arrived at). Each is the latest report, not the largest ever, so one
-corrupt index cannot keep a silent node alive. Its STATUS state and error code are kept as
+at the ``k_now`` they arrived at). Each is the latest report, not the largest ever: a corrupt
+index is forgotten at the node's next report. Its STATUS state and error code are kept as
 reported.
 """
 
@@ -181,18 +181,6 @@ class CanLayer:
 
     # -- reader thread -----------------------------------------------------------------------
 
-    @property
-    def last_seen_k(self) -> dict[str, int]:
-        """Node → the last sample index it reported (see the module docstring)."""
-        with self._lock:
-            return self._last_seen()
-
-    def _last_seen(self) -> dict[str, int]:
-        out = dict(self._report_k)
-        for node, k in self._data_k.items():
-            out[node] = max(k, out.get(node, k))
-        return out
-
     def _ingest_array(self, frames: NDArray) -> None:
         """File a batch of SocketCAN frames: control frames one by one in order, then every
         data frame at once, each unwrapped against the ``k_now`` it arrived after."""
@@ -305,6 +293,18 @@ class CanLayer:
         self._report_k[node] = st.k_now
 
     # -- consumers ---------------------------------------------------------------------------
+
+    @property
+    def last_seen_k(self) -> dict[str, int]:
+        """Node → the last sample index it reported (see the module docstring)."""
+        with self._lock:
+            return self._last_seen()
+
+    def _last_seen(self) -> dict[str, int]:
+        out = dict(self._report_k)
+        for node, k in self._data_k.items():
+            out[node] = max(k, out.get(node, k))
+        return out
 
     def take(self, aid: int, until_clock_k: int | None = None
              ) -> tuple[NDArray[np.int64], NDArray[np.int16]]:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import time
+
+import can
 import numpy as np
 import pytest
 from scipy import signal
@@ -33,6 +36,21 @@ SLOWEST_MODULES = (
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     rank = {module: i for i, module in enumerate(SLOWEST_MODULES)}
     items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
+
+
+class QuietBus(can.BusABC):
+    """A bus on which nothing arrives: tests feed a :class:`~drivers.can_layer.CanLayer`
+    frame arrays themselves (``_ingest_array``)."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="quiet")
+
+    def _recv_internal(self, timeout):
+        time.sleep(min(timeout or 0.0, 0.01))
+        return None, False
+
+    def send(self, msg, timeout=None) -> None:
+        pass
 
 
 def short_frames(d: TestDefinition, seconds: float = 5.0) -> TestDefinition:

@@ -10,11 +10,14 @@ import pytest
 
 import icd
 from icd.calibration import Calibration
+from drivers.can_layer import CanLayer, NodeStatus
 from drivers.config import RigConfig
+from icd.frame_ring import frames_array
 from drivers.streams import Block
 from sim_hw.model.linear import OUTPUTS
 from sim_hw.model.params import RealismParams, RigPhysics
 from sim_hw.rig import FaultRequest, SimRigConfig
+from tests.conftest import QuietBus
 
 NO_NOISE = SimRigConfig(physics=RigPhysics(realism=RealismParams(
     angle_noise_rad=0, force_noise_n=0, accel_noise_m_s2=0, grip_noise_counts=0,
@@ -168,3 +171,28 @@ def test_pipelined_clock_grants_one_step_ahead_and_data_stops_at_its_clock(conne
     with pytest.raises(ValueError, match="whole steps"):
         with clock.pipelined():
             clock.advance(step // 2)
+
+
+def test_a_corrupt_index_is_forgotten_at_the_nodes_next_report():
+    """A node's last report is its latest, not its largest: a STATUS claiming a sample far
+    ahead does not keep the node alive once it has reported again and gone silent."""
+    layer = CanLayer(QuietBus(), 512.0, node_lost_s=0.2)
+    status_id = icd.STATUS_BASE + icd.NODE_IDS["encoder"]
+
+    def feed(k_now: int, *status_k: int) -> None:
+        payloads = [icd.Clock(k_now, 512, icd.HubState.RUNNING).encode(),
+                    *(icd.Status(icd.NodeState.OK, 0, k).encode() for k in status_k)]
+        rows = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(-1, 8)
+        layer._ingest_array(frames_array(np.array([icd.CLOCK] + [status_id] * len(status_k)),
+                                         rows))
+    try:
+        feed(1000, 60_000)  # 115 s ahead of the rig's clock
+        assert layer.last_seen_k["encoder"] == 60_000
+        feed(1051, 1051)
+        assert layer.last_seen_k["encoder"] == 1051
+        feed(1051 + 102)
+        assert layer.nodes()["encoder"].state is NodeStatus.OK
+        feed(1051 + 103)  # 0.2 s of silence
+        assert layer.nodes()["encoder"].state is NodeStatus.LOST
+    finally:
+        layer.close()

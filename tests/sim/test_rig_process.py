@@ -11,7 +11,6 @@ import sys
 import time
 from multiprocessing import shared_memory
 
-import can
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -24,7 +23,7 @@ from drivers.can_layer import CanLayer
 from icd import frame_ring
 from protocols.definition import load_definition
 from protocols.runner import TestRunner
-from tests.conftest import short_frames
+from tests.conftest import QuietBus, short_frames
 
 _CAP = 64
 
@@ -120,18 +119,7 @@ def test_a_closed_peer_is_seen_as_gone_after_its_last_frames():
 
 
 def _ingest_both(frames: np.ndarray) -> tuple[CanLayer, CanLayer]:
-    class _Quiet(can.BusABC):  # no reader thread: the test feeds the layers itself
-        def __init__(self):
-            super().__init__(channel="quiet")
-
-        def _recv_internal(self, timeout):
-            time.sleep(min(timeout or 0.0, 0.01))
-            return None, False
-
-        def send(self, msg, timeout=None):
-            pass
-
-    by_frame, by_batch = CanLayer(_Quiet(), 512.0), CanLayer(_Quiet(), 512.0)
+    by_frame, by_batch = CanLayer(QuietBus(), 512.0), CanLayer(QuietBus(), 512.0)
     try:
         for i in range(len(frames)):
             by_frame._ingest_array(frames[i:i + 1])
