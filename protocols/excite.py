@@ -253,8 +253,9 @@ def estimate(ctx: RunContext) -> None:
 
 
 def ramp_down(ctx: RunContext) -> None:
-    """Ramp every actuator to zero over the same 0.1 s and switch it off (clean-up: runs
-    whatever happened; nothing to do if no actuator was about to start)."""
+    """Ramp every actuator to zero over the same 0.1 s, then switch them off in reverse start
+    order (clean-up: runs whatever happened; nothing to do if no actuator was about to
+    start)."""
     excitation = ctx.excitation
     if excitation is None:
         return
@@ -263,15 +264,23 @@ def ramp_down(ctx: RunContext) -> None:
     clock = ctx.rig.clock
     excitation.on = False
     n_ramp = clock.seconds(_RAMP_DOWN_S)
+    errors: list[str] = []
     try:
         k = clock.k
         for actuator in excitation.actuators:
             actuator.begin_stop(k, n_ramp, excitation.drive_written)
         clock.advance(n_ramp)
         ctx.result.k_excitation_off = clock.k
-        for actuator in excitation.actuators:
-            actuator.end_stop()
     except (ShakerError, PlatformError, RigLinkLost) as exc:
-        ctx.enter(RunState.RAMP_DOWN_ERROR, str(exc))
+        errors.append(str(exc))
+    # last started, first off: a shaker left enabled while the platform parks (seconds of rig
+    # time) would run out of drive and trip its underrun fault; each is tried whatever the other did
+    for actuator in reversed(excitation.actuators):
+        try:
+            actuator.end_stop()
+        except (ShakerError, PlatformError, RigLinkLost) as exc:
+            errors.append(str(exc))
+    if errors:
+        ctx.enter(RunState.RAMP_DOWN_ERROR, "; ".join(errors))
     if ctx.result.k_excitation_off is None:
         ctx.result.k_excitation_off = clock.k

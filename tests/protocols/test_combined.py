@@ -7,6 +7,8 @@ import json
 import numpy as np
 import pytest
 
+import icd
+
 from bench.analysis.frf import FRF
 from bench.session import open_session
 from protocols.campaign import run_campaign
@@ -47,6 +49,16 @@ def _inside(combined, name):
 @pytest.mark.parametrize("name", ["h_fdft", "h_bdft"])
 def test_fdbt_frfs_are_inside_their_bounds(combined, name):
     assert _inside(combined, name) >= 0.9
+
+
+def test_the_combined_run_leaves_the_shaker_module_disabled_not_faulted(combined):
+    """Both actuators are switched off, the shaker first: a module left enabled while the
+    platform parks runs out of drive and trips its underrun fault."""
+    session, result, _, _ = combined
+    assert result.runs["fdbt"].state == "done"
+    module = session.sim.rig.shaker
+    assert module.state == icd.ModuleState.DISABLED, module.interlocks
+    assert session.rig.layer.shaker_module_state == icd.ModuleState.DISABLED
 
 
 def test_fdbt_gives_both_frfs_to_0_05_db(combined):
