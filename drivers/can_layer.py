@@ -1,7 +1,8 @@
-"""The host's CAN layer: one reader thread, ICD decoding, sample-index unwrapping, supervision.
+"""The host's CAN layer: reading the bus, ICD decoding, sample-index unwrapping, supervision.
 
-The layer's reader thread takes whatever the bus has as one batch of SocketCAN frames: the
-bus's own frame arrays where it delivers them (``recv_array``), else the python-can messages
+The layer's reader thread (in virtual time: the thread that waits for a CLOCK or an ACK,
+``read_on_demand``) takes whatever the bus has as one batch of SocketCAN frames: the bus's
+own frame arrays where it delivers them (``recv_array``), else the python-can messages
 waiting, converted at the edge. If the bus fails (the rig process died),
 :attr:`CanLayer.link_error` says why and clock waits end at once. Control frames (CLOCK,
 SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded one by one, in order; the batch's sensor data
@@ -28,6 +29,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Callable
 
 import can
 import numpy as np
@@ -108,7 +110,12 @@ class NodeHealth:
 class CanLayer:
     """Decodes and supervises everything the rig sends on one bus."""
 
-    def __init__(self, bus: can.BusABC, fs_hz: float, node_lost_s: float = 0.2) -> None:
+    def __init__(self, bus: can.BusABC, fs_hz: float, node_lost_s: float = 0.2, *,
+                 read_on_demand: bool = False) -> None:
+        """``read_on_demand``: no reader thread; the bus is read while :meth:`wait_clock` or
+        :meth:`wait_ack` waits. For virtual time, where a rig sends nothing that a wait has
+        not asked for (a grant, a command), and the waiting thread is spared two thread
+        switches per step."""
         self.bus = bus
         self.fs_hz = float(fs_hz)
         self.node_lost_n = int(round(node_lost_s * fs_hz))
@@ -145,10 +152,12 @@ class CanLayer:
         self.link_error: str | None = None
         self._clocked = False  # a CLOCK frame was just handled
         self._stop = threading.Event()
-        receive = getattr(bus, "recv_array", self._receive_messages)
-        self._reader = threading.Thread(target=self._read_batches, args=(receive,),
-                                        daemon=True, name="can-reader")
-        self._reader.start()
+        self._receive = getattr(bus, "recv_array", self._receive_messages)
+        self._reader: threading.Thread | None = None
+        if not read_on_demand:
+            self._reader = threading.Thread(target=self._read_batches, daemon=True,
+                                            name="can-reader")
+            self._reader.start()
 
     def _receive_messages(self, timeout_s: float) -> NDArray:
         """The messages waiting on a bus without frame arrays (after up to ``timeout_s`` for
@@ -162,16 +171,22 @@ class CanLayer:
             msg = self.bus.recv(0.0)
         return frames_from_messages(msgs)
 
-    def _read_batches(self, receive) -> None:
-        while not self._stop.is_set():
-            try:
-                batch = receive(0.05)
-            except Exception as exc:  # noqa: BLE001 - a bus that cannot be read is a lost link
-                if not self._stop.is_set():
-                    self._link_failed(str(exc) or type(exc).__name__)
-                return
-            if len(batch):
-                self._ingest_array(batch)
+    def _read_batches(self) -> None:
+        while not self._stop.is_set() and self._read_once(0.05):
+            pass
+
+    def _read_once(self, timeout_s: float) -> bool:
+        """File what the bus has (after up to ``timeout_s`` for the first); False once the
+        link is lost."""
+        try:
+            batch = self._receive(timeout_s)
+        except Exception as exc:  # noqa: BLE001 - a bus that cannot be read is a lost link
+            if not self._stop.is_set():
+                self._link_failed(str(exc) or type(exc).__name__)
+            return False
+        if len(batch):
+            self._ingest_array(batch)
+        return True
 
     def _link_failed(self, why: str) -> None:
         with self._lock:
@@ -338,17 +353,34 @@ class CanLayer:
 
     def wait_clock(self, k_target: int, timeout_s: float) -> bool:
         """Block until a CLOCK frame reports ``k_now ≥ k_target`` (wall-clock timeout)."""
-        with self._clock_changed:
-            return self._clock_changed.wait_for(
-                lambda: self.link_error is not None
-                or (self.k_now is not None and self.k_now >= k_target), timeout_s
-            ) and self.link_error is None
+        return self._wait(self._clock_changed, timeout_s,
+                          lambda: self.k_now is not None and self.k_now >= k_target
+                          ) and self.link_error is None
 
     def wait_ack(self, seq: int, timeout_s: float) -> icd.ShakerAck | None:
-        with self._ack_arrived:
-            self._ack_arrived.wait_for(lambda: seq in self._acks or self.link_error is not None,
-                                       timeout_s)
+        self._wait(self._ack_arrived, timeout_s, lambda: seq in self._acks)
+        with self._lock:
             return self._acks.pop(seq, None)
+
+    def _wait(self, changed: threading.Condition, timeout_s: float,
+              done: Callable[[], bool]) -> bool:
+        """Until ``done()`` (checked under the lock) or the link is lost; False on timeout.
+        Reading on demand, this thread reads the bus meanwhile."""
+        def over() -> bool:
+            return self.link_error is not None or done()
+
+        if self._reader is not None:
+            with changed:
+                return changed.wait_for(over, timeout_s)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                if over():
+                    return True
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            self._read_once(min(left, 0.05))
 
     def nodes(self) -> dict[str, NodeHealth]:
         """Health of every ICD node at the current rig time."""
@@ -405,4 +437,5 @@ class CanLayer:
 
     def close(self) -> None:
         self._stop.set()
-        self._reader.join(timeout=2.0)
+        if self._reader is not None:
+            self._reader.join(timeout=2.0)

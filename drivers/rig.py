@@ -35,7 +35,8 @@ class RigConnection:
     def open(cls, config: RigConfig, *, simulated_time: bool, with_platform: bool = True,
              step_s: float = 0.1) -> RigConnection:
         bus = open_can(config.can)
-        layer = CanLayer(bus, config.fs_hz, config.limits.node_lost_s)
+        layer = CanLayer(bus, config.fs_hz, config.limits.node_lost_s,
+                         read_on_demand=simulated_time)
         platform = None
         try:
             if with_platform:

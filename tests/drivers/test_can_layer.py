@@ -163,6 +163,8 @@ def test_pipelined_clock_grants_one_step_ahead_and_data_stops_at_its_clock(conne
             while sim.rig.k < clock.k + step and time.monotonic() < deadline:
                 time.sleep(0.005)
             assert sim.rig.k == clock.k + step
+            # the next step's frames are in the layer (read by its thread, or here on demand)
+            assert rig.layer.wait_clock(clock.k + step, 5.0)
             blocks = [b for b in rig.streams.poll(until_clock_k=clock.k) if b.n]
             assert blocks and blocks[-1].k0 + blocks[-1].n <= clock.k
         ahead = rig.layer.take(icd.ENC_DATA)[0]  # what the fence held back: the next step's
