@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 
 import icd
 from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, frames_array,
-                            frames_from_messages)
+                            frames_waiting)
 
 __all__ = ["DATA_IDS", "NODE_FAILED", "NODE_FRAMES", "CanLayer", "NodeHealth", "NodeStatus",
            "RigLinkLost"]
@@ -66,7 +66,6 @@ _STREAMS = tuple(DATA_IDS)
 _STREAM_OF = np.full(0x800, -1, dtype=np.int64)  # standard identifier → data stream, or −1
 _STREAM_OF[list(_STREAMS)] = np.arange(len(_STREAMS))
 _FLAGS = CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG
-_MAX_BATCH = 4096  # messages read from a bus without frame arrays before they are filed
 
 
 class RigLinkLost(RuntimeError):
@@ -152,24 +151,13 @@ class CanLayer:
         self.link_error: str | None = None
         self._clocked = False  # a CLOCK frame was just handled
         self._stop = threading.Event()
-        self._receive = getattr(bus, "recv_array", self._receive_messages)
+        self._receive = getattr(bus, "recv_array", None) or (
+            lambda timeout_s: frames_waiting(bus.recv, timeout_s))
         self._reader: threading.Thread | None = None
         if not read_on_demand:
             self._reader = threading.Thread(target=self._read_batches, daemon=True,
                                             name="can-reader")
             self._reader.start()
-
-    def _receive_messages(self, timeout_s: float) -> NDArray:
-        """The messages waiting on a bus without frame arrays (after up to ``timeout_s`` for
-        the first), as a frame array."""
-        msgs: list[can.Message] = []
-        msg = self.bus.recv(timeout_s)
-        while msg is not None:
-            msgs.append(msg)
-            if len(msgs) >= _MAX_BATCH:
-                break
-            msg = self.bus.recv(0.0)
-        return frames_from_messages(msgs)
 
     def _read_batches(self) -> None:
         while not self._stop.is_set() and self._read_once(0.05):

@@ -26,6 +26,7 @@ import select
 import socket
 import threading
 import time
+from collections.abc import Callable
 from multiprocessing import shared_memory
 
 import can
@@ -33,7 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["CAN_EFF_FLAG", "CAN_ERR_FLAG", "CAN_FRAME_DTYPE", "CAN_RTR_FLAG", "FrameRing",
-           "PeerGone", "RingEndpoint", "frames_array", "frames_from_messages", "lookup",
+           "PeerGone", "RingEndpoint", "frames_array", "frames_from_messages", "frames_waiting",
+           "lookup",
            "messages_from_frames", "publish", "ring_block_size",
            "withdraw"]
 
@@ -98,6 +100,20 @@ def frames_from_messages(msgs: list[can.Message]) -> NDArray:
         lens[i] = n
         data[i, :n] = np.frombuffer(bytes(m.data[:n]), dtype=np.uint8)
     return out
+
+
+def frames_waiting(recv: Callable[[float], can.Message | None], timeout_s: float,
+                   max_frames: int = 4096) -> NDArray:
+    """The messages a python-can style ``recv(timeout)`` has waiting (after up to
+    ``timeout_s`` for the first; at most ``max_frames``), as a frame array."""
+    msgs: list[can.Message] = []
+    msg = recv(timeout_s)
+    while msg is not None:
+        msgs.append(msg)
+        if len(msgs) >= max_frames:
+            break
+        msg = recv(0.0)
+    return frames_from_messages(msgs)
 
 
 def messages_from_frames(frames: NDArray, timestamps_s: NDArray | None = None

@@ -25,8 +25,10 @@ from icd import mavlink as mav_icd  # selects MAVLink 2 before pymavlink.mavutil
 
 import can  # noqa: E402
 import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
+from icd.frame_ring import frames_waiting  # noqa: E402
 from sim_hw.rig import SimRig, SimRigConfig  # noqa: E402
 
 __all__ = ["BusLink", "CanLink", "EmbeddedSimRig", "SimRigRunner", "open_platform_link"]
@@ -37,7 +39,9 @@ Mode = Literal["virtual", "realtime"]
 
 
 class CanLink(Protocol):
-    def recv(self, timeout: float | None = None) -> can.Message | None: ...
+    def recv_frames(self, timeout: float) -> NDArray:
+        """The host's frames waiting (after up to ``timeout`` s for the first), as a frame
+        array."""
     def send_many(self, msgs: list[can.Message]) -> None: ...
     def shutdown(self) -> None: ...
 
@@ -51,8 +55,11 @@ class BusLink:
         if hasattr(bus, "send_array"):
             self.send_frames = bus.send_array
 
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        return self.bus.recv(timeout=timeout or 0.0)
+    def recv_frames(self, timeout: float) -> NDArray:
+        recv_array = getattr(self.bus, "recv_array", None)
+        if recv_array is not None:
+            return recv_array(timeout)
+        return frames_waiting(self.bus.recv, timeout)
 
     def send_many(self, msgs: list[can.Message]) -> None:
         batch = getattr(self.bus, "send_many", None)
@@ -128,18 +135,18 @@ class SimRigRunner:
 
     def _run_virtual(self) -> None:
         while not self._stop.is_set():
-            msg = self.can.recv(timeout=0.05)
-            if msg is None:
-                continue
-            k_until = self.rig.handle_can(msg)
-            if k_until is None:
-                if self.rig.has_frames:  # an ACK answers at once
-                    self._flush()
-                continue
-            self._drain_mavlink()
-            if k_until > self.rig.k:
-                self.rig.advance(k_until - self.rig.k)
-            self._flush(clock=True)
+            frames = self.can.recv_frames(0.05)
+            while len(frames):
+                used, k_until = self.rig.handle_frames(frames)
+                frames = frames[used:]
+                if k_until is None:
+                    if self.rig.has_frames:  # an ACK answers at once
+                        self._flush()
+                    continue
+                self._drain_mavlink()
+                if k_until > self.rig.k:
+                    self.rig.advance(k_until - self.rig.k)
+                self._flush(clock=True)
 
     def _run_realtime(self) -> None:
         t0 = time.monotonic()
@@ -150,8 +157,9 @@ class SimRigRunner:
             return k_start + (time.monotonic() - t0) * fs
 
         while not self._stop.is_set():
-            while (msg := self.can.recv(timeout=0.0)) is not None:
-                self.rig.handle_can(msg)
+            frames = self.can.recv_frames(0.0)
+            while len(frames):  # grants mean nothing in real time
+                frames = frames[self.rig.handle_frames(frames)[0]:]
             self._drain_mavlink(wall_k)
             target = k_start + int((time.monotonic() - t0) * fs)
             if target > self.rig.k:

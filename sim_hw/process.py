@@ -53,17 +53,13 @@ _names = itertools.count()
 
 
 class RingLink:
-    """The rig's CAN link over the ring: host frames in one at a time, its own in arrays."""
+    """The rig's CAN link over the ring: frame arrays both ways."""
 
     def __init__(self, endpoint: frame_ring.RingEndpoint) -> None:
         self.endpoint = endpoint
-        self._pending: list = []
 
-    def recv(self, timeout: float | None = None):
-        if not self._pending:
-            frames = self.endpoint.receive(timeout or 0.0)
-            self._pending = frame_ring.messages_from_frames(frames)[::-1]
-        return self._pending.pop() if self._pending else None
+    def recv_frames(self, timeout: float) -> NDArray:
+        return self.endpoint.receive(timeout)
 
     def send_frames(self, frames: NDArray) -> None:
         self.endpoint.send(frames)

@@ -1,6 +1,6 @@
 """The simulated rig: physics, CAN nodes, shaker module and platform on one sample clock.
 
-:class:`SimRig` is transport-agnostic. Host frames go in through :meth:`SimRig.handle_can`,
+:class:`SimRig` is transport-agnostic. Host frames go in through :meth:`SimRig.handle_frames`,
 MAVLink messages through :meth:`SimRig.handle_mavlink`; :meth:`SimRig.advance` simulates the
 next samples and returns every CAN frame the rig's nodes put on the bus in that span, in
 sample order (MAVLink goes out through the platform's encoder). The runner
@@ -27,7 +27,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 import icd
 from icd.calibration import Calibration
-from icd.frame_ring import CAN_FRAME_DTYPE, frames_array, messages_from_frames
+from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_FRAME_DTYPE, CAN_RTR_FLAG,
+                            frames_array, messages_from_frames)
 from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
 from sim_hw.model.params import RigPhysics
 from sim_hw.model.plant import DiscretePlant
@@ -221,37 +222,61 @@ class SimRig:
 
     # -- host input --------------------------------------------------------------------------
 
-    def handle_can(self, msg: can.Message) -> int | None:
-        """Act on one host frame; return ``k_until`` if it is a SIM_GRANT."""
+    def handle_frames(self, frames: NDArray) -> tuple[int, int | None]:
+        """Act on host frames (a :data:`~icd.frame_ring.CAN_FRAME_DTYPE` array) in order, up to
+        and including the first SIM_GRANT: (frames used, its ``k_until``, or None if there
+        was none). Runs of drive frames go to the shaker module as arrays."""
+        ids = frames["can_id"].tolist()
+        lens = frames["len"].tolist()
         with self.lock:
-            aid, data = msg.arbitration_id, bytes(msg.data)
-            if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
-                self.counters["malformed"] += 1
-                return None
-            if aid not in icd.HOST_IDS:
-                if aid not in icd.RIG_IDS:
-                    self.counters["unknown"] += 1
-                return None
-            if len(data) != 8:
-                self.counters["malformed"] += 1
-                return None
-            self.counters["host_frames"] += 1
-            if aid == icd.HOST_HB:
-                self.shaker.on_heartbeat(self.k)
-            elif aid == icd.SHK_CMD:
-                cmd = icd.ShakerCmd.decode(data)
-                result, state = self.shaker.command(
-                    cmd.cmd, self.k, estop=self.estop, attached=self.setup.shaker_attached
-                )
-                if "shaker_module" not in self.faults.silent:
-                    self._emit(self.k, 0, icd.SHK_ACK,
-                               icd.ShakerAck(cmd.cmd, cmd.seq, result, state).encode())
-            elif aid == icd.SHK_DRIVE:
-                k16, *raw = icd.decode_triplet(data)
-                self.shaker.write_drive(icd.unwrap_k16(k16, self.k), tuple(raw))
-            else:
-                return icd.decode_grant(data)
+            i = 0
+            while i < len(ids):
+                j = i
+                while j < len(ids) and ids[j] == icd.SHK_DRIVE and lens[j] == 8:
+                    j += 1
+                if j > i:  # frames i … j−1: drive triplets
+                    rec = np.frombuffer(frames["data"][i:j].tobytes(), dtype=icd.TRIPLET_DTYPE)
+                    self.shaker.write_drive_rows(icd.unwrap_k16_array(rec["k"], self.k),
+                                                 rec["v"])
+                    self.counters["host_frames"] += j - i
+                    i = j
+                    continue
+                k_until = self._handle(ids[i], lens[i], frames["data"][i].tobytes())
+                i += 1
+                if k_until is not None:
+                    return i, k_until
+            return i, None
+
+    def _handle(self, can_id: int, length: int, data: bytes) -> int | None:
+        """Act on one host frame (``can_id`` with the SocketCAN flag bits); return ``k_until``
+        if it is a SIM_GRANT."""
+        if can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG):
+            self.counters["malformed"] += 1
             return None
+        if can_id not in icd.HOST_IDS:
+            if can_id not in icd.RIG_IDS:
+                self.counters["unknown"] += 1
+            return None
+        if length != 8:
+            self.counters["malformed"] += 1
+            return None
+        self.counters["host_frames"] += 1
+        if can_id == icd.HOST_HB:
+            self.shaker.on_heartbeat(self.k)
+        elif can_id == icd.SHK_CMD:
+            cmd = icd.ShakerCmd.decode(data)
+            result, state = self.shaker.command(
+                cmd.cmd, self.k, estop=self.estop, attached=self.setup.shaker_attached
+            )
+            if "shaker_module" not in self.faults.silent:
+                self._emit(self.k, 0, icd.SHK_ACK,
+                           icd.ShakerAck(cmd.cmd, cmd.seq, result, state).encode())
+        elif can_id == icd.SHK_DRIVE:
+            k16, *raw = icd.decode_triplet(data)
+            self.shaker.write_drive(icd.unwrap_k16(k16, self.k), tuple(raw))
+        else:
+            return icd.decode_grant(data)
+        return None
 
     def handle_mavlink(self, msg, arrival_k: float | None = None) -> None:
         """Act on one MAVLink message read now; ``arrival_k``: when it arrived (see

@@ -117,12 +117,27 @@ class ShakerModule:
                 self._values[k % self.capacity] = counts * self.p.drive_v_per_count
                 self._valid[k % self.capacity] = True
 
+    def write_drive_rows(self, k0: NDArray[np.int64], raw: NDArray[np.int16]) -> None:
+        """:meth:`write_drive` for many frames at once (``raw``: (frames, 3) counts, in the
+        order they arrived: a later frame's sample replaces an earlier one's)."""
+        if self.state != ModuleState.ENABLED:
+            return
+        ks = (k0[:, None] + np.arange(raw.shape[1])).ravel()
+        volts = raw.ravel() * self.p.drive_v_per_count
+        keep = (ks >= self.k_play) & (ks < self.k_play + self.capacity)
+        ks, volts = ks[keep], volts[keep]
+        _, last = np.unique(ks[::-1], return_index=True)  # the last frame for each sample
+        pick = ks.size - 1 - last
+        self._values[ks[pick] % self.capacity] = volts[pick]
+        self._valid[ks[pick] % self.capacity] = True
+
     @property
     def k_end(self) -> int:
         """First sample index at or after the play position with no drive buffered."""
-        idx = (self.k_play + np.arange(self.capacity)) % self.capacity
-        missing = np.flatnonzero(~self._valid[idx])
-        return self.k_play + (int(missing[0]) if missing.size else self.capacity)
+        i = self.k_play % self.capacity
+        ahead = np.concatenate((self._valid[i:], self._valid[:i]))  # from the play position on
+        first_missing = int(np.argmin(ahead))
+        return self.k_play + (first_missing if not ahead[first_missing] else self.capacity)
 
     # -- rig-facing --------------------------------------------------------------------------
 

@@ -16,6 +16,9 @@ import socket
 import threading
 
 import can
+from numpy.typing import NDArray
+
+from icd.frame_ring import frames_waiting
 
 __all__ = ["SocketcandServer", "format_frame", "parse_send"]
 
@@ -171,6 +174,9 @@ class SocketcandServer:
             return self._rx.get(timeout=timeout) if timeout else self._rx.get_nowait()
         except queue.Empty:
             return None
+
+    def recv_frames(self, timeout: float) -> NDArray:
+        return frames_waiting(self.recv, timeout)
 
     def send_many(self, msgs: list[can.Message]) -> None:
         if not msgs:
