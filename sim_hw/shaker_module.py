@@ -109,17 +109,11 @@ class ShakerModule:
 
     def write_drive(self, k0: int, raw: tuple[int, ...]) -> None:
         """Buffer drive samples ``k0, k0+1, …`` (raw counts); past or too-far samples drop."""
-        if self.state != ModuleState.ENABLED:
-            return
-        for i, counts in enumerate(raw):
-            k = k0 + i
-            if self.k_play <= k < self.k_play + self.capacity:
-                self._values[k % self.capacity] = counts * self.p.drive_v_per_count
-                self._valid[k % self.capacity] = True
+        self.write_drive_rows(np.array([k0], dtype=np.int64), np.array([raw], dtype=np.int64))
 
-    def write_drive_rows(self, k0: NDArray[np.int64], raw: NDArray[np.int16]) -> None:
-        """:meth:`write_drive` for many frames at once (``raw``: (frames, 3) counts, in the
-        order they arrived: a later frame's sample replaces an earlier one's)."""
+    def write_drive_rows(self, k0: NDArray[np.int64], raw: NDArray[np.integer]) -> None:
+        """:meth:`write_drive` for many frames at once (``raw``: (frames, samples) counts, in
+        the order they arrived: a later frame's sample replaces an earlier one's)."""
         if self.state != ModuleState.ENABLED:
             return
         ks = (k0[:, None] + np.arange(raw.shape[1])).ravel()

@@ -162,7 +162,7 @@ def test_batch_ingest_equals_frame_by_frame_ingest(spec):
     assert a.counters == b.counters
     assert a.k_now == b.k_now and a.last_seen_k == b.last_seen_k
     assert a.status == b.status and a.safety == b.safety
-    clocks = [k for k in range(70_051, k_clock + 1, 51)]
+    clocks = list(range(70_051, k_clock + 1, 51))
     for until in [*clocks[-40:], None]:  # what arrived before each CLOCK, then the rest
         for aid in icd.DATA_IDS:
             ka, va = a.take(aid, until)
