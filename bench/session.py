@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from drivers.config import RigConfig, load_rig_config
 from drivers.rig import RigConnection
@@ -72,6 +73,9 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
     ``transport``: the simulated rig in a thread of this process on the in-process bus (the
     default), or in a process of its own over shared-memory rings.
     """
+    # the service's arrays are small: a pool of BLAS threads would only spin after each call,
+    # on the cores the host shares with the simulated rig (≈ 15 % of the host's CPU)
+    threadpool_limits(limits=1, user_api="blas")
     cfg = load_rig_config(config_path) if config_path else RigConfig()
     if sim is None:
         if can_url:

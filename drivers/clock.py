@@ -6,7 +6,9 @@ Before each step the clock runs the registered *hooks* ``hook(k_from, k_to)``: t
 source's heartbeats, and whatever the run must send ahead of the play position (shaker drive,
 platform setpoints), then the *flushes* (in virtual time, sending the MAVLink the hooks
 queued: the last thing before the grant). After each step it runs the *after-hooks*, with the
-same arguments: in virtual time, reading what the platform sent during the step.
+same arguments: in virtual time, taking what the platform sent during the step off its link;
+then the *late hooks*, which work on what the after-hooks took (parsing it): inside
+:meth:`RigClock.pipelined` they run once the next step is granted, while the rig simulates it.
 
 - :class:`VirtualClock` follows the simulated rig's sample clock through SIM_GRANT: it grants
   the next span, and the span is over when the CLOCK frame ``k_now = k_until`` arrives.
@@ -97,6 +99,7 @@ class RigClock(ABC):
         self.step_n = max(1, int(round(step_s * fs_hz)))
         self.hooks: list[Hook] = []
         self.after_hooks: list[Hook] = []
+        self.late_hooks: list[Hook] = []
         self.flushes: list[Callable[[], None]] = []
         self.k = 0  # the sample index the clock has reached
 
@@ -109,6 +112,9 @@ class RigClock(ABC):
 
     def add_after_hook(self, hook: Hook) -> None:
         self.after_hooks.append(hook)
+
+    def add_late_hook(self, hook: Hook) -> None:
+        self.late_hooks.append(hook)
 
     def add_flush(self, flush: Callable[[], None]) -> None:
         self.flushes.append(flush)
@@ -131,7 +137,7 @@ class RigClock(ABC):
             self._run_hooks(k_from, nxt)
             self._step_to(nxt)
             self.k = nxt
-            for hook in self.after_hooks:
+            for hook in self.after_hooks + self.late_hooks:
                 hook(k_from, nxt)
         return self.k
 
@@ -169,6 +175,7 @@ class VirtualClock(RigClock):
         self.wall_timeout_s = wall_timeout_s
         self._pipelined = False
         self._ahead: int | None = None  # the end of the step granted and not yet waited for
+        self._late: tuple[int, int] | None = None  # the step whose late hooks are due
 
     @contextmanager
     def pipelined(self) -> Iterator[None]:
@@ -183,6 +190,7 @@ class VirtualClock(RigClock):
         """Wait for the step granted ahead, if any."""
         if self._ahead is not None:
             self._complete()
+            self._run_late_hooks()
 
     def advance(self, n_samples: int) -> int:
         if not self._pipelined:
@@ -196,8 +204,16 @@ class VirtualClock(RigClock):
                 raise ValueError("a pipelined clock advances by whole steps "
                                  f"({self.step_n} samples), asked {n_samples}")
             self._complete()
-        self._grant(self.k + self.step_n)  # the rig works on it while the caller works
+            self._grant(self.k + self.step_n)  # the rig works on it while the host works
+            self._run_late_hooks()
         return self.k
+
+    def _run_late_hooks(self) -> None:
+        if self._late is not None:
+            k_from, k = self._late
+            self._late = None
+            for hook in self.late_hooks:
+                hook(k_from, k)
 
     def _grant(self, k: int) -> None:
         self._run_hooks(self.k, k)
@@ -212,6 +228,7 @@ class VirtualClock(RigClock):
         self.k = k
         for hook in self.after_hooks:
             hook(k_from, k)
+        self._late = (k_from, k)
 
     def start(self) -> None:
         # the rig reports where it is with the CLOCK frame that closes a grant of nothing

@@ -3,9 +3,11 @@
 The platform's state (from its HEARTBEAT), telemetry, command ACKs and STATUSTEXT events are
 kept from what it sends; every reception is stamped with the rig time of the CAN layer, so link
 loss is measured in rig time. On a real-time rig a reader thread takes messages as they come.
-In virtual time there is no reader thread: after each clock step the run's own thread reads
-every message waiting (:meth:`PlatformDriver.drain`), stamped with the step's end, so what the
-host knows of the platform at a given rig sample never depends on thread timing. Commands wait
+In virtual time there is no reader thread: after each clock step the run's own thread takes
+every datagram waiting off the link (:meth:`PlatformDriver.receive`) and parses them while the
+rig simulates the next step (:meth:`PlatformDriver.handle_received`), stamped with the step's
+end, so what the host knows of the platform at a given rig sample never depends on thread
+timing. Commands wait
 for their COMMAND_ACK through the run's clock, because in virtual time the platform only reads
 its messages when time is granted.
 
@@ -252,6 +254,7 @@ class PlatformDriver:
         self.events: list[str] = []
         self._state_code: int | None = None  # the latest HEARTBEAT's custom_mode
         self._acks: dict[int, int] = {}
+        self._received: list[bytes] = []  # datagrams taken off the link, not yet parsed
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if paced:
@@ -272,13 +275,20 @@ class PlatformDriver:
             if msg is not None:
                 self._handle(msg)
 
-    def drain(self, k_from: int | None = None, k_to: int | None = None) -> None:
-        """Handle every message waiting on the link now (a clock hook after each step, in
-        virtual time, where every message the platform sent in the step is already here)."""
+    def receive(self, k_from: int | None = None, k_to: int | None = None) -> None:
+        """Take every datagram waiting off the link, unparsed (a clock after-hook in virtual
+        time: all the platform sent in the step is here, nothing of the next)."""
         while True:
             data = self.conn.recv()
             if not data:
                 return
+            self._received.append(data)
+
+    def handle_received(self, k_from: int | None = None, k_to: int | None = None) -> None:
+        """Parse and handle what :meth:`receive` took (a late clock hook: the rig may already
+        simulate the next step, whose messages wait on the link for the next receive)."""
+        received, self._received = self._received, []
+        for data in received:
             for msg in self.conn.mav.parse_buffer(data) or ():
                 self._handle(msg)
 

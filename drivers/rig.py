@@ -51,7 +51,8 @@ class RigConnection:
                 clock.add_hook(health.tick)
                 if platform is not None:  # no threads: the clock's steps write and read it
                     clock.add_flush(platform.stream.flush)
-                    clock.add_after_hook(platform.drain)
+                    clock.add_after_hook(platform.receive)
+                    clock.add_late_hook(platform.handle_received)
             else:
                 clock = RealClock(layer, config.fs_hz, step_s)
                 # the loop that advances the clock is the service's: while it steps, it is alive
