@@ -430,6 +430,9 @@ def recover_cmd(file: str, out: str = typer.Option(None, "--out")) -> None:
 def serve(
     sim: str = typer.Option(None, "--sim", help="embedded simulated rig: fast or realtime "
                             "[default: the service file's, else fast]"),
+    sim_transport: str = typer.Option(None, "--sim-transport", help="the embedded rig in a "
+                                      "process of its own or a thread: process or thread "
+                                      "[default: the service file's, else thread]"),
     config: str = typer.Option(None, "--config", help="rig configuration TOML (external rig)"),
     service_config: str = typer.Option(None, "--service-config", help="service TOML; its "
                                        "values stand unless an option here is given"),
@@ -449,7 +452,8 @@ def serve(
     try:
         base = load_service_config(service_config) if service_config else ServiceConfig()
         cfg = with_overrides(base, host=host, port=port, data_dir=data, tokens_file=tokens,
-                             database_url=database_url, sim=sim, rig_config=config)
+                             database_url=database_url, sim=sim, sim_transport=sim_transport,
+                             rig_config=config)
     except ValueError as exc:
         console.print(f"[red]bad service configuration:[/red] {exc}")
         raise typer.Exit(2) from exc

@@ -20,6 +20,9 @@ class ServiceConfig(BaseModel):
     tokens_file: Path = Path("tokens.json")
     database_url: str | None = Field(None, description="SQLAlchemy URL; default SQLite in data_dir")
     sim: Literal["fast", "realtime"] | None = "fast"
+    sim_transport: Literal["process", "thread"] = Field(
+        "thread", description="the embedded rig in a thread (starts faster; the default), or "
+        "in a process of its own (faster on an idle machine)")
     rig_config: Path | None = Field(None, description="rig TOML; set to use an external rig")
     seed: int = 0
 

@@ -117,7 +117,8 @@ class RunManager:
         if self.config.rig_config is not None:
             self.session = open_session(sim=None, config_path=str(self.config.rig_config))
         else:
-            self.session = open_session(sim=self.config.sim, seed=self.config.seed)
+            self.session = open_session(sim=self.config.sim, seed=self.config.seed,
+                                        transport=self.config.sim_transport)
             if self.config.sim == "fast":  # virtual time: let the nodes report once
                 clock = self.session.rig.clock
                 with RIG_LOCK:

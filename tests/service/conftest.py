@@ -15,12 +15,12 @@ from tests.sim.host import free_port
 
 
 class LiveServer:
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, **config: object) -> None:
         self.tmp = tmp
         store = TokenStore(tmp / "tokens.json")
         self.tokens = {r: store.add(r) for r in ("viewer", "operator", "admin")}
         self.config = ServiceConfig(port=free_port(), data_dir=tmp / "data",
-                                    tokens_file=tmp / "tokens.json")
+                                    tokens_file=tmp / "tokens.json", **config)
         self.app = create_app(self.config)
         self.server = uvicorn.Server(uvicorn.Config(self.app, host="127.0.0.1",
                                                     port=self.config.port, log_level="error"))

@@ -9,6 +9,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from protocols.states import EXCITING
+from tests.service.conftest import LiveServer
 
 SUBJECT = {"code": "S01", "sex": "female", "age_years": 26, "mass_kg": 53, "height_m": 1.72,
            "notes": ""}
@@ -127,6 +128,23 @@ def test_decomposition_and_report_after_four_tests(live):
     assert adm[0] < 0
     html = op.get(f"/subjects/{sid}/report")
     assert html.status_code == 200 and html.text.count("data:image/png") == 5
+
+
+def test_the_service_runs_its_rig_in_a_process_and_ends_it_on_stop(tmp_path):
+    server = LiveServer(tmp_path, sim_transport="process").start()
+    try:
+        rig = server.manager.session.sim.process
+        assert rig is not None and rig.poll() is None  # a child process of the service
+        op = server.client("operator")
+        sid = op.post("/subjects", json=SUBJECT).json()["id"]
+        run_id = op.post("/runs", json={"test": "cd", "subject_id": sid, "averages": 2}
+                         ).json()["id"]
+        run = wait_state(op, run_id, {"done", "aborted", "failed"})
+        assert run["state"] == "done", run["reason"]
+        assert run["summary"]["n_averages"] == 2
+    finally:
+        server.stop()
+    assert rig.wait(timeout=10) is not None  # stopping the service ended it
 
 
 def test_multisine_run_with_precision_through_the_api(live):
