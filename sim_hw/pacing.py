@@ -80,12 +80,32 @@ def open_platform_link(port: int, host: str = "127.0.0.1"):
         source_component=mav_icd.PLATFORM_COMPONENT, dialect="common")
 
 
+class _DatagramPerFlush:
+    """Where the platform's MAVLink encoder writes: the packets of one flush leave as one UDP
+    datagram (a MAVLink stream, which every parser reads packet by packet), not one each."""
+
+    def __init__(self, conn) -> None:
+        self.conn = conn
+        self._packets: list[bytes] = []
+
+    def write(self, buf: bytes | bytearray) -> None:
+        self._packets.append(bytes(buf))
+
+    def flush(self) -> None:
+        if self._packets:
+            data, self._packets = b"".join(self._packets), []
+            self.conn.write(data)
+
+
 class SimRigRunner:
-    """Runs a rig against its links in a background thread until :meth:`stop`."""
+    """Runs a rig against its links in a background thread until :meth:`stop`; what the
+    platform sends goes out with each flush of CAN frames, just before them."""
 
     def __init__(self, rig: SimRig, can_link: CanLink, mav_conn, mode: Mode = "virtual",
                  tick_s: float = 0.005) -> None:
         self.rig, self.can, self.mav = rig, can_link, mav_conn
+        self._mav_out = _DatagramPerFlush(mav_conn)
+        mav_conn.mav.file = self._mav_out  # the MAVLink encoder the rig's platform sends with
         self.mode: Mode = mode
         self.tick_s = tick_s
         self._stop = threading.Event()
@@ -113,7 +133,9 @@ class SimRigRunner:
                 self.rig.handle_mavlink(msg, None if arrival_k is None else arrival_k())
 
     def _flush(self, clock: bool = False) -> None:
-        """Send every frame the rig produced, then (``clock``) the CLOCK frame closing a grant."""
+        """Send what the platform wrote, every frame the rig produced, then (``clock``) the
+        CLOCK frame closing a grant."""
+        self._mav_out.flush()
         if hasattr(self.can, "send_frames"):  # a link that takes frame arrays
             frames, _ = self.rig.take_frame_array()
             if clock:
