@@ -36,8 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 import icd
-from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, frames_array,
-                            frames_waiting)
+from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_FRAME_DTYPE, CAN_RTR_FLAG,
+                            frames_array, frames_waiting, messages_from_frames)
 
 __all__ = ["DATA_IDS", "NODE_FAILED", "NODE_FRAMES", "CanLayer", "NodeHealth", "NodeStatus",
            "RigLinkLost"]
@@ -112,7 +112,8 @@ class CanLayer:
     def __init__(self, bus: can.BusABC, fs_hz: float, node_lost_s: float = 0.2, *,
                  read_on_demand: bool = False) -> None:
         """``read_on_demand``: no reader thread; the bus is read while :meth:`wait_clock` or
-        :meth:`wait_ack` waits. For virtual time, where a rig sends nothing that a wait has
+        :meth:`wait_ack` waits, and frames sent wait for the next SIM_GRANT or wait to go out
+        in one batch. For virtual time, where a rig sends nothing that a wait has
         not asked for (a grant, a command), and the waiting thread is spared two thread
         switches per step."""
         self.bus = bus
@@ -153,6 +154,8 @@ class CanLayer:
         self._stop = threading.Event()
         self._receive = getattr(bus, "recv_array", None) or (
             lambda timeout_s: frames_waiting(bus.recv, timeout_s))
+        self._outbox: list[NDArray] | None = [] if read_on_demand else None
+        self._out_lock = threading.Lock()
         self._reader: threading.Thread | None = None
         if not read_on_demand:
             self._reader = threading.Thread(target=self._read_batches, daemon=True,
@@ -360,6 +363,10 @@ class CanLayer:
         if self._reader is not None:
             with changed:
                 return changed.wait_for(over, timeout_s)
+        try:
+            self.flush()  # whatever the rig must answer goes out first
+        except RigLinkLost:
+            pass  # link_error is set: over() holds
         deadline = time.monotonic() + timeout_s
         while True:
             with self._lock:
@@ -392,27 +399,46 @@ class CanLayer:
             return out
 
     def send(self, aid: int, data: bytes) -> None:
-        if self.link_error is not None:
-            raise RigLinkLost(f"CAN link to the rig lost: {self.link_error}")
-        try:
-            self.bus.send(can.Message(arbitration_id=aid, data=data, is_extended_id=False))
-        except can.CanError as exc:
-            self._link_failed(str(exc))
-            raise RigLinkLost(f"CAN link to the rig lost: {exc}") from exc
+        """Send one frame (``data``: up to 8 bytes)."""
+        frame = np.zeros(1, dtype=CAN_FRAME_DTYPE)
+        frame["can_id"], frame["len"] = aid, len(data)
+        frame["data"][0, :len(data)] = np.frombuffer(data, dtype=np.uint8)
+        self._send_frames(frame, flush=aid == icd.SIM_GRANT)
 
     def send_rows(self, aid: int, rows: NDArray[np.uint8]) -> None:
-        """Send ``len(rows)`` frames of one identifier, in order (``rows``: (n, 8) payloads),
-        as one batch where the bus takes batches."""
+        """Send ``len(rows)`` frames of one identifier, in order (``rows``: (n, 8) payloads)."""
+        self._send_frames(frames_array(np.full(len(rows), aid), rows))
+
+    def _send_frames(self, frames: NDArray, flush: bool = False) -> None:
+        """Reading on demand (virtual time), frames wait in the outbox and go out as one batch
+        with the next SIM_GRANT or before the next wait: the rig does nothing until one of
+        them reaches it, and it reads frames in order, so only the number of batches changes."""
         if self.link_error is not None:
             raise RigLinkLost(f"CAN link to the rig lost: {self.link_error}")
+        if self._outbox is None:
+            self._transmit(frames)
+            return
+        with self._out_lock:
+            self._outbox.append(frames)
+        if flush:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send what waits in the outbox (nothing without one)."""
+        if self._outbox is None:
+            return
+        with self._out_lock:
+            out, self._outbox = self._outbox, []
+            if out:
+                self._transmit(out[0] if len(out) == 1 else np.concatenate(out))
+
+    def _transmit(self, frames: NDArray) -> None:
         send_array = getattr(self.bus, "send_array", None)
         try:
             if send_array is not None:
-                send_array(frames_array(np.full(len(rows), aid), rows))
+                send_array(frames)
                 return
-            payload = np.ascontiguousarray(rows, dtype=np.uint8).tobytes()
-            msgs = [can.Message(arbitration_id=aid, data=payload[8 * i: 8 * i + 8],
-                                is_extended_id=False) for i in range(len(rows))]
+            msgs = messages_from_frames(frames)
             send_many = getattr(self.bus, "send_many", None)
             if send_many is not None:
                 send_many(msgs)

@@ -198,3 +198,41 @@ def test_a_corrupt_index_is_forgotten_at_the_nodes_next_report():
         assert layer.nodes()["encoder"].state is NodeStatus.LOST
     finally:
         layer.close()
+
+
+class _SentBus(QuietBus):
+    """Keeps every batch sent, as (identifier, payload) lists."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.batches: list[list[tuple[int, bytes]]] = []
+
+    def send_many(self, msgs) -> None:
+        self.batches.append([(m.arbitration_id, bytes(m.data)) for m in msgs])
+
+    def send(self, msg, timeout=None) -> None:
+        self.send_many([msg])
+
+
+@pytest.mark.parametrize("on_demand", [True, False])
+def test_frames_wait_for_the_grant_or_a_wait_in_virtual_time_only(on_demand):
+    bus = _SentBus()
+    layer = CanLayer(bus, 512.0, read_on_demand=on_demand)
+    hb = icd.HostHeartbeat(7, int(icd.HostState.RUNNING)).encode()
+    drive = np.arange(16, dtype=np.uint8).reshape(2, 8)
+    try:
+        layer.send(icd.HOST_HB, hb)
+        layer.send_rows(icd.SHK_DRIVE, drive)
+        assert len(bus.batches) == (0 if on_demand else 2)
+        layer.send(icd.SIM_GRANT, icd.encode_grant(51))
+        sent = [f for batch in bus.batches for f in batch]
+        assert sent == [(icd.HOST_HB, hb), (icd.SHK_DRIVE, drive[0].tobytes()),
+                        (icd.SHK_DRIVE, drive[1].tobytes()),
+                        (icd.SIM_GRANT, icd.encode_grant(51))]  # in order, lengths kept
+        assert len(bus.batches) == (1 if on_demand else 3)  # the drive rows: one batch
+        layer.send(icd.SHK_CMD, icd.ShakerCmd(1, 3).encode())
+        assert layer.wait_ack(3, 0.01) is None  # no rig: the wait ends, the command went out
+        assert bus.batches[-1] == [(icd.SHK_CMD, icd.ShakerCmd(1, 3).encode())]
+    finally:
+        layer.close()
+        bus.shutdown()
