@@ -7,9 +7,8 @@ In virtual time there is no reader thread: after each clock step the run's own t
 every datagram waiting off the link (:meth:`PlatformDriver.receive`) and parses them while the
 rig simulates the next step (:meth:`PlatformDriver.handle_received`), stamped with the step's
 end, so what the host knows of the platform at a given rig sample never depends on thread
-timing. Commands wait
-for their COMMAND_ACK through the run's clock, because in virtual time the platform only reads
-its messages when time is granted.
+timing. Commands wait for their COMMAND_ACK through the run's clock, because in virtual time
+the platform only reads its messages when time is granted.
 
 Heave-acceleration profiles become setpoints ``(z, z', z'')`` by exact integration of the
 piecewise-linear acceleration, checked against the service's envelope before anything is sent.
