@@ -238,8 +238,10 @@ def mount_ui(app: FastAPI, mgr: RunManager, catalog: Catalog, tokens: TokenStore
                     if changed or (progressed and loop.time() - last_run >= _RUN_PERIOD_S):
                         last_run = loop.time()  # averages: a few redraws a second suffice
                         yield _sse("run", run_html(who))
-                        if changed:
+                        if changed:  # with the rig as the run leaves it (actuators off)
                             yield _sse("runs", runs_html(who))
+                            last_rig = loop.time()
+                            yield _sse("rig", rig_html())
             finally:
                 mgr.hub.unsubscribe(q)
 
