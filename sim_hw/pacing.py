@@ -81,30 +81,40 @@ def open_platform_link(port: int, host: str = "127.0.0.1"):
 
 
 class _DatagramPerFlush:
-    """Where the platform's MAVLink encoder writes: the packets of one flush leave as one UDP
-    datagram (a MAVLink stream, which every parser reads packet by packet), not one each."""
+    """Where the platform's MAVLink encoder writes. In virtual time the packets of one flush
+    leave as one UDP datagram (a MAVLink stream, which the host parses whole after each step);
+    in real time each packet is a datagram of its own as it is written, as a real platform
+    sends them (pymavlink's ``recv_match`` reads a new datagram for each message it returns:
+    with several packets per datagram its backlog grows for as long as datagrams come)."""
 
-    def __init__(self, conn) -> None:
+    def __init__(self, conn, packed: bool) -> None:
         self.conn = conn
+        self.packed = packed
         self._packets: list[bytes] = []
+        self._lock = threading.Lock()  # the rig process's command thread may send too
 
     def write(self, buf: bytes | bytearray) -> None:
-        self._packets.append(bytes(buf))
+        if not self.packed:
+            self.conn.write(buf)
+            return
+        with self._lock:
+            self._packets.append(bytes(buf))
 
     def flush(self) -> None:
-        if self._packets:
+        with self._lock:
             data, self._packets = b"".join(self._packets), []
+        if data:
             self.conn.write(data)
 
 
 class SimRigRunner:
-    """Runs a rig against its links in a background thread until :meth:`stop`; what the
-    platform sends goes out with each flush of CAN frames, just before them."""
+    """Runs a rig against its links in a background thread until :meth:`stop`; in virtual
+    time what the platform sends goes out with each flush of CAN frames, just before them."""
 
     def __init__(self, rig: SimRig, can_link: CanLink, mav_conn, mode: Mode = "virtual",
                  tick_s: float = 0.005) -> None:
         self.rig, self.can, self.mav = rig, can_link, mav_conn
-        self._mav_out = _DatagramPerFlush(mav_conn)
+        self._mav_out = _DatagramPerFlush(mav_conn, packed=mode == "virtual")
         mav_conn.mav.file = self._mav_out  # the MAVLink encoder the rig's platform sends with
         self.mode: Mode = mode
         self.tick_s = tick_s
