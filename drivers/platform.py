@@ -264,14 +264,19 @@ class PlatformDriver:
     # -- reception ---------------------------------------------------------------------------
 
     def _read(self) -> None:
+        """Real time: each datagram as it comes, parsed whole. A platform may pack several
+        packets into one, and pymavlink's ``recv_match`` reads a new datagram for every
+        message it returns: behind such a stream it would fall further behind."""
         while not self._stop.is_set():
             try:
-                msg = self.conn.recv_match(blocking=True, timeout=0.1)
+                if not self.conn.select(0.1):
+                    continue
+                data = self.conn.recv()
             except OSError:
                 if self._stop.is_set():
                     return
                 continue
-            if msg is not None:
+            for msg in self.conn.mav.parse_buffer(data) or ():
                 self._handle(msg)
 
     def receive(self, k_from: int | None = None, k_to: int | None = None) -> None:

@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
+from icd import mavlink as mav_icd
+from drivers.can_layer import CanLayer
 from drivers.config import SafetyLimits
-from drivers.platform import PlatformError, heave_profile
+from drivers.platform import PlatformDriver, PlatformError, heave_profile
 from drivers.shaker import ShakerError, ShakerLimitError
+from sim_hw.pacing import open_platform_link
 from sim_hw.rig import FaultRequest
+from tests.conftest import QuietBus
+from tests.sim.host import free_port
 
 
 def test_enable_write_and_status(connect):
@@ -129,3 +136,41 @@ def test_link_loss_is_detected_in_rig_time(connect):
     assert rig.platform.link_lost()
     with pytest.raises(PlatformError, match="did not acknowledge engage"):
         rig.platform.engage(rig.clock)
+
+
+def test_the_real_time_reader_handles_every_packet_of_a_packed_datagram():
+    """A platform may pack several MAVLink packets into one datagram: the host's real-time
+    reader handles all of them, in order."""
+    port = free_port()
+    platform = open_platform_link(port)
+    bus = QuietBus()
+    layer = CanLayer(bus, 512.0)
+    driver = PlatformDriver(f"udpout:127.0.0.1:{port}", layer, SafetyLimits(), 512.0,
+                            paced=True)
+    try:
+        end = time.monotonic() + 5
+        while platform.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1) is None:
+            assert time.monotonic() < end, "the host's HEARTBEAT never came"
+        packets = []
+
+        class Packed:  # what the encoder writes, kept for one datagram
+            def write(self, buf):
+                packets.append(bytes(buf))
+
+        platform.mav.file = Packed()
+        platform.mav.heartbeat_send(0, 8, 0, int(mav_icd.PlatformState.PARKED), 0)
+        platform.mav.local_position_ned_send(1000, 0, 0, -0.05, 0, 0, -0.2)
+        platform.mav.highres_imu_send(1000000, 0, 0, -0.7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        platform.mav.statustext_send(6, b"packed")
+        platform.write(b"".join(packets))
+        end = time.monotonic() + 5
+        while not driver.events:
+            assert time.monotonic() < end, "the datagram's last packet was not handled"
+            time.sleep(0.01)
+        assert driver.events == ["packed"] and driver.state == "parked"
+        assert driver.heave == pytest.approx((0.05, 0.2, 0.7))
+    finally:
+        driver.close()
+        layer.close()
+        bus.shutdown()
+        platform.close()
