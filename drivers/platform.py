@@ -276,8 +276,7 @@ class PlatformDriver:
                 if self._stop.is_set():
                     return
                 continue
-            for msg in self.conn.mav.parse_buffer(data) or ():
-                self._handle(msg)
+            self._handle_datagram(data)
 
     def receive(self, k_from: int | None = None, k_to: int | None = None) -> None:
         """Take every datagram waiting off the link, unparsed (a clock after-hook in virtual
@@ -293,8 +292,11 @@ class PlatformDriver:
         simulate the next step, whose messages wait on the link for the next receive)."""
         received, self._received = self._received, []
         for data in received:
-            for msg in self.conn.mav.parse_buffer(data) or ():
-                self._handle(msg)
+            self._handle_datagram(data)
+
+    def _handle_datagram(self, data: bytes) -> None:
+        for msg in self.conn.mav.parse_buffer(data) or ():
+            self._handle(msg)
 
     def _handle(self, msg) -> None:
         kind = msg.get_type()

@@ -12,7 +12,7 @@ from drivers.can_layer import CanLayer
 from drivers.config import SafetyLimits
 from drivers.platform import PlatformDriver, PlatformError, heave_profile
 from drivers.shaker import ShakerError, ShakerLimitError
-from sim_hw.pacing import open_platform_link
+from sim_hw.pacing import _DatagramPerFlush, open_platform_link
 from sim_hw.rig import FaultRequest
 from tests.conftest import QuietBus
 from tests.sim.host import free_port
@@ -151,18 +151,13 @@ def test_the_real_time_reader_handles_every_packet_of_a_packed_datagram():
         end = time.monotonic() + 5
         while platform.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1) is None:
             assert time.monotonic() < end, "the host's HEARTBEAT never came"
-        packets = []
-
-        class Packed:  # what the encoder writes, kept for one datagram
-            def write(self, buf):
-                packets.append(bytes(buf))
-
-        platform.mav.file = Packed()
+        packed = _DatagramPerFlush(platform, packed=True)  # the packets leave as one datagram
+        platform.mav.file = packed
         platform.mav.heartbeat_send(0, 8, 0, int(mav_icd.PlatformState.PARKED), 0)
         platform.mav.local_position_ned_send(1000, 0, 0, -0.05, 0, 0, -0.2)
         platform.mav.highres_imu_send(1000000, 0, 0, -0.7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
         platform.mav.statustext_send(6, b"packed")
-        platform.write(b"".join(packets))
+        packed.flush()
         end = time.monotonic() + 5
         while not driver.events:
             assert time.monotonic() < end, "the datagram's last packet was not handled"
