@@ -133,12 +133,7 @@ class SimRig:
         self._remnant_gain = realism.remnant_torque_nm * math.sqrt(
             self.fs_hz / (2.0 * realism.remnant_corner_hz)
         )
-        if self._remnant_gain > 0:
-            from scipy import signal  # ≈ 1 s to import: paid only where used
-            self._sosfilt = signal.sosfilt
-            self._remnant_sos = signal.butter(2, realism.remnant_corner_hz, fs=self.fs_hz,
-                                              output="sos")
-            self._remnant_zi = np.zeros((self._remnant_sos.shape[0], 2))
+        self._remnant_filter = None  # built when a hand is first on the grip
         c = self.cal.grip_c
         self._grip_c_inv = np.linalg.inv(c)
         lev = config.physics.lever
@@ -379,9 +374,20 @@ class SimRig:
         u[_IN["heave_ref_m"]: _IN["heave_acc_ref_m_s2"] + 1] = self.platform.reference(k0, n)
         if self._remnant_gain > 0 and self.setup.hand_on_grip:
             noise = self.rng.standard_normal(n)
-            rem, self._remnant_zi = self._sosfilt(self._remnant_sos, noise, zi=self._remnant_zi)
-            u[_IN["remnant_nm"]] = self._remnant_gain * rem
+            u[_IN["remnant_nm"]] = self._remnant_gain * self._remnant(noise)
         return u
+
+    def _remnant(self, noise: NDArray) -> NDArray:
+        """``noise`` through the remnant's low-pass, its state carried between calls."""
+        if self._remnant_filter is None:
+            from scipy import signal  # ≈ 1 s to import: paid only where used (a CD has no hand)
+            sos = signal.butter(2, self.config.physics.realism.remnant_corner_hz, fs=self.fs_hz,
+                                output="sos")
+            self._remnant_filter = (signal.sosfilt, sos, np.zeros((sos.shape[0], 2)))
+        sosfilt, sos, zi = self._remnant_filter
+        out, zi = sosfilt(sos, noise, zi=zi)
+        self._remnant_filter = (sosfilt, sos, zi)
+        return out
 
     def _friction(self):
         fc = self.config.physics.realism.coulomb_friction_nm

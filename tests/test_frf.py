@@ -17,6 +17,7 @@ from bench.analysis.frf import (
     effective_averages,
     estimate,
     goodman_radius,
+    periodic_window,
 )
 from tests.conftest import FS_HZ, exact_response, second_order_ba
 
@@ -173,6 +174,17 @@ def test_goodman_reference_values():
     assert r == pytest.approx(0.0761, abs=5e-4)
     assert np.degrees(np.arcsin(r)) == pytest.approx(4.36, abs=0.05)
     assert np.isinf(goodman_radius(np.array([1.0]), np.array([0.9]), 1.0)[0])
+
+
+@pytest.mark.parametrize("n", [2, 7, 5120, 5121])
+def test_the_own_hann_window_is_scipys_sample_for_sample(n):
+    assert np.array_equal(periodic_window("hann", n), signal.get_window("hann", n))
+    assert np.array_equal(periodic_window("hamming", n), signal.get_window("hamming", n))
+
+
+def test_an_unknown_window_is_named_in_the_error():
+    with pytest.raises(ValueError, match="window 'hanx'"):
+        WelchAccumulator(FS_HZ, 10.0, 0.0, "hanx")
 
 
 def test_effective_averages_with_overlap():

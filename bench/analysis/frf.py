@@ -379,6 +379,22 @@ def _as_channels(output: Channel | Sequence[Channel] | None, n_outputs: int) -> 
     return chans
 
 
+def periodic_window(name: str, n: int) -> NDArray[np.float64]:
+    """The periodic (DFT-even) form of window ``name``, ``n`` samples (``n ≥ 2``).
+
+    Hann is computed here, sample for sample as ``scipy.signal.get_window("hann", n)`` does
+    (``0.5 + 0.5·cos`` on ``n + 1`` points from −π to π, the last dropped), so that the
+    common case does not import ``scipy.signal`` (about 1 s); any other name goes to it.
+    """
+    if name == "hann":
+        return (0.5 + 0.5 * np.cos(np.linspace(-np.pi, np.pi, n + 1)))[:-1]
+    from scipy.signal import get_window  # ≈ 1 s to import: paid only where used
+    try:
+        return get_window(name, n, fftbins=True).astype(float)
+    except ValueError as exc:
+        raise ValueError(f"window {name!r}: {exc}") from exc
+
+
 class WelchAccumulator:
     """Streaming Welch estimator: feed aligned input/output blocks of any length.
 
@@ -426,11 +442,7 @@ class WelchAccumulator:
             )
         if n_outputs < 1:
             raise ValueError(f"n_outputs must be >= 1, got {n_outputs}")
-        from scipy.signal import get_window  # ≈ 1 s to import: paid only where used
-        try:
-            win = get_window(window, nperseg, fftbins=True).astype(float)
-        except ValueError as exc:
-            raise ValueError(f"window {window!r}: {exc}") from exc
+        win = periodic_window(window, nperseg)
 
         self.fs_hz = float(fs_hz)
         self.record_s = float(record_s)
