@@ -9,9 +9,11 @@ wall time, so a killed process loses at most about that much; :func:`recover` re
 truncated file from the records that survived.
 
 Encoding and writing happen on a writer thread of the recorder's own, in the order the calls
-were made (one FIFO queue), so they overlap with the run's waits on the rig; :meth:`RunRecorder.
-close` drains the queue before it finishes the file, and an error on the writer thread is
-raised by the next call.
+were made (one FIFO queue), so they overlap with the run's waits on the rig. Calls are handed
+to it in batches, at most ``hand_over_s`` of wall time apart (a run makes several calls per
+step, and waking a thread for each costs more than the call); :meth:`RunRecorder.close`
+drains the queue before it finishes the file, and an error on the writer thread is raised by
+a later call.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import queue
 import threading
 import time
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Callable
 
 import numpy as np
 import orjson
@@ -35,7 +37,7 @@ from bench import __version__
 __all__ = ["RunRecorder", "recover", "TOPICS"]
 
 _NUMBER_ARRAY = {"type": "array", "items": {"type": "number"}}
-#: channels whose mean per block also goes to /plot/scalar (a quick look in Foxglove)
+#: channels whose mean per block also goes to /plot/means (a quick look in Foxglove)
 _PLOTTED = ("theta_cd", "stinger_force", "seat_accel", "grip_torque", "drive_voltage")
 TOPICS: dict[str, dict[str, Any]] = {
     "/raw/block": {"type": "object", "properties": {
@@ -61,8 +63,8 @@ TOPICS: dict[str, dict[str, Any]] = {
     "/operator": {"type": "object", "properties": {
         "k": {"type": "integer"}, "step": {"type": "string"}, "confirmed_by": {"type": "string"}}},
     "/frf": {"type": "object", "properties": {"freq_hz": _NUMBER_ARRAY}},
-    "/plot/scalar": {"type": "object", "properties": {
-        "k": {"type": "integer"}, "name": {"type": "string"}, "value": {"type": "number"}}},
+    "/plot/means": {"type": "object", "properties": {
+        "k": {"type": "integer"}, **{name: {"type": "number"} for name in _PLOTTED}}},
 }
 
 
@@ -70,7 +72,7 @@ def _json(message: dict[str, Any]) -> bytes:
     """``message`` as JSON. orjson writes the same shortest round-trip numbers as json, ~15×
     faster, but NaN as null: a message with a non-finite number goes through json, NaN kept."""
     arrays = [v for v in message.values() if isinstance(v, np.ndarray)]
-    if arrays and all(np.isfinite(a).all() for a in arrays) and all(
+    if all(np.isfinite(a).all() for a in arrays) and all(
             math.isfinite(v) for v in message.values() if isinstance(v, float)):
         return orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
     plain = {key: v.tolist() if isinstance(v, np.ndarray) else v for key, v in message.items()}
@@ -80,10 +82,12 @@ def _json(message: dict[str, Any]) -> bytes:
 class RunRecorder:
     """Writes one run's MCAP file (see the module docstring)."""
 
-    def __init__(self, path: str | Path, fs_hz: float, *, flush_s: float = 1.0) -> None:
+    def __init__(self, path: str | Path, fs_hz: float, *, flush_s: float = 1.0,
+                 hand_over_s: float = 0.02) -> None:
         self.path = Path(path)
         self.fs_hz = fs_hz
         self.flush_s = flush_s
+        self.hand_over_s = hand_over_s
         self._file: BinaryIO = open(self.path, "wb")
         self.writer = Writer(self._file, chunk_size=256 * 1024,
                              compression=CompressionType.ZSTD)
@@ -99,6 +103,8 @@ class RunRecorder:
         self._last_flush = time.monotonic()
         self.closed = False
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._batch: list[Callable[[], Any]] = []  # calls not yet handed to the writer
+        self._handed = time.monotonic()
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._drain, daemon=True,
                                         name=f"recorder {self.path.name}")
@@ -106,22 +112,32 @@ class RunRecorder:
 
     def _drain(self) -> None:
         while True:
-            job = self._queue.get()
-            if job is None:
+            batch = self._queue.get()
+            if batch is None:
                 return
-            if self._error is not None:
-                continue
-            try:
-                job()
-            except BaseException as exc:  # noqa: BLE001 - raised again by the next call
-                self._error = exc
+            for job in batch:
+                if self._error is not None:
+                    break
+                try:
+                    job()
+                except BaseException as exc:  # noqa: BLE001 - raised again by a later call
+                    self._error = exc
 
-    def _submit(self, job) -> None:
+    def _submit(self, job: Callable[[], Any]) -> None:
         if self._error is not None:
             raise RuntimeError(f"recording {self.path}: {self._error}") from self._error
         if self.closed:
             raise RuntimeError(f"recording {self.path} is closed")
-        self._queue.put(job)
+        self._batch.append(job)
+        now = time.monotonic()
+        if now - self._handed >= self.hand_over_s:
+            self._hand_over(now)
+
+    def _hand_over(self, now: float) -> None:
+        if self._batch:
+            self._queue.put(self._batch)
+            self._batch = []
+        self._handed = now
 
     def _t_ns(self, k: int) -> int:
         return int(k * 1e9 / self.fs_hz)
@@ -152,10 +168,8 @@ class RunRecorder:
         plotted = [(name, names.index(name)) for name in _PLOTTED if name in data]
         if plotted:
             means = values[[i for _, i in plotted]].mean(axis=1).tolist()
-            scalars = [{"k": k0, "name": name, "value": v}
-                       for (name, _), v in zip(plotted, means)]
-            self._submit(lambda: [self._add("/plot/scalar", k0, json.dumps(m).encode())
-                                  for m in scalars])
+            self.write("/plot/means", k0, {"k": k0, **{name: v for (name, _), v in
+                                                       zip(plotted, means)}})
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         record = {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}
@@ -167,7 +181,9 @@ class RunRecorder:
             create_time=now, log_time=now, name=name, media_type=media_type, data=data))
 
     def flush(self) -> None:
+        """Write everything queued so far to the file now (then every ``flush_s``)."""
         self._submit(self._flush)
+        self._hand_over(time.monotonic())
 
     def _flush(self) -> None:
         self.writer.flush()
@@ -177,7 +193,8 @@ class RunRecorder:
         """Write everything queued, finish the file (summary, index) and close it."""
         if self.closed:
             return
-        self._queue.put(self.writer.finish)
+        self._batch.append(self.writer.finish)
+        self._hand_over(time.monotonic())
         self._queue.put(None)
         self.closed = True
         self._thread.join()
