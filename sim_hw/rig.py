@@ -380,7 +380,8 @@ class SimRig:
     def _remnant(self, noise: NDArray) -> NDArray:
         """``noise`` through the remnant's low-pass, its state carried between calls."""
         if self._remnant_filter is None:
-            from scipy import signal  # ≈ 1 s to import: paid only where used (a CD has no hand)
+            from scipy import signal  # ≈ 1 s to import: only once a hand holds the grip
+
             sos = signal.butter(2, self.config.physics.realism.remnant_corner_hz, fs=self.fs_hz,
                                 output="sos")
             self._remnant_filter = (signal.sosfilt, sos, np.zeros((sos.shape[0], 2)))
