@@ -7,8 +7,8 @@ waiting, converted at the edge. If the bus fails (the rig process died),
 :attr:`CanLayer.link_error` says why and clock waits end at once. Control frames (CLOCK,
 SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded one by one, in order; the batch's sensor data
 frames are decoded and filed per stream with numpy, all at once, each unwrapped against the
-CLOCK it arrived after — the same result as frame by frame. A consumer takes a stream's
-frames with :meth:`CanLayer.take`.
+CLOCK it arrived after — the same result as frame by frame. A consumer takes the data
+frames of every stream, in arrival order, with :meth:`CanLayer.take_data`.
 
 Sample indices: data frames carry the low 16 bits ``k16``; each is unwrapped against the last
 CLOCK's full ``k_now`` (the nearest index with those low bits). Frames that arrive before the
@@ -39,8 +39,8 @@ import icd
 from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_FRAME_DTYPE, CAN_RTR_FLAG,
                             frames_array, frames_waiting, messages_from_frames)
 
-__all__ = ["DATA_IDS", "NODE_FAILED", "NODE_FRAMES", "CanLayer", "NodeHealth", "NodeStatus",
-           "RigLinkLost"]
+__all__ = ["DATA_IDS", "NODE_FAILED", "NODE_FRAMES", "CanLayer", "DataFrames", "NodeHealth",
+           "NodeStatus", "RigLinkLost"]
 
 #: Sensor data frames decoded in bulk; each payload is k16 + three int16.
 DATA_IDS = icd.DATA_IDS
@@ -66,6 +66,26 @@ _STREAMS = tuple(DATA_IDS)
 _STREAM_OF = np.full(0x800, -1, dtype=np.int64)  # standard identifier → data stream, or −1
 _STREAM_OF[list(_STREAMS)] = np.arange(len(_STREAMS))
 _FLAGS = CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG
+
+
+@dataclass(frozen=True)
+class DataFrames:
+    """Sensor data frames in arrival order, as arrays: ``stream`` (index into
+    :data:`DATA_IDS`), ``k`` (full sample index of each frame's first sample) and ``v`` (raw
+    values, (frames, 3))."""
+
+    stream: NDArray[np.int64]
+    k: NDArray[np.int64]
+    v: NDArray[np.int16]
+
+    def of(self, aid: int) -> tuple[NDArray[np.int64], NDArray[np.int16]]:
+        """The frames of data stream ``aid``: (k, v)."""
+        sel = self.stream == DATA_IDS.index(aid)
+        return self.k[sel], self.v[sel]
+
+
+_NO_DATA = DataFrames(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
+                      np.zeros((0, 3), dtype=np.int16))
 
 
 class RigLinkLost(RuntimeError):
@@ -122,15 +142,14 @@ class CanLayer:
         self._lock = threading.Lock()
         self._clock_changed = threading.Condition(self._lock)
         self._ack_arrived = threading.Condition(self._lock)
-        # per data stream: chunks of (full k of each frame's first sample, raw values (n, 3)),
-        # and how many frames were filed and taken in all
-        self._chunks: dict[int, deque[tuple[NDArray[np.int64], NDArray[np.int16]]]] = {
-            aid: deque() for aid in DATA_IDS}
-        self._filed = dict.fromkeys(DATA_IDS, 0)
-        self._taken = dict.fromkeys(DATA_IDS, 0)
-        # per CLOCK k_now (the first frame with that value): how many frames of each data
-        # stream had been filed before it, so a consumer can stop at that CLOCK
-        self._marks: dict[int, dict[int, int]] = {}
+        # the data frames of every stream, one chunk per batch read, and how many were filed
+        # and taken in all
+        self._chunks: deque[DataFrames] = deque()
+        self._filed = 0
+        self._taken = 0
+        # per CLOCK k_now (the first frame with that value): how many data frames had been
+        # filed before it, so a consumer can stop at that CLOCK
+        self._marks: dict[int, int] = {}
         self.k_now: int | None = None
         self.k_now_wall_s: float | None = None  # time.monotonic() when k_now last changed
         self.hub_state: int | None = None
@@ -211,7 +230,7 @@ class CanLayer:
                 self._file_data(frames, stream, control_at, np.asarray(kref), new_clocks)
             else:
                 for k_now in new_clocks:
-                    self._mark(k_now, dict(self._filed))
+                    self._mark(k_now, self._filed)
 
     def _file_data(self, frames: NDArray, stream: NDArray[np.int64], control_at: NDArray,
                    kref: NDArray[np.int64], new_clocks: dict[int, int]) -> None:
@@ -223,31 +242,26 @@ class CanLayer:
         self.counters["unsynced"] += int(np.count_nonzero(good & ~synced))
         keep = good & synced
         at, ref, stream = at[keep], ref[keep], stream[at[keep]]
-        filed_before = dict(self._filed)
+        filed_before = self._filed
         if at.size:
             rec = np.frombuffer(frames["data"][at].tobytes(), dtype=icd.TRIPLET_DTYPE)
             k = icd.unwrap_k16_array(rec["k"], ref)
-            order = np.argsort(stream, kind="stable")  # by stream, arrival order kept within
-            bounds = np.searchsorted(stream[order], np.arange(len(_STREAMS) + 1)).tolist()
+            self._chunks.append(DataFrames(stream, k, rec["v"]))
+            self._filed += at.size
+            # each stream's last frame in the batch, and of those each node's last
+            streams, from_end = np.unique(stream[::-1], return_index=True)
             last_at: dict[str, tuple[int, int]] = {}  # node → (position, last sample)
-            for i, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
-                if hi == lo:
-                    continue
-                aid, rows = _STREAMS[i], order[lo:hi]
-                self._chunks[aid].append((k[rows], rec["v"][rows]))
-                self._filed[aid] += hi - lo
-                node, last = _FRAME_NODE[aid], int(rows[-1])
+            for i, r in zip(streams.tolist(), from_end.tolist()):
+                aid, last = _STREAMS[i], at.size - 1 - r
+                node = _FRAME_NODE[aid]
                 if node not in last_at or last_at[node][0] < last:
                     last_at[node] = (last, int(k[last]) + _LAST_OFFSET[aid])
             for node, (_, k_last) in last_at.items():
                 self._data_k[node] = k_last
         for k_now, j in new_clocks.items():
-            before = np.searchsorted(at, j)
-            counts = np.bincount(stream[:before], minlength=len(_STREAMS)).tolist()
-            self._mark(k_now, {aid: filed_before[aid] + counts[i]
-                               for i, aid in enumerate(_STREAMS)})
+            self._mark(k_now, filed_before + int(np.searchsorted(at, j)))
 
-    def _mark(self, k_now: int, filed: dict[int, int]) -> None:
+    def _mark(self, k_now: int, filed: int) -> None:
         self._marks[k_now] = filed
         if len(self._marks) > 64:  # nobody stops at CLOCKs this old
             for k in sorted(self._marks)[:-32]:
@@ -312,35 +326,35 @@ class CanLayer:
             out[node] = max(k, out.get(node, k))
         return out
 
-    def take(self, aid: int, until_clock_k: int | None = None
-             ) -> tuple[NDArray[np.int64], NDArray[np.int16]]:
-        """Every frame of data stream ``aid`` since the last call: (full k of the first sample
-        of each frame, raw values (frames, 3)). With ``until_clock_k``, only the frames that
-        arrived before the CLOCK frame reporting that ``k_now`` (all of them if no such CLOCK
-        arrived): in virtual time, the frames of the grants up to that sample and none of a
-        grant still being simulated."""
+    def take_data(self, until_clock_k: int | None = None) -> DataFrames:
+        """Every data frame filed since the last call, of every stream, in arrival order. With
+        ``until_clock_k``, only the frames that arrived before the CLOCK frame reporting that
+        ``k_now`` (all of them if no such CLOCK arrived): in virtual time, the frames of the
+        grants up to that sample and none of a grant still being simulated."""
         with self._lock:
             mark = None if until_clock_k is None else self._marks.get(until_clock_k)
-            want = (self._filed[aid] if mark is None else mark[aid]) - self._taken[aid]
-            chunks, got = self._chunks[aid], []
+            want = (self._filed if mark is None else mark) - self._taken
+            chunks, got = self._chunks, []
             while want > 0:
-                k, v = chunks[0]
-                if len(k) > want:
-                    chunks[0] = (k[want:], v[want:])
-                    k, v = k[:want], v[:want]
+                chunk = chunks[0]
+                if len(chunk.k) > want:
+                    chunks[0] = DataFrames(chunk.stream[want:], chunk.k[want:], chunk.v[want:])
+                    chunk = DataFrames(chunk.stream[:want], chunk.k[:want], chunk.v[:want])
                 else:
                     chunks.popleft()
-                got.append((k, v))
-                want -= len(k)
-                self._taken[aid] += len(k)
+                got.append(chunk)
+                want -= len(chunk.k)
+                self._taken += len(chunk.k)
             if until_clock_k is not None:  # consumers stop at later CLOCKs from now on
                 for k in [k for k in self._marks if k < until_clock_k]:
                     del self._marks[k]
         if not got:
-            return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int16)
+            return _NO_DATA
         if len(got) == 1:
             return got[0]
-        return np.concatenate([k for k, _ in got]), np.concatenate([v for _, v in got])
+        return DataFrames(np.concatenate([c.stream for c in got]),
+                          np.concatenate([c.k for c in got]),
+                          np.concatenate([c.v for c in got]))
 
     def wait_clock(self, k_target: int, timeout_s: float) -> bool:
         """Block until a CLOCK frame reports ``k_now ≥ k_target`` (wall-clock timeout)."""

@@ -16,8 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 import icd
+from drivers.can_layer import DATA_IDS, CanLayer, DataFrames
 from icd.calibration import Calibration
-from drivers.can_layer import CanLayer
 
 __all__ = ["CHANNELS", "STREAMS", "Block", "Gap", "SensorStreams"]
 
@@ -68,27 +68,21 @@ class Gap:
     missing: tuple[str, ...]
 
 
-class _Ring:
-    def __init__(self, capacity: int, width: int) -> None:
-        self.values = np.zeros((capacity, width), dtype=np.int16)
-        self.present = np.zeros(capacity, dtype=bool)
-        self.capacity = capacity
-        self.first: int | None = None
-        self.hi = -1  # highest sample index filed
-
-    def put(self, k: NDArray[np.int64], v: NDArray[np.int16]) -> None:
-        if k.size == 0:
-            return
-        idx = k % self.capacity
-        self.values[idx] = v
-        self.present[idx] = True
-        self.hi = max(self.hi, int(k.max()))
-        if self.first is None:
-            self.first = int(k.min())
+#: the first of each raw stream's columns in the sample table (3 for the six-axis halves and
+#: the monitor, 1 for the others)
+_WIDTHS = {name: 3 if per_frame == 1 else 1 for name, (_, per_frame) in STREAMS.items()}
+_COLUMNS = dict(zip(_WIDTHS, np.cumsum([0, *_WIDTHS.values()]).tolist()))
+_WIDTH = sum(_WIDTHS.values())
+_OFFSETS = np.arange(3)
 
 
 class SensorStreams:
-    """Aligned, calibrated blocks from a CAN layer (see the module docstring)."""
+    """Aligned, calibrated blocks from a CAN layer (see the module docstring).
+
+    One table holds every raw stream's samples, a row per sample index (modulo its capacity)
+    and a presence flag per stream, so that a step's frames are filed and its blocks cut with
+    a few array operations whatever the number of streams.
+    """
 
     def __init__(self, layer: CanLayer, calibration: Calibration, *,
                  streams: tuple[str, ...] = tuple(STREAMS), wait_s: float = 0.25,
@@ -101,36 +95,59 @@ class SensorStreams:
         self.streams = tuple(streams)
         self.wait_n = int(round(wait_s * layer.fs_hz))
         cap = int(capacity_s * layer.fs_hz)
-        self._rings = {s: _Ring(cap, 3 if STREAMS[s][1] == 1 else 1) for s in self.streams}
         self.capacity = cap
         self.cursor: int | None = None
         self.grip_tare = np.zeros(6)
         self.lost_samples = 0
         self._c = calibration.grip_c
+        self._values = np.zeros((cap, _WIDTH), dtype=np.int16)
+        self._present = np.zeros((cap, len(self.streams)), dtype=bool)
+        self._hi = np.full(len(self.streams), -1, dtype=np.int64)  # highest sample filed
+        self._first = np.full(len(self.streams), -1, dtype=np.int64)  # first, −1: none yet
+        # per CAN layer stream (DATA_IDS order): its slot here (−1: not kept), and where a
+        # frame's three values go: rows (sample offsets) and columns of the table
+        aids = [STREAMS[name][0] for name in self.streams]
+        self._slot = np.array([aids.index(aid) if aid in aids else -1 for aid in DATA_IDS])
+        self._keeps_all = bool((self._slot >= 0).all())
+        by_aid = {aid: name for name, (aid, _) in STREAMS.items()}
+        triplet = np.array([STREAMS[by_aid[aid]][1] == 3 for aid in DATA_IDS])[:, None]
+        first_column = np.array([_COLUMNS[by_aid[aid]] for aid in DATA_IDS])[:, None]
+        self._row_offsets = np.where(triplet, _OFFSETS, 0)
+        self._columns = first_column + np.where(triplet, 0, _OFFSETS)
+        self._started = False  # every stream has filed a sample
 
     def _file(self, until_clock_k: int | None) -> None:
-        for name in self.streams:
-            aid, per_frame = STREAMS[name]
-            k, v = self.layer.take(aid, until_clock_k)
-            ring = self._rings[name]
-            if per_frame == 3:  # three samples of one value per frame
-                ks = (k[:, None] + np.arange(3)).ravel()
-                ring.put(ks, v.reshape(-1, 1))
-            else:
-                ring.put(k, v)
+        got = self.layer.take_data(until_clock_k)
+        if not self._keeps_all:
+            kept = self._slot[got.stream] >= 0
+            got = DataFrames(got.stream[kept], got.k[kept], got.v[kept])
+        if not got.k.size:
+            return
+        ks = got.k[:, None] + self._row_offsets[got.stream]  # (frames, 3) sample indices
+        rows = ks % self.capacity
+        self._values.reshape(-1)[(rows * _WIDTH + self._columns[got.stream]).ravel()] = \
+            got.v.ravel()
+        slots = np.broadcast_to(self._slot[got.stream][:, None], ks.shape)
+        self._present.reshape(-1)[(rows * len(self.streams) + slots).ravel()] = True
+        np.maximum.at(self._hi, slots.ravel(), ks.ravel())
+        if not self._started:
+            first = np.full_like(self._first, np.iinfo(np.int64).max)
+            np.minimum.at(first, slots.ravel(), ks.ravel())
+            new = (self._first < 0) & (first < np.iinfo(np.int64).max)
+            self._first[new] = first[new]
+            self._started = bool((self._first >= 0).all())
 
     def poll(self, until_clock_k: int | None = None) -> list[Block | Gap]:
         """Everything that became complete (or certainly lost) since the last call, in order;
         with ``until_clock_k``, from the frames that arrived before that CLOCK only (see
-        :meth:`~drivers.can_layer.CanLayer.take`)."""
+        :meth:`~drivers.can_layer.CanLayer.take_data`)."""
         self._file(until_clock_k)
-        rings = self._rings.values()
-        if any(r.first is None for r in rings):
+        if not self._started:
             return []
         if self.cursor is None:
-            self.cursor = max(r.first for r in rings)
-        top = max(r.hi for r in rings)
-        limit = min(max(r.hi + 1, top + 1 - self.wait_n) for r in rings)
+            self.cursor = int(self._first.max())
+        top = int(self._hi.max())
+        limit = int(np.maximum(self._hi + 1, top + 1 - self.wait_n).min())
         out: list[Block | Gap] = []
         c = self.cursor
         if limit - c > self.capacity:  # the consumer fell behind the ring: those are gone
@@ -140,49 +157,56 @@ class SensorStreams:
             c = limit - self.capacity
         if limit <= c:
             return out
-        idx = np.arange(c, limit) % self.capacity
-        have = np.vstack([r.present[idx] for r in rings])
-        complete = have.all(axis=0)
-        edges = np.flatnonzero(np.diff(complete.astype(np.int8))) + 1
-        starts = np.concatenate([[0], edges])
-        ends = np.concatenate([edges, [complete.size]])
-        for s, e in zip(starts.tolist(), ends.tolist()):
-            if complete[s]:
-                out.append(self._block(c + s, idx[s:e]))
-            else:
-                missing = tuple(n for n, row in zip(self.streams, have) if not row[s:e].all())
-                out.append(Gap(c + s, e - s, missing))
-                self.lost_samples += e - s
-        for r in rings:
-            r.present[idx] = False
+        first = c % self.capacity
+        idx = (slice(first, first + limit - c) if first + limit - c <= self.capacity
+               else np.arange(c, limit) % self.capacity)
+        have = self._present[idx]
+        complete = have.all(axis=1)
+        if complete.all():
+            out.append(self._block(c, idx))
+        else:
+            idx = np.arange(c, limit) % self.capacity
+            edges = np.flatnonzero(np.diff(complete.astype(np.int8))) + 1
+            starts = np.concatenate([[0], edges])
+            ends = np.concatenate([edges, [complete.size]])
+            for s, e in zip(starts.tolist(), ends.tolist()):
+                if complete[s]:
+                    out.append(self._block(c + s, idx[s:e]))
+                else:
+                    missing = tuple(n for n, col in zip(self.streams, have[s:e].T)
+                                    if not col.all())
+                    out.append(Gap(c + s, e - s, missing))
+                    self.lost_samples += e - s
+        self._present[idx] = False
         self.cursor = limit
         return out
 
-    def _block(self, k0: int, idx: NDArray[np.int64]) -> Block:
+    def _block(self, k0: int, idx: NDArray[np.int64] | slice) -> Block:
         cal, data = self.cal, {}
-        r = self._rings
+        have = set(self.streams)
+        rows = self._values[idx].astype(float)
         grip_raw = None
-        if "enc" in r:
-            angle = r["enc"].values[idx, 0] * cal.angle_rad_per_count
+        if "enc" in have:
+            angle = rows[:, _COLUMNS["enc"]] * cal.angle_rad_per_count
             data["lever_angle"] = angle
             data["theta_cd"] = angle - cal.theta0_rad
-        if "force" in r:
-            force = r["force"].values[idx, 0] * cal.force_n_per_count
+        if "force" in have:
+            force = rows[:, _COLUMNS["force"]] * cal.force_n_per_count
             data["stinger_force"] = force
             data["stinger_torque"] = force * cal.r_crank_m
-        if "acc" in r:
-            data["seat_accel"] = r["acc"].values[idx, 0] * cal.accel_m_s2_per_count
-        if "ft6_a" in r and "ft6_b" in r:
-            grip_raw = np.vstack([r["ft6_a"].values[idx].T, r["ft6_b"].values[idx].T]).astype(
-                float)
+        if "acc" in have:
+            data["seat_accel"] = rows[:, _COLUMNS["acc"]] * cal.accel_m_s2_per_count
+        if "ft6_a" in have and "ft6_b" in have:
+            a = _COLUMNS["ft6_a"]
+            grip_raw = rows[:, a:a + 6].T  # ft6_a's three columns, then ft6_b's
             wrench = self._c @ (grip_raw - self.grip_tare[:, None])
             for i, comp in enumerate(("fx", "fy", "fz", "mx", "my", "mz")):
                 data[f"grip_{comp}"] = wrench[i]
             data["grip_torque"] = cal.grip_torque_nm(wrench)
-        if "mon" in r:
-            mon = r["mon"].values[idx]
-            data["drive_voltage"] = mon[:, 0] * cal.drive_v_per_count
-            data["coil_current"] = mon[:, 1] * cal.current_a_per_count
+        if "mon" in have:
+            m = _COLUMNS["mon"]
+            data["drive_voltage"] = rows[:, m] * cal.drive_v_per_count
+            data["coil_current"] = rows[:, m + 1] * cal.current_a_per_count
         return Block(k0, data, grip_raw)
 
     def set_grip_tare(self, raw_mean: NDArray[np.float64]) -> None:

@@ -167,7 +167,7 @@ def test_pipelined_clock_grants_one_step_ahead_and_data_stops_at_its_clock(conne
             assert rig.layer.wait_clock(clock.k + step, 5.0)
             blocks = [b for b in rig.streams.poll(until_clock_k=clock.k) if b.n]
             assert blocks and blocks[-1].k0 + blocks[-1].n <= clock.k
-        ahead = rig.layer.take(icd.ENC_DATA)[0]  # what the fence held back: the next step's
+        ahead = rig.layer.take_data().of(icd.ENC_DATA)[0]  # what the fence held back
         assert ahead.size and ahead.max() >= clock.k
     assert clock.k == sim.rig.k  # the step granted ahead was waited for on the way out
     with pytest.raises(ValueError, match="whole steps"):

@@ -164,10 +164,9 @@ def test_batch_ingest_equals_frame_by_frame_ingest(spec):
     assert a.status == b.status and a.safety == b.safety
     clocks = list(range(70_051, k_clock + 1, 51))
     for until in [*clocks[-40:], None]:  # what arrived before each CLOCK, then the rest
-        for aid in icd.DATA_IDS:
-            ka, va = a.take(aid, until)
-            kb, vb = b.take(aid, until)
-            assert np.array_equal(ka, kb) and np.array_equal(va, vb)
+        da, db = a.take_data(until), b.take_data(until)
+        assert np.array_equal(da.stream, db.stream)
+        assert np.array_equal(da.k, db.k) and np.array_equal(da.v, db.v)
 
 
 def _run(transport: str, test: str, tmp_path, on_event=None, averages: int = 4):
