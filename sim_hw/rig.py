@@ -40,6 +40,10 @@ __all__ = ["FaultRequest", "NullMavlink", "RigFaults", "SimRig", "SimRigConfig"]
 _OUT = {name: i for i, name in enumerate(OUTPUTS)}
 _IN = {name: i for i, name in enumerate(INPUTS)}
 _MAX_CHUNK = 512
+#: the data frames a sample can carry, in the order they go out
+_DATA_SLOTS = np.array([icd.ENC_DATA, icd.FORCE_DATA, icd.ACC_DATA, icd.FT6_A, icd.FT6_B,
+                        icd.SHK_MON])
+_DATA_ORDER = 1  # single frames of a lower order go before a sample's data frames
 
 
 class SimRigConfig(BaseModel):
@@ -85,6 +89,12 @@ class RigFaults:
     garbage_per_s: float = 0.0
 
 
+def _to_counts(x: NDArray[np.float64]) -> NDArray[np.int64]:
+    """``x`` (in counts) rounded to the nearest integer and saturated to int16."""
+    r = np.rint(x)
+    return np.minimum(np.maximum(r, icd.INT16_MIN, out=r), icd.INT16_MAX, out=r).astype(np.int64)
+
+
 def _ticks(k0: int, n: int, rate_hz: float, fs_hz: float) -> list[int]:
     """Samples ``k`` in ``[k0, k0+n)`` at which a ``rate_hz`` periodic event falls due: where
     ``floor(k·rate/fs)`` steps up (``rate_hz ≤ fs_hz``). One event per step of the count, found
@@ -127,7 +137,8 @@ class SimRig:
         self._pending_triplets = np.zeros((0, 3), dtype=np.int64)  # raw enc, force, acc
         self._pending_k0 = 0
         self._out: list[tuple[int, int, int, bytes]] = []  # single frames (k, order, id, data)
-        self._out_rows: list[tuple[NDArray[np.int64], int, int, NDArray[np.uint8]]] = []
+        # data frames in sample order, per chunk: (frames, the sample each is sent at)
+        self._out_rows: list[tuple[NDArray, NDArray[np.int64]]] = []
         self._safety_changed = False
         realism = config.physics.realism
         self._remnant_gain = realism.remnant_torque_nm * math.sqrt(
@@ -145,6 +156,14 @@ class SimRig:
         per_nm[2] = math.sin(th0) / le
         per_nm[4] = (lev.length_m - self.cal.grip_distance_m) * per_nm[0]
         self._wrench_per_nm = per_nm
+        realism = config.physics.realism
+        self._noise_sigma = np.array([realism.angle_noise_rad, realism.force_noise_n,
+                                      realism.accel_noise_m_s2, *[realism.grip_noise_counts] * 6,
+                                      realism.current_noise_a])
+        self._per_count = np.array([self.cal.angle_rad_per_count, self.cal.force_n_per_count,
+                                    self.cal.accel_m_s2_per_count, *[1.0] * 6,
+                                    self.cal.current_a_per_count])
+        self._noisy_rows = np.flatnonzero(self._noise_sigma > 0)
         self.last_outputs = np.zeros(len(OUTPUTS))
 
     # -- configuration -----------------------------------------------------------------------
@@ -290,29 +309,32 @@ class SimRig:
 
     def take_frame_array(self) -> tuple[NDArray, NDArray[np.int64]]:
         """Frames produced since the last call, in sample order, as one
-        :data:`~icd.frame_ring.CAN_FRAME_DTYPE` array, and the sample each was sent at."""
+        :data:`~icd.frame_ring.CAN_FRAME_DTYPE` array, and the sample each was sent at.
+
+        At one sample the order is fixed: an ACK, the data frames (ENC, FORCE, ACC when a
+        triplet completes, then FT6_A, FT6_B, SHK_MON), then CLOCK, SAFETY, STATUS, SHK_BUF
+        and injected garbage; frames of one kind keep the order they were produced in."""
         single, rows = self._out, self._out_rows
         self._out, self._out_rows = [], []
-        ks = [r[0] for r in rows]
-        orders = [np.full(r[0].size, r[1], dtype=np.int64) for r in rows]
-        ids = [np.full(r[0].size, r[2], dtype=np.int64) for r in rows]
-        data = [r[3] for r in rows]
-        lens = [np.full(r[0].size, 8, dtype=np.int64) for r in rows]
-        if single:
-            ks.append(np.array([f[0] for f in single], dtype=np.int64))
-            orders.append(np.array([f[1] for f in single], dtype=np.int64))
-            ids.append(np.array([f[2] for f in single], dtype=np.int64))
-            data.append(np.frombuffer(b"".join(f[3].ljust(8, b"\0") for f in single),
-                                      dtype=np.uint8).reshape(len(single), 8))
-            lens.append(np.array([len(f[3]) for f in single], dtype=np.int64))
-        if not ks:
-            return np.zeros(0, dtype=CAN_FRAME_DTYPE), np.zeros(0, dtype=np.int64)
-        k = np.concatenate(ks)
-        # sample order, then the fixed order of the frame kinds, then emission order
-        idx = np.lexsort((np.concatenate(orders), k))
-        frames = frames_array(np.concatenate(ids)[idx], np.concatenate(data)[idx],
-                              np.concatenate(lens)[idx])
-        return frames, k[idx]
+        if rows:
+            frames = rows[0][0] if len(rows) == 1 else np.concatenate([r[0] for r in rows])
+            ks = rows[0][1] if len(rows) == 1 else np.concatenate([r[1] for r in rows])
+        else:
+            frames, ks = np.zeros(0, dtype=CAN_FRAME_DTYPE), np.zeros(0, dtype=np.int64)
+        if not single:
+            return frames, ks
+        single.sort(key=lambda f: (f[0], f[1]))  # stable: production order within a kind
+        at = np.array([f[0] for f in single], dtype=np.int64)
+        # an ACK (order 0) goes before the data frames of its sample, the rest after them
+        before = np.array([f[1] < _DATA_ORDER for f in single])
+        pos = np.where(before, np.searchsorted(ks, at, side="left"),
+                       np.searchsorted(ks, at, side="right"))
+        extra = np.zeros(len(single), dtype=CAN_FRAME_DTYPE)
+        extra["can_id"] = [f[2] for f in single]
+        extra["len"] = [len(f[3]) for f in single]
+        extra["data"] = np.frombuffer(b"".join(f[3].ljust(8, b"\0") for f in single),
+                                      dtype=np.uint8).reshape(len(single), 8)
+        return np.insert(frames, pos, extra), np.insert(ks, pos, at)
 
     def take_frames(self) -> list[can.Message]:
         """Frames produced since the last call, in sample order, as python-can messages."""
@@ -398,54 +420,59 @@ class SimRig:
 
     def _measure(self, k0: int, n: int, y: NDArray, volts: NDArray) -> None:
         """Quantise the sensors to ICD counts and queue every frame due in the span."""
-        realism = self.config.physics.realism
-        cal, rng = self.cal, self.rng
+        cal = self.cal
         ks = np.arange(k0, k0 + n, dtype=np.int64)
-
-        def counts(x: NDArray, sigma: float, scale: float) -> NDArray[np.int64]:
-            noisy = x + sigma * rng.standard_normal(x.size) if sigma > 0 else x
-            return np.clip(np.rint(noisy / scale), icd.INT16_MIN, icd.INT16_MAX).astype(np.int64)
-
-        angle = cal.theta0_rad + y[_OUT["theta_rad"]]
-        enc = counts(angle, realism.angle_noise_rad, cal.angle_rad_per_count)
-        force = counts(y[_OUT["stinger_force_n"]], realism.force_noise_n, cal.force_n_per_count)
-        acc = counts(y[_OUT["seat_accel_m_s2"]], realism.accel_noise_m_s2,
-                     cal.accel_m_s2_per_count)
+        # rows: encoder angle, stinger force, seat acceleration, the grip's six raw channels,
+        # coil current — the order the noise of each is drawn in
         wrench = np.outer(self._wrench_per_nm, y[_OUT["grip_torque_nm"]])
-        raw = self._grip_c_inv @ wrench + np.asarray(self.config.grip_tare_counts)[:, None]
-        if realism.grip_noise_counts > 0:
-            raw = raw + realism.grip_noise_counts * rng.standard_normal(raw.shape)
-        grip = np.clip(np.rint(raw), icd.INT16_MIN, icd.INT16_MAX).astype(np.int64)
-        drive_mon = counts(volts, 0.0, cal.drive_v_per_count)
-        current = counts(y[_OUT["coil_current_a"]], realism.current_noise_a,
-                         cal.current_a_per_count)
+        measured = np.vstack([
+            cal.theta0_rad + y[_OUT["theta_rad"]], y[_OUT["stinger_force_n"]],
+            y[_OUT["seat_accel_m_s2"]],
+            self._grip_c_inv @ wrench + np.asarray(self.config.grip_tare_counts)[:, None],
+            y[_OUT["coil_current_a"]]])
+        noisy = self._noisy_rows
+        if noisy.size == len(measured):
+            noise = self.rng.standard_normal(measured.size).reshape(measured.shape)
+            measured = measured + self._noise_sigma[:, None] * noise
+        elif noisy.size:
+            noise = np.zeros_like(measured)
+            noise[noisy] = self.rng.standard_normal((noisy.size, n))
+            measured = measured + self._noise_sigma[:, None] * noise
+        counts = _to_counts(measured / self._per_count[:, None])
+        enc, force, acc, grip, current = counts[0], counts[1], counts[2], counts[3:9], counts[9]
+        drive_mon = _to_counts(volts / cal.drive_v_per_count)
 
         silent = self.faults.silent
+        # a row of six frame slots per sample (see _DATA_SLOTS); ENC, FORCE and ACC frames
+        # for the group k, k+1, k+2 sit in the row of its last sample
+        rec = np.zeros((n, len(_DATA_SLOTS)), dtype=icd.TRIPLET_DTYPE)
+        sent = np.zeros((n, len(_DATA_SLOTS)), dtype=bool)
         # triplets: complete every k0 ≡ 0 (mod 3) group, carrying partial groups over
         trip = np.vstack([self._pending_triplets, np.column_stack([enc, force, acc])])
         start = self._pending_k0
         n_full = trip.shape[0] // 3
         if n_full:
-            grp = trip[: 3 * n_full].reshape(n_full, 3, 3)  # (group, sample, channel)
             k_first = start + 3 * np.arange(n_full, dtype=np.int64)
-            for ch, (aid, node) in enumerate(((icd.ENC_DATA, "encoder"),
-                                              (icd.FORCE_DATA, "stinger_load_cell"),
-                                              (icd.ACC_DATA, "seat_accelerometer"))):
-                if node not in silent:
-                    self._emit_rows(k_first + 2, 1, aid, icd.encode_triplets(k_first, grp[:, :, ch]))
+            last = k_first + 2 - k0
+            rec["k"][last, :3] = (k_first & 0xFFFF)[:, None]
+            rec["v"][last, :3] = trip[: 3 * n_full].reshape(n_full, 3, 3).transpose(0, 2, 1)
+            for ch, node in enumerate(("encoder", "stinger_load_cell", "seat_accelerometer")):
+                sent[last, ch] = node not in silent
         self._pending_triplets = trip[3 * n_full:]
         self._pending_k0 = start + 3 * n_full
-
-        if "grip_load_cell" not in silent:
-            self._emit_rows(ks, 2, icd.FT6_A, icd.encode_triplets(ks, grip[:3].T))
-            self._emit_rows(ks, 3, icd.FT6_B, icd.encode_triplets(ks, grip[3:].T))
-        if "shaker_module" not in silent:
-            mon = np.column_stack([drive_mon, current, np.zeros(n, dtype=np.int64)])
-            self._emit_rows(ks, 4, icd.SHK_MON, icd.encode_triplets(ks, mon))
+        rec["k"][:, 3:] = (ks & 0xFFFF)[:, None]
+        rec["v"][:, 3] = grip[:3].T
+        rec["v"][:, 4] = grip[3:].T
+        rec["v"][:, 5, 0] = drive_mon
+        rec["v"][:, 5, 1] = current
+        sent[:, 3:5] = "grip_load_cell" not in silent
+        sent[:, 5] = "shaker_module" not in silent
+        frames = np.zeros(int(sent.sum()), dtype=CAN_FRAME_DTYPE)
+        frames["can_id"] = np.broadcast_to(_DATA_SLOTS, sent.shape)[sent]
+        frames["len"] = 8
+        frames["data"] = rec[sent].view(np.uint8).reshape(-1, 8)
+        self._out_rows.append((frames, np.broadcast_to(ks[:, None], sent.shape)[sent]))
         self._periodic(k0, n, y)
-
-    def _emit_rows(self, ks: NDArray[np.int64], order: int, aid: int, rows: NDArray) -> None:
-        self._out_rows.append((ks, order, aid, rows))
 
     def _periodic(self, k0: int, n: int, y: NDArray) -> None:
         fs, silent = self.fs_hz, self.faults.silent
