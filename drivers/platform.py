@@ -239,6 +239,9 @@ class PlatformDriver:
                  setpoints: SetpointStreamConfig = SetpointStreamConfig()) -> None:
         self.conn = open_host_link(url)
         self._send_lock = threading.Lock()  # one encoder, several sending threads
+        # virtual time: a step's packets leave as one datagram, right before the grant
+        self._out = mav_icd.DatagramPerFlush(self.conn, packed=not paced)
+        self.conn.mav.file = self._out
         self.stream = SetpointStream(self._send_setpoint, layer, float(fs_hz), setpoints,
                                      paced=paced)
         self.layer = layer
@@ -295,7 +298,7 @@ class PlatformDriver:
             self._handle_datagram(data)
 
     def _handle_datagram(self, data: bytes) -> None:
-        for msg in self.conn.mav.parse_buffer(data) or ():
+        for msg in mav_icd.parse_datagram(self.conn.mav, data):
             self._handle(msg)
 
     def _handle(self, msg) -> None:
@@ -329,6 +332,11 @@ class PlatformDriver:
             self.events.append(f"unexpected platform state change: {problem}")
 
     # -- link --------------------------------------------------------------------------------
+
+    def flush(self) -> None:
+        """Virtual time: send the packets written since the last flush as one datagram (a
+        clock flush, after the setpoint stream's: the last thing before the grant)."""
+        self._out.flush()
 
     def heartbeat(self) -> None:
         with self._send_lock:

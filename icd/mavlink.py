@@ -9,6 +9,7 @@ module selects MAVLink 2 for pymavlink, as the ICD requires.
 from __future__ import annotations
 
 import os
+import threading
 from enum import IntEnum
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -17,7 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from icd.frames import state_name  # noqa: E402
 
-__all__ = ["CMD_CLEAR_FAULT", "CMD_ENGAGE", "HEAVE_FRAME", "HEAVE_TYPE_MASK", "HOST_COMPONENT",
+__all__ = ["CMD_CLEAR_FAULT", "CMD_ENGAGE", "DatagramPerFlush", "HEAVE_FRAME", "HEAVE_TYPE_MASK", "HOST_COMPONENT",
            "HOST_SYSTEM", "PLATFORM_COMPONENT", "PLATFORM_SYSTEM", "SETPOINT_STALL_S",
            "PLATFORM_TRANSITIONS", "PlatformState", "k_from_ms", "ms_from_k", "mavlink", "platform_state_name",
            "us_from_k"]
@@ -81,3 +82,38 @@ def k_from_ms(ms: int, fs_hz: float) -> int:
     """The rig sample a ``time_boot_ms`` stands for: the nearest sample (exact inverse of
     :func:`ms_from_k` whenever ``fs ≤ 1000 Hz``)."""
     return int(round(ms * fs_hz / 1000.0))
+
+
+class DatagramPerFlush:
+    """Where a pymavlink encoder writes (``conn.mav.file``). Packed (virtual time), the packets
+    written between two :meth:`flush` calls leave as one UDP datagram — a MAVLink stream the
+    peer parses whole, read at the grant either way; unpacked (real time), each packet is a
+    datagram of its own as it is written, as real equipment sends them (pymavlink's
+    ``recv_match`` reads a new datagram for each message it returns: behind several packets
+    per datagram its backlog grows for as long as datagrams come)."""
+
+    def __init__(self, conn, packed: bool) -> None:
+        self.conn = conn
+        self.packed = packed
+        self._packets: list[bytes] = []
+        self._lock = threading.Lock()  # several threads may send on one link
+
+    def write(self, buf: bytes | bytearray) -> None:
+        if not self.packed:
+            self.conn.write(buf)
+            return
+        with self._lock:
+            self._packets.append(bytes(buf))
+
+    def flush(self) -> None:
+        """Send what was written since the last flush, as one datagram."""
+        with self._lock:
+            data, self._packets = b"".join(self._packets), []
+        if data:
+            self.conn.write(data)
+
+
+def parse_datagram(mav: mavlink.MAVLink, data: bytes) -> list:
+    """Every valid message in one datagram (several packets, or the rest of a stream), in
+    order, by pymavlink's parser; bad data is dropped."""
+    return [m for m in mav.parse_buffer(data) or () if m.get_type() != "BAD_DATA"]

@@ -80,33 +80,6 @@ def open_platform_link(port: int, host: str = "127.0.0.1"):
         source_component=mav_icd.PLATFORM_COMPONENT, dialect="common")
 
 
-class _DatagramPerFlush:
-    """Where the platform's MAVLink encoder writes. In virtual time the packets of one flush
-    leave as one UDP datagram (a MAVLink stream, which the host parses whole after each step);
-    in real time each packet is a datagram of its own as it is written, as a real platform
-    sends them (pymavlink's ``recv_match`` reads a new datagram for each message it returns:
-    with several packets per datagram its backlog grows for as long as datagrams come)."""
-
-    def __init__(self, conn, packed: bool) -> None:
-        self.conn = conn
-        self.packed = packed
-        self._packets: list[bytes] = []
-        self._lock = threading.Lock()  # the rig process's command thread may send too
-
-    def write(self, buf: bytes | bytearray) -> None:
-        if not self.packed:
-            self.conn.write(buf)
-            return
-        with self._lock:
-            self._packets.append(bytes(buf))
-
-    def flush(self) -> None:
-        with self._lock:
-            data, self._packets = b"".join(self._packets), []
-        if data:
-            self.conn.write(data)
-
-
 class SimRigRunner:
     """Runs a rig against its links in a background thread until :meth:`stop`; in virtual
     time what the platform sends goes out with each flush of CAN frames, just before them."""
@@ -114,7 +87,7 @@ class SimRigRunner:
     def __init__(self, rig: SimRig, can_link: CanLink, mav_conn, mode: Mode = "virtual",
                  tick_s: float = 0.005) -> None:
         self.rig, self.can, self.mav = rig, can_link, mav_conn
-        self._mav_out = _DatagramPerFlush(mav_conn, packed=mode == "virtual")
+        self._mav_out = mav_icd.DatagramPerFlush(mav_conn, packed=mode == "virtual")
         mav_conn.mav.file = self._mav_out  # the MAVLink encoder the rig's platform sends with
         self.mode: Mode = mode
         self.tick_s = tick_s
@@ -135,12 +108,15 @@ class SimRigRunner:
         return self._thread.is_alive()
 
     def _drain_mavlink(self, arrival_k: Callable[[], float] | None = None) -> None:
+        """Every datagram waiting, each parsed whole (a host may pack a step's packets into
+        one); the messages of a datagram arrived together."""
         while True:
-            msg = self.mav.recv_match(blocking=False)
-            if msg is None:
+            data = self.mav.recv()
+            if not data:
                 return
-            if msg.get_type() != "BAD_DATA":
-                self.rig.handle_mavlink(msg, None if arrival_k is None else arrival_k())
+            at = None if arrival_k is None else arrival_k()
+            for msg in mav_icd.parse_datagram(self.mav.mav, data):
+                self.rig.handle_mavlink(msg, at)
 
     def _flush(self, clock: bool = False) -> None:
         """Send what the platform wrote, every frame the rig produced, then (``clock``) the

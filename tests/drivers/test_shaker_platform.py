@@ -7,12 +7,13 @@ import time
 import numpy as np
 import pytest
 
-from icd import mavlink as mav_icd
 from drivers.can_layer import CanLayer
 from drivers.config import SafetyLimits
 from drivers.platform import PlatformDriver, PlatformError, heave_profile
 from drivers.shaker import ShakerError, ShakerLimitError
-from sim_hw.pacing import _DatagramPerFlush, open_platform_link
+from icd import mavlink as mav_icd
+from icd.mavlink import DatagramPerFlush
+from sim_hw.pacing import open_platform_link
 from sim_hw.rig import FaultRequest
 from tests.conftest import QuietBus
 from tests.sim.host import free_port
@@ -151,7 +152,7 @@ def test_the_real_time_reader_handles_every_packet_of_a_packed_datagram():
         end = time.monotonic() + 5
         while platform.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1) is None:
             assert time.monotonic() < end, "the host's HEARTBEAT never came"
-        packed = _DatagramPerFlush(platform, packed=True)  # the packets leave as one datagram
+        packed = DatagramPerFlush(platform, packed=True)  # the packets leave as one datagram
         platform.mav.file = packed
         platform.mav.heartbeat_send(0, 8, 0, int(mav_icd.PlatformState.PARKED), 0)
         platform.mav.local_position_ned_send(1000, 0, 0, -0.05, 0, 0, -0.2)
