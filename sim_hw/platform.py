@@ -16,6 +16,7 @@ fractional in real time) is kept in :attr:`PlatformSim.arrivals_k` for diagnosti
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 from collections import deque
 from dataclasses import dataclass
 
@@ -258,12 +259,14 @@ class PlatformSim:
             while old + 1 < len(self._sp) and self._sp[old + 1][0] < k0 - self.fs_hz:
                 old += 1
             del self._sp[:old]
-            table = np.array(self._sp).T
-            sp_k = table[0]
-            ref = np.vstack([np.interp(k, sp_k, row) for row in table[1:]])
-            before = k < sp_k[0]
+            # the setpoints that bracket the span are all interpolation looks at
+            lo = max(bisect_right(self._sp, (k0, math.inf)) - 1, 0)
+            hi = bisect_left(self._sp, (k0 + n - 1,)) + 1
+            table = np.array(self._sp[lo:hi]).T
+            ref = np.vstack([np.interp(k, table[0], row) for row in table[1:]])
+            before = k < self._sp[0][0]
             ref[0, before], ref[1:, before] = self._hold_z, 0.0
-            after = k > sp_k[-1]
+            after = k > self._sp[-1][0]
             ref[1:, after] = 0.0
             self.played.append((k0, ref[2]))
             return ref

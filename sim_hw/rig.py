@@ -334,7 +334,14 @@ class SimRig:
         extra["len"] = [len(f[3]) for f in single]
         extra["data"] = np.frombuffer(b"".join(f[3].ljust(8, b"\0") for f in single),
                                       dtype=np.uint8).reshape(len(single), 8)
-        return np.insert(frames, pos, extra), np.insert(ks, pos, at)
+        # merged: single i lands at pos[i] + i (pos never decreases)
+        total = len(frames) + len(single)
+        is_single = np.zeros(total, dtype=bool)
+        is_single[pos + np.arange(len(single))] = True
+        out, out_ks = np.empty(total, dtype=CAN_FRAME_DTYPE), np.empty(total, dtype=np.int64)
+        out[is_single], out_ks[is_single] = extra, at
+        out[~is_single], out_ks[~is_single] = frames, ks
+        return out, out_ks
 
     def take_frames(self) -> list[can.Message]:
         """Frames produced since the last call, in sample order, as python-can messages."""
