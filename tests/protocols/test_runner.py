@@ -97,6 +97,12 @@ def test_recording_reads_back_and_recovers_after_truncation(session, tmp_path):
     blocks = by_topic["/raw/block"]
     assert all(b["k0"] == a["k0"] + a["n"] for a, b in zip(blocks, blocks[1:]))
     assert sum(b["n"] for b in blocks) == blocks[-1]["k0"] + blocks[-1]["n"] - blocks[0]["k0"]
+    # one /plot/means message per block: the block's channel means
+    means = by_topic["/plot/means"]
+    assert [m["k"] for m in means] == [b["k0"] for b in blocks]
+    for m, b in zip(means, blocks):
+        for name in ("theta_cd", "stinger_force", "grip_torque", "drive_voltage"):
+            assert m[name] == pytest.approx(np.mean(b["channels"][name]), abs=1e-6), name
     # one /control message per control frame, one /frf, one /operator per confirmed step
     assert len(by_topic["/control"]) == len(result.control) >= 3
     assert [c["frame"] for c in by_topic["/control"]] == list(range(1, len(result.control) + 1))
