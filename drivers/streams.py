@@ -1,7 +1,7 @@
 """Calibrated sensor streams aligned on the sample index.
 
 :class:`SensorStreams` pulls the raw data frames from the :class:`~drivers.can_layer.CanLayer`,
-files every sample at its index ``k`` in a ring buffer per stream, and hands consumers
+files every sample at its index ``k`` in one ring-buffer table of all streams, and hands consumers
 contiguous :class:`Block` s in which every channel has every sample, in engineering units.
 Samples that cannot arrive any more are reported as a :class:`Gap` with their exact first index
 and length; nothing is filled in. A sample is given up for lost once every stream has moved
@@ -68,8 +68,8 @@ class Gap:
     missing: tuple[str, ...]
 
 
-#: the first of each raw stream's columns in the sample table (3 for the six-axis halves and
-#: the monitor, 1 for the others)
+#: columns of each raw stream in the sample table (3 for the six-axis halves and the monitor,
+#: 1 for the others), and the first of them
 _WIDTHS = {name: 3 if per_frame == 1 else 1 for name, (_, per_frame) in STREAMS.items()}
 _COLUMNS = dict(zip(_WIDTHS, np.cumsum([0, *_WIDTHS.values()]).tolist()))
 _WIDTH = sum(_WIDTHS.values())

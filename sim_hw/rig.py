@@ -156,7 +156,6 @@ class SimRig:
         per_nm[2] = math.sin(th0) / le
         per_nm[4] = (lev.length_m - self.cal.grip_distance_m) * per_nm[0]
         self._wrench_per_nm = per_nm
-        realism = config.physics.realism
         self._noise_sigma = np.array([realism.angle_noise_rad, realism.force_noise_n,
                                       realism.accel_noise_m_s2, *[realism.grip_noise_counts] * 6,
                                       realism.current_noise_a])
