@@ -249,10 +249,13 @@ class CanLayer:
             self._chunks.append(DataFrames(stream, k, rec["v"]))
             self._filed += at.size
             # each stream's last frame in the batch, and of those each node's last
-            streams, from_end = np.unique(stream[::-1], return_index=True)
+            last_of = np.full(len(_STREAMS), -1)
+            np.maximum.at(last_of, stream, np.arange(at.size))
             last_at: dict[str, tuple[int, int]] = {}  # node → (position, last sample)
-            for i, r in zip(streams.tolist(), from_end.tolist()):
-                aid, last = _STREAMS[i], at.size - 1 - r
+            for i, last in enumerate(last_of.tolist()):
+                if last < 0:
+                    continue
+                aid = _STREAMS[i]
                 node = _FRAME_NODE[aid]
                 if node not in last_at or last_at[node][0] < last:
                     last_at[node] = (last, int(k[last]) + _LAST_OFFSET[aid])

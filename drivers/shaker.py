@@ -19,8 +19,6 @@ from drivers.config import SafetyLimits
 
 __all__ = ["ShakerDriver", "ShakerError", "ShakerLimitError", "ShakerStatus"]
 
-_DRIVE = np.dtype([("k", "<u2"), ("v", "<i2", (3,))])
-
 
 class ShakerError(RuntimeError):
     """The shaker module refused, faulted or did not answer."""
@@ -94,21 +92,21 @@ class ShakerDriver:
     def write(self, k0: int, volts: ArrayLike) -> None:
         """Send drive samples for ``k0, k0+1, …`` (volts); checked against the limits first."""
         v = np.asarray(volts, dtype=float)
-        if v.ndim != 1 or not np.all(np.isfinite(v)):
+        peak = float(np.max(np.abs(v))) if v.ndim == 1 and v.size else 0.0
+        if v.ndim != 1 or not np.isfinite(peak):  # a NaN or an infinity makes the peak one
             raise ShakerLimitError("drive must be a 1-D array of finite volts")
-        peak = float(np.max(np.abs(v))) if v.size else 0.0
         if peak > self.limits.drive_v:
             i = int(np.argmax(np.abs(v)))
             raise ShakerLimitError(f"drive {v[i]:+.3f} V at sample {k0 + i} exceeds the "
                                    f"limit of ±{self.limits.drive_v} V; nothing sent")
         n = v.size
         pad = (-n) % 3
-        counts = np.rint(np.concatenate([v, np.full(pad, v[-1] if n else 0.0)])
-                         / self.v_per_count).astype(np.int16)
-        rec = np.empty((n + pad) // 3, dtype=_DRIVE)
-        rec["k"] = (k0 + 3 * np.arange(rec.size)) & 0xFFFF
-        rec["v"] = counts.reshape(-1, 3)
-        self.layer.send_rows(icd.SHK_DRIVE, rec.view(np.uint8).reshape(rec.size, 8))
+        if pad:  # whole triplets: the last value repeated
+            v = np.concatenate([v, np.full(pad, v[-1] if n else 0.0)])
+        counts = np.rint(v / self.v_per_count).astype(np.int16)
+        frames = (n + pad) // 3
+        self.layer.send_rows(icd.SHK_DRIVE, icd.encode_triplets(
+            k0 + 3 * np.arange(frames), counts.reshape(frames, 3)))
 
     def status(self) -> ShakerStatus | None:
         b = self.layer.shaker_buffer
