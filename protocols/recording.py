@@ -71,9 +71,12 @@ TOPICS: dict[str, dict[str, Any]] = {
 
 def _json(message: dict[str, Any]) -> bytes:
     """``message`` as JSON. orjson writes the same shortest round-trip numbers as json, ~15×
-    faster, but NaN as null: a message with a non-finite number goes through json, NaN kept."""
+    faster, but NaN as null: a message with a non-finite number goes through json, NaN kept
+    (numbers are checked at the top level and in its arrays; a message without arrays goes
+    to orjson only if it is flat)."""
     arrays = [v for v in message.values() if isinstance(v, np.ndarray)]
-    if all(np.isfinite(a).all() for a in arrays) and all(
+    flat = not any(isinstance(v, (list, tuple, dict)) for v in message.values())
+    if (arrays or flat) and all(np.isfinite(a).all() for a in arrays) and all(
             math.isfinite(v) for v in message.values() if isinstance(v, float)):
         return orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
     plain = {key: v.tolist() if isinstance(v, np.ndarray) else v for key, v in message.items()}
@@ -156,21 +159,27 @@ class RunRecorder:
             self._flush()
 
     def block(self, k0: int, data: dict[str, np.ndarray]) -> None:
+        """Queue the samples ``k0 …`` of each channel (equal-length arrays, not changed
+        afterwards: they are read on the writer thread) and their plotted means."""
+        channels = dict(data)
+        self._submit(lambda: self._add_block(k0, channels))
+
+    def _add_block(self, k0: int, data: dict[str, np.ndarray]) -> None:
         names = list(data)
         values = np.vstack([np.asarray(v, dtype=np.float64) for v in data.values()])
         rounded = np.round(values, 7)
         message = {"k0": k0, "n": values.shape[1], "channels": dict(zip(names, rounded))}
         if np.isfinite(rounded).all():
-            self._submit(lambda: self._add(
-                "/raw/block", k0, orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)))
-        else:
-            self.write("/raw/block", k0, {**message, "channels": {
-                name: v.tolist() for name, v in zip(names, rounded)}})
+            self._add("/raw/block", k0,
+                      orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY))
+        else:  # NaN kept as NaN
+            self._add("/raw/block", k0, json.dumps({**message, "channels": {
+                name: v.tolist() for name, v in zip(names, rounded)}}, allow_nan=True).encode())
         plotted = [(name, names.index(name)) for name in _PLOTTED if name in data]
         if plotted:
             means = values[[i for _, i in plotted]].mean(axis=1).tolist()
-            self.write("/plot/means", k0, {"k": k0, **{name: v for (name, _), v in
-                                                       zip(plotted, means)}})
+            self._add("/plot/means", k0, _json({"k": k0, **{name: v for (name, _), v in
+                                                           zip(plotted, means)}}))
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         record = {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}
