@@ -120,10 +120,12 @@ class ShakerModule:
         volts = raw.ravel() * self.p.drive_v_per_count
         keep = (ks >= self.k_play) & (ks < self.k_play + self.capacity)
         ks, volts = ks[keep], volts[keep]
-        _, last = np.unique(ks[::-1], return_index=True)  # the last frame for each sample
-        pick = ks.size - 1 - last
-        self._values[ks[pick] % self.capacity] = volts[pick]
-        self._valid[ks[pick] % self.capacity] = True
+        if ks.size > 1 and not (np.diff(ks) > 0).all():  # a sample written twice (a rewrite)
+            _, last = np.unique(ks[::-1], return_index=True)  # the last frame for each sample
+            pick = ks.size - 1 - last
+            ks, volts = ks[pick], volts[pick]
+        self._values[ks % self.capacity] = volts
+        self._valid[ks % self.capacity] = True
 
     @property
     def k_end(self) -> int:
