@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import icd
-from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_FRAME_DTYPE, CAN_RTR_FLAG,
+from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG,
                             frames_array, frames_waiting, messages_from_frames)
 
 __all__ = ["DATA_IDS", "NODE_FAILED", "NODE_FRAMES", "CanLayer", "DataFrames", "NodeHealth",
@@ -417,10 +417,9 @@ class CanLayer:
 
     def send(self, aid: int, data: bytes) -> None:
         """Send one frame (``data``: up to 8 bytes)."""
-        frame = np.zeros(1, dtype=CAN_FRAME_DTYPE)
-        frame["can_id"], frame["len"] = aid, len(data)
-        frame["data"][0, :len(data)] = np.frombuffer(data, dtype=np.uint8)
-        self._send_frames(frame, flush=aid == icd.SIM_GRANT)
+        payload = np.frombuffer(bytes(data).ljust(8, b"\0"), dtype=np.uint8).reshape(1, 8)
+        self._send_frames(frames_array(np.array([aid]), payload, len(data)),
+                          flush=aid == icd.SIM_GRANT)
 
     def send_rows(self, aid: int, rows: NDArray[np.uint8]) -> None:
         """Send ``len(rows)`` frames of one identifier, in order (``rows``: (n, 8) payloads)."""

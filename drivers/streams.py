@@ -93,6 +93,7 @@ class SensorStreams:
         self.layer = layer
         self.cal = calibration
         self.streams = tuple(streams)
+        self._kept = frozenset(self.streams)
         self.wait_n = int(round(wait_s * layer.fs_hz))
         cap = int(capacity_s * layer.fs_hz)
         self.capacity = cap
@@ -182,8 +183,7 @@ class SensorStreams:
         return out
 
     def _block(self, k0: int, idx: NDArray[np.int64] | slice) -> Block:
-        cal, data = self.cal, {}
-        have = set(self.streams)
+        cal, data, have = self.cal, {}, self._kept
         rows = self._values[idx].astype(float)
         grip_raw = None
         if "enc" in have:

@@ -328,11 +328,10 @@ class SimRig:
         before = np.array([f[1] < _DATA_ORDER for f in single])
         pos = np.where(before, np.searchsorted(ks, at, side="left"),
                        np.searchsorted(ks, at, side="right"))
-        extra = np.zeros(len(single), dtype=CAN_FRAME_DTYPE)
-        extra["can_id"] = [f[2] for f in single]
-        extra["len"] = [len(f[3]) for f in single]
-        extra["data"] = np.frombuffer(b"".join(f[3].ljust(8, b"\0") for f in single),
-                                      dtype=np.uint8).reshape(len(single), 8)
+        extra = frames_array(np.array([f[2] for f in single]),
+                             np.frombuffer(b"".join(f[3].ljust(8, b"\0") for f in single),
+                                           dtype=np.uint8).reshape(len(single), 8),
+                             np.array([len(f[3]) for f in single]))
         # merged: single i lands at pos[i] + i (pos never decreases)
         total = len(frames) + len(single)
         is_single = np.zeros(total, dtype=bool)
