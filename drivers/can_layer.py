@@ -8,7 +8,9 @@ waiting, converted at the edge. If the bus fails (the rig process died),
 SAFETY, STATUS, SHK_ACK, SHK_BUF) are decoded one by one, in order; the batch's sensor data
 frames are decoded and filed per stream with numpy, all at once, each unwrapped against the
 CLOCK it arrived after — the same result as frame by frame. A consumer takes the data
-frames of every stream, in arrival order, with :meth:`CanLayer.take_data`.
+frames of every stream, in arrival order, with :meth:`CanLayer.take_data`. Reading on demand,
+a clock wait may leave what it read for :meth:`CanLayer.file_read` (``defer``): it ends as
+soon as the CLOCK it waits for is read, so the next grant need not wait for the filing.
 
 Sample indices: data frames carry the low 16 bits ``k16``; each is unwrapped against the last
 CLOCK's full ``k_now`` (the nearest index with those low bits). Frames that arrive before the
@@ -174,6 +176,10 @@ class CanLayer:
         self._receive = getattr(bus, "recv_array", None) or (
             lambda timeout_s: frames_waiting(bus.recv, timeout_s))
         self._outbox: list[NDArray] | None = [] if read_on_demand else None
+        # read on demand: batches a deferred clock wait read and left for file_read(), and the
+        # k_now of the last CLOCK among them
+        self._unfiled: list[NDArray] = []
+        self._unfiled_clock_k: int | None = None
         self._out_lock = threading.Lock()
         self._reader: threading.Thread | None = None
         if not read_on_demand:
@@ -185,18 +191,35 @@ class CanLayer:
         while not self._stop.is_set() and self._read_once(0.05):
             pass
 
-    def _read_once(self, timeout_s: float) -> bool:
-        """File what the bus has (after up to ``timeout_s`` for the first); False once the
-        link is lost."""
+    def _read_once(self, timeout_s: float, defer: bool = False) -> bool:
+        """File what the bus has (after up to ``timeout_s`` for the first); ``defer``: keep
+        it for :meth:`file_read`, noting only its last CLOCK. False once the link is lost."""
         try:
             batch = self._receive(timeout_s)
         except Exception as exc:  # noqa: BLE001 - a bus that cannot be read is a lost link
             if not self._stop.is_set():
                 self._link_failed(str(exc) or type(exc).__name__)
             return False
-        if len(batch):
+        if not len(batch):
+            return True
+        if defer:
+            self._unfiled.append(batch)
+            clocks = np.flatnonzero((batch["can_id"] == icd.CLOCK) & (batch["len"] == 8))
+            if clocks.size:  # the k_now filing will set: that of the last well-formed CLOCK
+                self._unfiled_clock_k = icd.Clock.decode(
+                    batch["data"][clocks[-1]].tobytes()).k_now
+        else:
+            self.file_read()
             self._ingest_array(batch)
         return True
+
+    def file_read(self) -> None:
+        """File, in order, the batches a deferred :meth:`wait_clock` read (reading on demand:
+        a virtual clock grants the next step first, then files the last one's frames while
+        the rig simulates)."""
+        while self._unfiled:
+            self._ingest_array(self._unfiled.pop(0))
+        self._unfiled_clock_k = None
 
     def _link_failed(self, why: str) -> None:
         with self._lock:
@@ -359,11 +382,21 @@ class CanLayer:
                           np.concatenate([c.k for c in got]),
                           np.concatenate([c.v for c in got]))
 
-    def wait_clock(self, k_target: int, timeout_s: float) -> bool:
-        """Block until a CLOCK frame reports ``k_now ≥ k_target`` (wall-clock timeout)."""
+    def wait_clock(self, k_target: int, timeout_s: float, *, defer: bool = False) -> bool:
+        """Block until a CLOCK frame reports ``k_now ≥ k_target`` (wall-clock timeout).
+        ``defer`` (reading on demand only): what is read is left for :meth:`file_read`, and
+        the CLOCK counts as soon as it is read."""
+        if not (defer and self._reader is None):
+            return self._wait(self._clock_changed, timeout_s,
+                              lambda: self.k_now is not None and self.k_now >= k_target
+                              ) and self.link_error is None
+
+        def read_k() -> int | None:
+            return self.k_now if self._unfiled_clock_k is None else self._unfiled_clock_k
+
         return self._wait(self._clock_changed, timeout_s,
-                          lambda: self.k_now is not None and self.k_now >= k_target
-                          ) and self.link_error is None
+                          lambda: (k := read_k()) is not None and k >= k_target,
+                          defer=True) and self.link_error is None
 
     def wait_ack(self, seq: int, timeout_s: float) -> icd.ShakerAck | None:
         self._wait(self._ack_arrived, timeout_s, lambda: seq in self._acks)
@@ -371,7 +404,7 @@ class CanLayer:
             return self._acks.pop(seq, None)
 
     def _wait(self, changed: threading.Condition, timeout_s: float,
-              done: Callable[[], bool]) -> bool:
+              done: Callable[[], bool], defer: bool = False) -> bool:
         """Until ``done()`` (checked under the lock) or the link is lost; False on timeout.
         Reading on demand, this thread reads the bus meanwhile."""
         def over() -> bool:
@@ -380,6 +413,8 @@ class CanLayer:
         if self._reader is not None:
             with changed:
                 return changed.wait_for(over, timeout_s)
+        if not defer:
+            self.file_read()
         try:
             self.flush()  # whatever the rig must answer goes out first
         except RigLinkLost:
@@ -392,7 +427,7 @@ class CanLayer:
             left = deadline - time.monotonic()
             if left <= 0:
                 return False
-            self._read_once(min(left, 0.05))
+            self._read_once(min(left, 0.05), defer)
 
     def nodes(self) -> dict[str, NodeHealth]:
         """Health of every ICD node at the current rig time."""

@@ -12,10 +12,11 @@ then the *late hooks*, which work on what the after-hooks took (parsing it): ins
 
 - :class:`VirtualClock` follows the simulated rig's sample clock through SIM_GRANT: it grants
   the next span, and the span is over when the CLOCK frame ``k_now = k_until`` arrives.
-  Inside :meth:`RigClock.pipelined` it grants one step ahead: when a step is over it runs the
-  hooks of the next one and grants it at once, so the rig simulates it while the caller works
-  on the step just finished — as on a real rig, the host's answer to what it measured up to
-  ``k`` reaches the rig one step later. Consumers then read data only up to the CLOCK of the
+  Inside :meth:`RigClock.pipelined` it grants one step ahead: when a step's CLOCK is read it
+  runs the hooks of the next one and grants it at once, then files the step's frames
+  (:meth:`CanLayer.file_read`; no hook reads them), so the rig simulates the next step while
+  the host files and works on the one just finished — as on a real rig, the host's answer to
+  what it measured up to ``k`` reaches the rig one step later. Consumers then read data only up to the CLOCK of the
   step they are at (``SensorStreams.poll(until_clock_k=clock.k)``).
 - :class:`RealClock` follows the wall clock: a span is over when the hub's CLOCK frames say the
   rig has reached it.
@@ -104,6 +105,8 @@ class RigClock(ABC):
         self.k = 0  # the sample index the clock has reached
 
     def add_hook(self, hook: Hook) -> None:
+        """Run ``hook`` before each step. A hook sends; it reads nothing the CAN layer files
+        (a pipelined virtual clock files a step's frames after the next step's hooks)."""
         self.hooks.append(hook)
 
     def remove_hook(self, hook: Hook) -> None:
@@ -203,8 +206,9 @@ class VirtualClock(RigClock):
             if self._ahead is not None and self._ahead > end:
                 raise ValueError("a pipelined clock advances by whole steps "
                                  f"({self.step_n} samples), asked {n_samples}")
-            self._complete()
+            self._complete(defer=True)
             self._grant(self.k + self.step_n)  # the rig works on it while the host works
+            self.layer.file_read()
             self._run_late_hooks()
         return self.k
 
@@ -220,11 +224,13 @@ class VirtualClock(RigClock):
         self.layer.send(icd.SIM_GRANT, icd.encode_grant(k))
         self._ahead = k
 
-    def _complete(self) -> None:
+    def _complete(self, defer: bool = False) -> None:
+        """Wait for the step granted ahead; ``defer``: its frames are filed by the caller
+        (:meth:`CanLayer.file_read`), after the next grant."""
         k, k_from = self._ahead, self.k
         assert k is not None
         self._ahead = None
-        self._wait(k)
+        self._wait(k, defer)
         self.k = k
         for hook in self.after_hooks:
             hook(k_from, k)
@@ -241,8 +247,9 @@ class VirtualClock(RigClock):
         self.layer.send(icd.SIM_GRANT, icd.encode_grant(k))
         self._wait(k)
 
-    def _wait(self, k: int) -> None:
-        if not self.layer.wait_clock(k, self.wall_timeout_s):
+    def _wait(self, k: int, defer: bool = False) -> None:
+        if not self.layer.wait_clock(k, self.wall_timeout_s, defer=defer):
+            self.layer.file_read()  # what arrived before the stall is kept
             if self.layer.link_error is not None:
                 raise ClockStalled(f"CAN link to the rig lost: {self.layer.link_error}")
             raise ClockStalled(f"hub did not confirm the grant up to sample {k} within "

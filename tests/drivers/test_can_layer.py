@@ -236,3 +236,62 @@ def test_frames_wait_for_the_grant_or_a_wait_in_virtual_time_only(on_demand):
     finally:
         layer.close()
         bus.shutdown()
+
+
+class _BatchBus(QuietBus):
+    """Delivers the frame arrays a test queued, one per read (``recv_array``)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.queued: list[np.ndarray] = []
+
+    def recv_array(self, timeout_s: float) -> np.ndarray:
+        if self.queued:
+            return self.queued.pop(0)
+        time.sleep(min(timeout_s, 0.01))
+        return frames_array(np.zeros(0, dtype=int), np.zeros((0, 8), dtype=np.uint8))
+
+
+def _batch(k_now: int, *, estop: bool, clock_len: int = 8) -> np.ndarray:
+    """ENC_DATA for the three samples from ``k_now − 51``, SAFETY, then the CLOCK."""
+    enc = icd.encode_triplets(np.array([k_now - 51]), np.array([[10, 20, 30]]))[0]
+    rows = np.stack([enc,
+                     np.frombuffer(icd.Safety(estop, False, True, False, k_now).encode(),
+                                   np.uint8),
+                     np.frombuffer(icd.Clock(k_now, 512, icd.HubState.RUNNING).encode(),
+                                   np.uint8)])
+    return frames_array(np.array([icd.ENC_DATA, icd.SAFETY, icd.CLOCK]), rows,
+                        np.array([8, 8, clock_len]))
+
+
+def test_a_deferred_clock_wait_files_nothing_until_file_read_then_the_same_as_at_once():
+    """A virtual clock grants the next step before it files the last one's frames: the wait
+    ends when the CLOCK is read, the batch is filed by ``file_read`` (or by the next ordinary
+    wait, first), and what is filed is what an ordinary wait would have filed."""
+    deferred, direct = _BatchBus(), _BatchBus()
+    layers = CanLayer(deferred, 512.0, read_on_demand=True), CanLayer(
+        direct, 512.0, read_on_demand=True)
+    lay, ref = layers
+    try:
+        for bus in (deferred, direct):
+            bus.queued += [_batch(51, estop=False), _batch(102, estop=True),
+                           _batch(999, estop=False, clock_len=4)]  # a CLOCK too short: no k_now
+        assert ref.wait_clock(102, 1.0) and ref.k_now == 102
+        assert lay.wait_clock(102, 1.0, defer=True)
+        assert lay.k_now is None and lay.safety is None  # read, not filed
+        assert len(lay.take_data().k) == 0
+        lay.file_read()
+        assert lay.k_now == 102 and lay.safety.estop
+        # the first batch's data came before any CLOCK: unsynced, both ways
+        assert ref.take_data().k.tolist() == lay.take_data().k.tolist() == [51]
+        # the malformed CLOCK does not count, deferred or not
+        assert not lay.wait_clock(999, 0.05, defer=True)
+        assert lay.k_now == 102 and not ref.wait_clock(999, 0.05)
+        assert lay.wait_ack(1, 0.01) is None  # an ordinary wait files what was read first
+        assert not lay.safety.estop and lay.counters == ref.counters
+        assert lay.counters["malformed"] == lay.counters["unsynced"] == 1
+        assert lay.take_data().k.tolist() == ref.take_data().k.tolist() == [948]
+    finally:
+        for layer, bus in zip(layers, (deferred, direct)):
+            layer.close()
+            bus.shutdown()
