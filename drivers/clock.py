@@ -16,8 +16,8 @@ then the *late hooks*, which work on what the after-hooks took (parsing it): ins
   runs the hooks of the next one and grants it at once, then files the step's frames
   (:meth:`CanLayer.file_read`; no hook reads them), so the rig simulates the next step while
   the host files and works on the one just finished — as on a real rig, the host's answer to
-  what it measured up to ``k`` reaches the rig one step later. Consumers then read data only up to the CLOCK of the
-  step they are at (``SensorStreams.poll(until_clock_k=clock.k)``).
+  what it measured up to ``k`` reaches the rig one step later. Consumers then read data only
+  up to the CLOCK of the step they are at (``SensorStreams.poll(until_clock_k=clock.k)``).
 - :class:`RealClock` follows the wall clock: a span is over when the hub's CLOCK frames say the
   rig has reached it.
 """
@@ -207,8 +207,10 @@ class VirtualClock(RigClock):
                 raise ValueError("a pipelined clock advances by whole steps "
                                  f"({self.step_n} samples), asked {n_samples}")
             self._complete(defer=True)
-            self._grant(self.k + self.step_n)  # the rig works on it while the host works
-            self.layer.file_read()
+            try:
+                self._grant(self.k + self.step_n)  # the rig works on it while the host works
+            finally:
+                self.layer.file_read()  # filed even if the grant fails (a lost link)
             self._run_late_hooks()
         return self.k
 
