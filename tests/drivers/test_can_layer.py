@@ -178,22 +178,21 @@ def test_pipelined_clock_grants_one_step_ahead_and_data_stops_at_its_clock(conne
 def test_a_failed_grant_still_files_the_step_just_completed(connect, monkeypatch):
     """The pipelined clock grants before it files: if the grant fails (the link is lost), the
     frames of the step whose CLOCK was read are filed all the same, up to that CLOCK."""
-    sim, rig = connect()
+    _, rig = connect()
     clock, step = rig.clock, rig.clock.step_n
     k0 = clock.k
     rig.layer.take_data()
-    with pytest.raises(RigLinkLost):
-        with clock.pipelined():
-            clock.advance(step)
-            send = rig.layer.send
+    send = rig.layer.send
 
-            def lost(aid: int, data: bytes) -> None:
-                if aid == icd.SIM_GRANT:
-                    raise RigLinkLost("link lost (test)")
-                send(aid, data)
+    def lost(aid: int, data: bytes) -> None:
+        if aid == icd.SIM_GRANT:
+            raise RigLinkLost("link lost (test)")
+        send(aid, data)
 
-            monkeypatch.setattr(rig.layer, "send", lost)
-            clock.advance(step)
+    with pytest.raises(RigLinkLost), clock.pipelined():
+        clock.advance(step)
+        monkeypatch.setattr(rig.layer, "send", lost)
+        clock.advance(step)
     assert clock.k == k0 + 2 * step == rig.layer.k_now  # the second step completed
     k_enc = rig.layer.take_data().of(icd.ENC_DATA)[0]
     assert k_enc.max() == (clock.k - 3) // 3 * 3  # its last whole triplet (k ≡ 0 mod 3)
