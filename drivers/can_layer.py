@@ -386,17 +386,12 @@ class CanLayer:
         """Block until a CLOCK frame reports ``k_now ≥ k_target`` (wall-clock timeout).
         ``defer`` (reading on demand only): what is read is left for :meth:`file_read`, and
         the CLOCK counts as soon as it is read."""
-        if not (defer and self._reader is None):
-            return self._wait(self._clock_changed, timeout_s,
-                              lambda: self.k_now is not None and self.k_now >= k_target
-                              ) and self.link_error is None
+        def reached() -> bool:  # by the CLOCKs filed, or else read and left unfiled
+            k = self.k_now if self._unfiled_clock_k is None else self._unfiled_clock_k
+            return k is not None and k >= k_target
 
-        def read_k() -> int | None:
-            return self.k_now if self._unfiled_clock_k is None else self._unfiled_clock_k
-
-        return self._wait(self._clock_changed, timeout_s,
-                          lambda: (k := read_k()) is not None and k >= k_target,
-                          defer=True) and self.link_error is None
+        return self._wait(self._clock_changed, timeout_s, reached,
+                          defer and self._reader is None) and self.link_error is None
 
     def wait_ack(self, seq: int, timeout_s: float) -> icd.ShakerAck | None:
         self._wait(self._ack_arrived, timeout_s, lambda: seq in self._acks)
