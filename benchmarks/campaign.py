@@ -3,15 +3,17 @@
 The default campaign is 4 tests × 60 averages × 10 s = 2 400 s of acquisition, plus tare,
 ramp, convergence and ramp-down. For each transport of the simulated rig (in a thread of this
 process on the in-process bus; in a process of its own over shared-memory rings) it prints
-rig seconds, wall seconds, their ratio, the peak resident memory (this process plus the
-largest child), the reconstruction errors per band, and at the end the wall-time ratio of
-the transports and whether their numbers are identical.
+rig seconds, wall seconds, their ratio, the CPU seconds of all processes, the peak resident
+memory (this process plus the largest child), the reconstruction errors per band, and at the
+end the wall-time ratio of the transports, the most it could be on this machine's cores for
+the CPU each used, and whether their numbers are identical.
 Run: ``python -m benchmarks.campaign [--averages 60] [--transports thread,process]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import tempfile
 import time
@@ -24,19 +26,27 @@ from protocols.definition import TEST_NAMES, load_definition
 from protocols.runner import TestRunner
 
 
+def _cpu_s() -> float:
+    """User and system CPU of this process and of its children that have ended, s."""
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                 resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
 def one(transport: str, averages: int, out: str):
-    """The default campaign on one transport: (wall s, rig s, peak MB, result). The peak is
-    this process's so far plus the largest child's: run the process transport first."""
+    """The default campaign on one transport: (wall s, CPU s, rig s, peak MB, result). The
+    peak is this process's so far plus the largest child's: run the process transport first."""
     defs = {t: load_definition(t).with_acquisition(averages=averages) for t in TEST_NAMES}
+    cpu0 = _cpu_s()
     t0 = time.perf_counter()
     with open_session(sim="fast", transport=transport) as session:
         runner = TestRunner(session.rig, session.operator, out)
         result = run_campaign(runner, defs, {"code": "BENCH"})
         rig_s = session.rig.clock.k / session.rig.clock.fs_hz
     wall = time.perf_counter() - t0
+    cpu = _cpu_s() - cpu0  # the rig process has been waited for when the session closed
     peak_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
                + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
-    return wall, rig_s, peak_mb, result
+    return wall, cpu, rig_s, peak_mb, result
 
 
 def main() -> None:
@@ -47,20 +57,24 @@ def main() -> None:
     args = ap.parse_args()
     out = args.out or tempfile.mkdtemp(prefix="bdft-campaign-")
     print(f"default campaign, {args.averages} averages × 10 s per test, virtual time")
-    walls, results = {}, {}
+    walls, cpus, results = {}, {}, {}
     for transport in args.transports.split(","):
-        wall, rig_s, peak_mb, result = one(transport, args.averages, f"{out}/{transport}")
-        walls[transport], results[transport] = wall, result
+        wall, cpu, rig_s, peak_mb, result = one(transport, args.averages, f"{out}/{transport}")
+        walls[transport], cpus[transport], results[transport] = wall, cpu, result
         print(f"rig {transport}: {rig_s:.0f} s of rig time in {wall:.1f} s wall "
-              f"({rig_s / wall:.1f}× real time), peak resident {peak_mb:.0f} MB")
+              f"({rig_s / wall:.1f}× real time), {cpu:.1f} CPU s ({cpu / wall:.2f} cores), "
+              f"peak resident {peak_mb:.0f} MB")
         for name, b in result.comparison.bands.items():
             print(f"  {name:<12} max {b.max_abs_mag_db:.3f} dB, rms {b.rms_mag_db:.3f} dB, "
                   f"max {b.max_abs_phase_deg:.2f}°, rms {b.rms_phase_deg:.2f}°")
     if set(walls) == {"thread", "process"}:
         ra, rb = results["thread"], results["process"]
         same = all(np.array_equal(ra.frfs[t].hv, rb.frfs[t].hv) for t in ra.frfs)
+        # the process transport spends its CPU on at most this many cores at once
+        cores = len(os.sched_getaffinity(0))
         print(f"wall thread / wall process: {walls['thread'] / walls['process']:.2f} "
-              f"(target ≥ 2); FRFs identical: {same}")
+              f"(target ≥ 2; at most {walls['thread'] * cores / cpus['process']:.2f} with "
+              f"{cpus['process']:.0f} CPU s on {cores} cores); FRFs identical: {same}")
 
 
 if __name__ == "__main__":
