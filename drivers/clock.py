@@ -4,20 +4,26 @@ Protocol code never sleeps; it asks the clock to :meth:`RigClock.advance` by a n
 samples, or to :meth:`RigClock.wait_until` a condition holds, with a timeout in rig seconds.
 Before each step the clock runs the registered *hooks* ``hook(k_from, k_to)``: the health
 source's heartbeats, and whatever the run must send ahead of the play position (shaker drive,
-platform setpoints), then the *flushes* (in virtual time, sending the MAVLink the hooks
-queued: the last thing before the grant). After each step it runs the *after-hooks*, with the
-same arguments: in virtual time, taking what the platform sent during the step off its link;
-then the *late hooks*, which work on what the after-hooks took (parsing it): inside
-:meth:`RigClock.pipelined` they run once the next step is granted, while the rig simulates it.
+platform setpoints); then the *flushes* (in virtual time, encoding the setpoints the hooks
+queued); then the *releases*, the last thing before the grant (in virtual time, sending the
+MAVLink written since the last grant as one datagram). After each step it runs the
+*after-hooks*, with the same arguments: in virtual time, taking what the platform sent during
+the step off its link; then the *late hooks*, which work on what the after-hooks took
+(parsing it): inside :meth:`RigClock.pipelined` they run once the next step is granted, while
+the rig simulates it.
 
 - :class:`VirtualClock` follows the simulated rig's sample clock through SIM_GRANT: it grants
   the next span, and the span is over when the CLOCK frame ``k_now = k_until`` arrives.
-  Inside :meth:`RigClock.pipelined` it grants one step ahead: when a step's CLOCK is read it
-  runs the hooks of the next one and grants it at once, then files the step's frames
-  (:meth:`CanLayer.file_read`; no hook reads them), so the rig simulates the next step while
-  the host files and works on the one just finished — as on a real rig, the host's answer to
-  what it measured up to ``k`` reaches the rig one step later. Consumers then read data only
-  up to the CLOCK of the step they are at (``SensorStreams.poll(until_clock_k=clock.k)``).
+  Inside :meth:`RigClock.pipelined` it grants one step ahead. The next step's hooks and
+  flushes run while the rig still simulates the step granted: what they queue on CAN goes out
+  behind that step's grant, and the rig reads CAN frames in order, so it acts on them after
+  that step as before; MAVLink travels on a link of its own, not ordered with the grants, so
+  it is released only once the step's CLOCK is read, right before the next grant. Then the
+  step's frames are filed (:meth:`CanLayer.file_read`; no hook reads them), so the rig
+  simulates the next step while the host files and works on the one just finished — as on a
+  real rig, the host's answer to what it measured up to ``k`` reaches the rig one step later.
+  Consumers then read data only up to the CLOCK of the step they are at
+  (``SensorStreams.poll(until_clock_k=clock.k)``).
 - :class:`RealClock` follows the wall clock: a span is over when the hub's CLOCK frames say the
   rig has reached it.
 """
@@ -102,11 +108,13 @@ class RigClock(ABC):
         self.after_hooks: list[Hook] = []
         self.late_hooks: list[Hook] = []
         self.flushes: list[Callable[[], None]] = []
+        self.releases: list[Callable[[], None]] = []
         self.k = 0  # the sample index the clock has reached
 
     def add_hook(self, hook: Hook) -> None:
-        """Run ``hook`` before each step. A hook sends; it reads nothing the CAN layer files
-        (a pipelined virtual clock files a step's frames after the next step's hooks)."""
+        """Run ``hook`` before each step. A hook sends or queues; it reads nothing the CAN
+        layer files and nothing the after-hooks take (a pipelined virtual clock runs the next
+        step's hooks before the step granted is over, and files that step's frames later)."""
         self.hooks.append(hook)
 
     def remove_hook(self, hook: Hook) -> None:
@@ -120,16 +128,30 @@ class RigClock(ABC):
         self.late_hooks.append(hook)
 
     def add_flush(self, flush: Callable[[], None]) -> None:
+        """Run ``flush`` after the hooks, before each step (it works on what they queued)."""
         self.flushes.append(flush)
+
+    def add_release(self, release: Callable[[], None]) -> None:
+        """Run ``release`` right before each step, once the step before is over: for what
+        must not reach the rig earlier and travels on a link not ordered with the grants."""
+        self.releases.append(release)
 
     def seconds(self, s: float) -> int:
         return int(round(s * self.fs_hz))
 
-    def _run_hooks(self, k_from: int, k_to: int) -> None:
+    def _prepare(self, k_from: int, k_to: int) -> None:
         for hook in list(self.hooks):
             hook(k_from, k_to)
         for flush in self.flushes:
             flush()
+
+    def _release(self) -> None:
+        for release in self.releases:
+            release()
+
+    def _run_hooks(self, k_from: int, k_to: int) -> None:
+        self._prepare(k_from, k_to)
+        self._release()
 
     def advance(self, n_samples: int) -> int:
         """Let ``n_samples`` of rig time pass; return the sample index reached."""
@@ -206,9 +228,11 @@ class VirtualClock(RigClock):
             if self._ahead is not None and self._ahead > end:
                 raise ValueError("a pipelined clock advances by whole steps "
                                  f"({self.step_n} samples), asked {n_samples}")
+            k_next = self._ahead + self.step_n
+            self._prepare(self._ahead, k_next)  # while the rig still works on its step
             self._complete(defer=True)
             try:
-                self._grant(self.k + self.step_n)  # the rig works on it while the host works
+                self._grant(k_next, prepared=True)  # the rig works on it while the host works
             finally:
                 self.layer.file_read()  # filed even if the grant fails (a lost link)
             self._run_late_hooks()
@@ -221,8 +245,10 @@ class VirtualClock(RigClock):
             for hook in self.late_hooks:
                 hook(k_from, k)
 
-    def _grant(self, k: int) -> None:
-        self._run_hooks(self.k, k)
+    def _grant(self, k: int, prepared: bool = False) -> None:
+        if not prepared:
+            self._prepare(self.k, k)
+        self._release()
         self.layer.send(icd.SIM_GRANT, icd.encode_grant(k))
         self._ahead = k
 

@@ -146,10 +146,11 @@ class SetpointStream:
             self._queue.extend(setpoints)
 
     def flush(self) -> None:
-        """Virtual time: send what was scheduled since the last grant (the clock runs this
-        right before each grant, so a setpoint reaches the platform at the grant after it was
-        scheduled, whatever the threads do); after :meth:`repeat_if_idle`, with nothing to
-        send, repeat the last setpoint, unchanged (it replaces nothing but itself)."""
+        """Virtual time: send what was scheduled since the last grant (a clock flush: the
+        packets leave with the driver's :meth:`PlatformDriver.flush` right before the grant,
+        so a setpoint reaches the platform at the grant after it was scheduled, whatever the
+        threads do); after :meth:`repeat_if_idle`, with nothing to send, repeat the last
+        setpoint, unchanged (it replaces nothing but itself)."""
         pending, self._pending = self._pending, []
         if not pending and self._repeat and self._last_sent is not None and self._on.is_set():
             pending = [self._last_sent]
@@ -335,7 +336,7 @@ class PlatformDriver:
 
     def flush(self) -> None:
         """Virtual time: send the packets written since the last flush as one datagram (a
-        clock flush, after the setpoint stream's: the last thing before the grant)."""
+        clock release: the last thing before the grant, once the step before is over)."""
         self._out.flush()
 
     def heartbeat(self) -> None:

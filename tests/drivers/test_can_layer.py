@@ -198,6 +198,48 @@ def test_a_failed_grant_still_files_the_step_just_completed(connect, monkeypatch
     assert k_enc.max() == (clock.k - 3) // 3 * 3  # its last whole triplet (k ≡ 0 mod 3)
 
 
+def test_a_pipelined_step_prepares_the_next_before_its_clock_and_releases_after_it(connect,
+                                                                                     monkeypatch):
+    """Inside ``pipelined()`` the next step's hooks and flushes run while the rig still works
+    on the step granted (before its CLOCK is read); the releases (MAVLink, whose link is not
+    ordered with the grants) run once that CLOCK is read, right before the next grant; then
+    the step is filed."""
+    _, rig = connect()
+    clock, layer, step = rig.clock, rig.layer, rig.clock.step_n
+    events: list[tuple] = []
+    wait_clock, send, file_read = layer.wait_clock, layer.send, layer.file_read
+
+    def waited(k: int, timeout: float, **kwargs) -> bool:
+        reached = wait_clock(k, timeout, **kwargs)
+        events.append(("clock", k))
+        return reached
+
+    def sent(aid: int, data: bytes) -> None:
+        if aid == icd.SIM_GRANT:
+            events.append(("grant", icd.decode_grant(data)))
+        send(aid, data)
+
+    def filed() -> None:
+        events.append(("file",))
+        file_read()
+
+    monkeypatch.setattr(layer, "wait_clock", waited)
+    monkeypatch.setattr(layer, "send", sent)
+    monkeypatch.setattr(layer, "file_read", filed)
+    clock.add_hook(lambda k_from, k_to: events.append(("hook", k_from, k_to)))
+    clock.add_flush(lambda: events.append(("flush",)))
+    clock.add_release(lambda: events.append(("release",)))
+    k0 = clock.k
+    with clock.pipelined():
+        clock.advance(step)  # grants the first step and the one after it
+        events.clear()
+        clock.advance(step)
+        a, b = k0 + 2 * step, k0 + 3 * step
+        assert events == [("hook", a, b), ("flush",), ("clock", a), ("release",),
+                          ("grant", b), ("file",)]
+    assert clock.k == b == layer.k_now
+
+
 def test_a_corrupt_index_is_forgotten_at_the_nodes_next_report():
     """A node's last report is its latest, not its largest: a STATUS claiming a sample far
     ahead does not keep the node alive once it has reported again and gone silent."""
