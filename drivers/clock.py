@@ -225,11 +225,13 @@ class VirtualClock(RigClock):
         while self.k < end:
             if self._ahead is None:
                 self._grant(self.k + self.step_n)
-            if self._ahead is not None and self._ahead > end:
+            k_ahead = self._ahead
+            assert k_ahead is not None
+            if k_ahead > end:
                 raise ValueError("a pipelined clock advances by whole steps "
                                  f"({self.step_n} samples), asked {n_samples}")
-            k_next = self._ahead + self.step_n
-            self._prepare(self._ahead, k_next)  # while the rig still works on its step
+            k_next = k_ahead + self.step_n
+            self._prepare(k_ahead, k_next)  # while the rig still works on its step
             self._complete(defer=True)
             try:
                 self._grant(k_next, prepared=True)  # the rig works on it while the host works
