@@ -115,8 +115,7 @@ class SimRigRunner:
             if not data:
                 return
             at = None if arrival_k is None else arrival_k()
-            for msg in mav_icd.parse_datagram(self.mav.mav, data):
-                self.rig.handle_mavlink(msg, at)
+            self.rig.handle_mavlink(mav_icd.parse_datagram(self.mav.mav, data), at)
 
     def _flush(self, clock: bool = False) -> None:
         """Send what the platform wrote, every frame the rig produced, then (``clock``) the

@@ -105,6 +105,12 @@ class PlatformSim:
         self._measured = (params.parked_heave_m, 0.0, 0.0)
         self._stall_n = params.setpoint_stall_s * fs_hz
         self._hb_timeout_n = params.host_heartbeat_timeout_s * fs_hz
+        # one message per telemetry kind, its fields set and packed again for each report
+        # (pymavlink's send packs it: the bytes of *_send without a new object each time)
+        self._position = mavlink.MAVLink_local_position_ned_message(0, 0.0, 0.0, 0.0, 0.0,
+                                                                     0.0, 0.0)
+        self._imu = mavlink.MAVLink_highres_imu_message(
+            0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0b100)
 
     # -- messages ----------------------------------------------------------------------------
 
@@ -292,7 +298,10 @@ class PlatformSim:
     def telemetry(self, k: int, heave_m: float, vel_m_s: float, accel_m_s2: float) -> None:
         if self.link_cut:
             return
-        self.mav.local_position_ned_send(ms_from_k(k, self.fs_hz), 0.0, 0.0, -heave_m, 0.0, 0.0,
-                                         -vel_m_s)
-        self.mav.highres_imu_send(us_from_k(k, self.fs_hz), 0.0, 0.0, -accel_m_s2,
-                                  0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0b100)
+        position = self._position
+        position.time_boot_ms = ms_from_k(k, self.fs_hz)
+        position.z, position.vz = -heave_m, -vel_m_s
+        self.mav.send(position)
+        imu = self._imu
+        imu.time_usec, imu.zacc = us_from_k(k, self.fs_hz), -accel_m_s2
+        self.mav.send(imu)

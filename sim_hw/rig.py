@@ -147,6 +147,7 @@ class SimRig:
         self._remnant_filter = None  # built when a hand is first on the grip
         c = self.cal.grip_c
         self._grip_c_inv = np.linalg.inv(c)
+        self._grip_tare_counts = np.asarray(config.grip_tare_counts, dtype=float)
         lev = config.physics.lever
         le = config.physics.grip_arm_m
         th0 = lev.theta0_rad
@@ -291,11 +292,12 @@ class SimRig:
             return icd.decode_grant(data)
         return None
 
-    def handle_mavlink(self, msg, arrival_k: float | None = None) -> None:
-        """Act on one MAVLink message read now; ``arrival_k``: when it arrived (see
-        :meth:`~sim_hw.platform.PlatformSim.handle`)."""
+    def handle_mavlink(self, msgs: list, arrival_k: float | None = None) -> None:
+        """Act on MAVLink messages read now, in order (a datagram's); ``arrival_k``: when they
+        arrived (see :meth:`~sim_hw.platform.PlatformSim.handle`)."""
         with self.lock:
-            self.platform.handle(msg, self.k, estop=self.estop, arrival_k=arrival_k)
+            for msg in msgs:
+                self.platform.handle(msg, self.k, estop=self.estop, arrival_k=arrival_k)
 
     # -- output ------------------------------------------------------------------------------
 
@@ -430,11 +432,12 @@ class SimRig:
         # rows: encoder angle, stinger force, seat acceleration, the grip's six raw channels,
         # coil current — the order the noise of each is drawn in
         wrench = np.outer(self._wrench_per_nm, y[_OUT["grip_torque_nm"]])
-        measured = np.vstack([
-            cal.theta0_rad + y[_OUT["theta_rad"]], y[_OUT["stinger_force_n"]],
-            y[_OUT["seat_accel_m_s2"]],
-            self._grip_c_inv @ wrench + np.asarray(self.config.grip_tare_counts)[:, None],
-            y[_OUT["coil_current_a"]]])
+        measured = np.empty((10, n))
+        measured[0] = cal.theta0_rad + y[_OUT["theta_rad"]]
+        measured[1] = y[_OUT["stinger_force_n"]]
+        measured[2] = y[_OUT["seat_accel_m_s2"]]
+        measured[3:9] = self._grip_c_inv @ wrench + self._grip_tare_counts[:, None]
+        measured[9] = y[_OUT["coil_current_a"]]
         noisy = self._noisy_rows
         if noisy.size == len(measured):
             noise = self.rng.standard_normal(measured.size).reshape(measured.shape)
@@ -444,7 +447,7 @@ class SimRig:
             noise[noisy] = self.rng.standard_normal((noisy.size, n))
             measured = measured + self._noise_sigma[:, None] * noise
         counts = _to_counts(measured / self._per_count[:, None])
-        enc, force, acc, grip, current = counts[0], counts[1], counts[2], counts[3:9], counts[9]
+        grip, current = counts[3:9], counts[9]
         drive_mon = _to_counts(volts / cal.drive_v_per_count)
 
         silent = self.faults.silent
@@ -453,7 +456,7 @@ class SimRig:
         rec = np.zeros((n, len(_DATA_SLOTS)), dtype=icd.TRIPLET_DTYPE)
         sent = np.zeros((n, len(_DATA_SLOTS)), dtype=bool)
         # triplets: complete every k0 ≡ 0 (mod 3) group, carrying partial groups over
-        trip = np.vstack([self._pending_triplets, np.column_stack([enc, force, acc])])
+        trip = np.concatenate((self._pending_triplets, counts[:3].T))
         start = self._pending_k0
         n_full = trip.shape[0] // 3
         if n_full:
@@ -472,11 +475,12 @@ class SimRig:
         rec["v"][:, 5, 1] = current
         sent[:, 3:5] = "grip_load_cell" not in silent
         sent[:, 5] = "shaker_module" not in silent
-        frames = np.zeros(int(sent.sum()), dtype=CAN_FRAME_DTYPE)
-        frames["can_id"] = np.broadcast_to(_DATA_SLOTS, sent.shape)[sent]
+        at = np.flatnonzero(sent)  # row by row: the frames in sample order
+        frames = np.zeros(at.size, dtype=CAN_FRAME_DTYPE)
+        frames["can_id"] = _DATA_SLOTS[at % len(_DATA_SLOTS)]
         frames["len"] = 8
-        frames["data"] = rec[sent].view(np.uint8).reshape(-1, 8)
-        self._out_rows.append((frames, np.broadcast_to(ks[:, None], sent.shape)[sent]))
+        frames["data"] = rec.reshape(-1)[at].view(np.uint8).reshape(-1, 8)
+        self._out_rows.append((frames, ks[at // len(_DATA_SLOTS)]))
         self._periodic(k0, n, y)
 
     def _periodic(self, k0: int, n: int, y: NDArray) -> None:
