@@ -224,6 +224,7 @@ class VirtualClock(RigClock):
         end = self.k + n_samples
         while self.k < end:
             if self._ahead is None:
+                self._prepare(self.k, self.k + self.step_n)
                 self._grant(self.k + self.step_n)
             k_ahead = self._ahead
             assert k_ahead is not None
@@ -234,7 +235,7 @@ class VirtualClock(RigClock):
             self._prepare(k_ahead, k_next)  # while the rig still works on its step
             self._complete(defer=True)
             try:
-                self._grant(k_next, prepared=True)  # the rig works on it while the host works
+                self._grant(k_next)  # the rig works on it while the host works
             finally:
                 self.layer.file_read()  # filed even if the grant fails (a lost link)
             self._run_late_hooks()
@@ -247,9 +248,9 @@ class VirtualClock(RigClock):
             for hook in self.late_hooks:
                 hook(k_from, k)
 
-    def _grant(self, k: int, prepared: bool = False) -> None:
-        if not prepared:
-            self._prepare(self.k, k)
+    def _grant(self, k: int) -> None:
+        """Release what waits for the step before to be over, then grant up to ``k`` (the
+        step's hooks and flushes have run)."""
         self._release()
         self.layer.send(icd.SIM_GRANT, icd.encode_grant(k))
         self._ahead = k
