@@ -8,10 +8,16 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test bench clean
 
+# pip would compile every module it installs on one core, pymavlink's forty dialects among
+# them (two thirds of the install); they are compiled here on every core instead, except the
+# dialects the ICD never loads (MAVLink 2, common)
+SKIP_PYC := pymavlink/dialects/v(10/|20/(?!common\.py|__init__\.py))
+
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet --no-compile -e '.[test]'
+	$(BIN)/python -m compileall -q -j 0 -x '$(SKIP_PYC)' $(VENV)/lib
 	touch $(STAMP)
 
 demo: $(STAMP)

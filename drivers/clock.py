@@ -103,13 +103,29 @@ class RigClock(ABC):
     def __init__(self, layer: CanLayer, fs_hz: float, step_s: float = 0.1) -> None:
         self.layer = layer
         self.fs_hz = float(fs_hz)
-        self.step_n = max(1, int(round(step_s * fs_hz)))
+        self._step_n = max(1, int(round(step_s * fs_hz)))
+        self.step_limits: list[Callable[[], float | None]] = []
         self.hooks: list[Hook] = []
         self.after_hooks: list[Hook] = []
         self.late_hooks: list[Hook] = []
         self.flushes: list[Callable[[], None]] = []
         self.releases: list[Callable[[], None]] = []
         self.k = 0  # the sample index the clock has reached
+
+    @property
+    def step_n(self) -> int:
+        """Samples per step: the clock's own step, or less while a step limit asks for less."""
+        n = self._step_n
+        for limit in self.step_limits:
+            limit_s = limit()
+            if limit_s is not None:
+                n = min(n, max(1, int(limit_s * self.fs_hz)))
+        return n
+
+    def add_step_limit(self, limit: Callable[[], float | None]) -> None:
+        """Keep each step within ``limit()`` rig seconds whenever it returns a number (a link
+        that asks for short grants for a while: the platform while its setpoints stream)."""
+        self.step_limits.append(limit)
 
     def add_hook(self, hook: Hook) -> None:
         """Run ``hook`` before each step. A hook sends or queues; it reads nothing the CAN
@@ -198,17 +214,22 @@ class VirtualClock(RigClock):
                  wall_timeout_s: float = 10.0) -> None:
         super().__init__(layer, fs_hz, step_s)
         self.wall_timeout_s = wall_timeout_s
-        self._pipelined = False
+        self._pipelined_n: int | None = None  # the step, fixed while granting ahead
         self._ahead: int | None = None  # the end of the step granted and not yet waited for
         self._late: tuple[int, int] | None = None  # the step whose late hooks are due
 
+    @property
+    def step_n(self) -> int:
+        return super().step_n if self._pipelined_n is None else self._pipelined_n
+
     @contextmanager
     def pipelined(self) -> Iterator[None]:
-        self._pipelined = True
+        """Inside, every step has the length it had on entry: a step granted ahead has it."""
+        self._pipelined_n = self.step_n
         try:
             yield
         finally:
-            self._pipelined = False
+            self._pipelined_n = None
             self.sync()
 
     def sync(self) -> None:
@@ -218,7 +239,7 @@ class VirtualClock(RigClock):
             self._run_late_hooks()
 
     def advance(self, n_samples: int) -> int:
-        if not self._pipelined:
+        if self._pipelined_n is None:
             self.sync()
             return super().advance(n_samples)
         end = self.k + n_samples

@@ -51,6 +51,17 @@ class SetpointStreamConfig(BaseModel):
                                 "this long before the rig time it applies at")
 
 
+class VirtualTimeConfig(BaseModel):
+    """How the host grants rig time to a simulated rig in virtual time (rig-icd.md §3)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    step_s: float = Field(0.2, gt=0, lt=0.25, description="rig time per grant while the "
+                          "platform does not stream; a grant's HOST_HB frames arrive together, "
+                          "so a grant must be shorter than the shaker's 250 ms host watchdog "
+                          "(while the platform streams, the ICD's 100 ms applies)")
+
+
 class RigConfig(BaseModel):
     """Everything the drivers need to talk to one rig."""
 
@@ -63,6 +74,7 @@ class RigConfig(BaseModel):
     limits: SafetyLimits = SafetyLimits()
     ack_timeout_s: float = Field(0.5, gt=0, le=10.0)
     setpoints: SetpointStreamConfig = SetpointStreamConfig()
+    virtual_time: VirtualTimeConfig = VirtualTimeConfig()
 
     @field_validator("can")
     @classmethod

@@ -165,6 +165,11 @@ class SetpointStream:
         that schedules after granting (a pipelined clock) keeps one arrival per grant."""
         self._repeat = True
 
+    @property
+    def streaming(self) -> bool:
+        """On from the engage command until the platform is parked."""
+        return self._on.is_set()
+
     def start(self) -> None:
         """Stream from now on (the engage command)."""
         with self._lock:
@@ -383,6 +388,12 @@ class PlatformDriver:
         n = k_to + lead - k_from
         zeros = np.zeros(n)
         self.send_setpoints(HeaveProfile(k_from, zeros, zeros, zeros), k_from, k_to + lead)
+
+    def max_grant_s(self) -> float | None:
+        """The longest grant of rig time the ICD allows now (a clock step limit): while the
+        setpoints stream, one grant's setpoints arrive together, so a grant may not be longer
+        than the stall rule's 100 ms; otherwise the platform sets no limit."""
+        return mav_icd.SETPOINT_STALL_S if self.stream.streaming else None
 
     def engage(self, clock: RigClock, timeout_s: float = 5.0) -> None:
         """Engage and wait until the platform reports engaged (≈ 2 s of rise), streaming

@@ -32,8 +32,8 @@ class RigConnection:
     _heartbeats: HeartbeatThread | None = field(default=None, repr=False)
 
     @classmethod
-    def open(cls, config: RigConfig, *, simulated_time: bool, with_platform: bool = True,
-             step_s: float = 0.1) -> RigConnection:
+    def open(cls, config: RigConfig, *, simulated_time: bool,
+             with_platform: bool = True) -> RigConnection:
         bus = open_can(config.can)
         layer = CanLayer(bus, config.fs_hz, config.limits.node_lost_s,
                          read_on_demand=simulated_time)
@@ -47,7 +47,7 @@ class RigConnection:
             clock: RigClock
             heartbeats = None
             if simulated_time:
-                clock = VirtualClock(layer, config.fs_hz, step_s)
+                clock = VirtualClock(layer, config.fs_hz, config.virtual_time.step_s)
                 clock.add_hook(health.tick)
                 if platform is not None:  # no threads: the clock's steps write and read it
                     clock.add_flush(platform.stream.flush)
@@ -55,10 +55,12 @@ class RigConnection:
                     clock.add_after_hook(platform.receive)
                     clock.add_late_hook(platform.handle_received)
             else:
-                clock = RealClock(layer, config.fs_hz, step_s)
+                clock = RealClock(layer, config.fs_hz)
                 # the loop that advances the clock is the service's: while it steps, it is alive
                 clock.add_hook(lambda k_from, k_to: health.feed())
                 heartbeats = HeartbeatThread(health).start()
+            if platform is not None:
+                clock.add_step_limit(platform.max_grant_s)
             clock.start()
             shaker = ShakerDriver(layer, config.limits,
                                   drive_v_per_count=config.calibration.drive_v_per_count,

@@ -35,6 +35,7 @@ from multiprocessing.connection import Connection
 from typing import Any, Literal
 
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from icd import frame_ring
 from sim_hw.model.linear import PhysicalSetup
@@ -257,6 +258,9 @@ class RigProcess:
 
 def _main() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # an interrupted host stops us itself
+    # the rig's products are small (a 64-sample modal chunk at most): a pool of BLAS threads
+    # would only spin after each one, on the core the host works on
+    threadpool_limits(limits=1, user_api="blas")
     args = pickle.load(sys.stdin.buffer)
     sock = socket.socket(fileno=args["ring_fd"])
     cmd = Connection(args["cmd_fd"])

@@ -28,6 +28,7 @@ def test_example_configuration_loads_with_icd_defaults():
     ("[rig]\ncolour = 'red'\n", r"colour: Extra inputs are not permitted"),
     ("[rig\n", r"not valid TOML"),
     ("[rig]\nmavlink = 'serial:/dev/ttyS0'\n", r"mavlink: .*udpout"),
+    ("[rig.virtual_time]\nstep_s = 0.25\n", r"virtual_time\.step_s: Input should be less than 0\.25"),
 ])
 def test_bad_files_name_key_and_reason(tmp_path, body, match):
     path = tmp_path / "rig.toml"

@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 
+import icd
 from drivers.can_layer import CanLayer
 from drivers.config import SafetyLimits
 from drivers.platform import PlatformDriver, PlatformError, heave_profile
@@ -95,6 +96,40 @@ def test_engage_setpoints_and_park(connect):
     rig.platform.park(rig.clock)
     rig.clock.wait_until(lambda: rig.platform.state == "parked", 5.0)
     assert rig.platform.state == "parked"
+
+
+def test_grants_last_100_ms_while_the_setpoints_stream_and_the_clock_step_otherwise(
+        connect, monkeypatch):
+    """ICD §6: a grant's setpoints arrive together, so while they stream (from the engage
+    command until parked) the host grants at most 100 ms at a time; otherwise it grants the
+    configured step (0.2 s), also inside a pipelined section."""
+    _, rig = connect(setup="bdft")
+    clock, send, grants = rig.clock, rig.layer.send, []
+
+    def sent(aid: int, data: bytes) -> None:
+        if aid == icd.SIM_GRANT:
+            grants.append(icd.decode_grant(data))
+        send(aid, data)
+
+    def spans(n: int, pipelined: bool = False) -> set[int]:
+        k0 = clock.k
+        grants.clear()
+        if pipelined:
+            with clock.pipelined():
+                clock.advance(n)
+        else:
+            clock.advance(n)
+        return set(np.diff([k0, *grants]).tolist())
+
+    monkeypatch.setattr(rig.layer, "send", sent)
+    assert spans(5 * 102) == {102}  # round(0.2 s · 512 Hz)
+    k_engage = clock.k
+    grants.clear()
+    rig.platform.engage(clock)
+    assert set(np.diff([k_engage, *grants]).tolist()) == {51}  # floor(0.1 s · 512 Hz)
+    assert spans(10 * 51) == spans(4 * 51, pipelined=True) == {51}
+    rig.platform.park(clock)
+    assert spans(5 * 102) == spans(4 * 102, pipelined=True) == {102}
 
 
 def test_platform_refusals_and_faults(connect):
