@@ -20,10 +20,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m compileall -q -j 0 -x '$(SKIP_PYC)' $(VENV)/lib
 	touch $(STAMP)
 
+# the package's own bytecode, for every process a run starts (the rig's, each command's):
+# where bytecode is not written at import (PYTHONDONTWRITEBYTECODE), each would compile it
+PACKAGES := bench drivers icd protocols sim_hw benchmarks
+
 demo: $(STAMP)
+	$(BIN)/python -m compileall -q -j 0 $(PACKAGES)
 	$(BIN)/bench demo --out out
 
 test: $(STAMP)
+	$(BIN)/python -m compileall -q -j 0 $(PACKAGES)
 	$(BIN)/python -m pytest -n 2 --dist loadfile
 
 bench: $(STAMP)
