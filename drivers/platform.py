@@ -248,6 +248,10 @@ class PlatformDriver:
         # virtual time: a step's packets leave as one datagram, right before the grant
         self._out = mav_icd.DatagramPerFlush(self.conn, packed=not paced)
         self.conn.mav.file = self._out
+        # one message, its fields set again for each setpoint (packed as a new one would be)
+        self._setpoint = mav_icd.mavlink.MAVLink_set_position_target_local_ned_message(
+            0, mav_icd.PLATFORM_SYSTEM, mav_icd.PLATFORM_COMPONENT, mav_icd.HEAVE_FRAME,
+            mav_icd.HEAVE_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.stream = SetpointStream(self._send_setpoint, layer, float(fs_hz), setpoints,
                                      paced=paced)
         self.layer = layer
@@ -351,10 +355,10 @@ class PlatformDriver:
     def _send_setpoint(self, sp: Setpoint) -> None:
         k, z, vz, az = sp
         with self._send_lock:
-            self.conn.mav.set_position_target_local_ned_send(
-                mav_icd.ms_from_k(k, self.fs_hz), mav_icd.PLATFORM_SYSTEM,
-                mav_icd.PLATFORM_COMPONENT, mav_icd.HEAVE_FRAME, mav_icd.HEAVE_TYPE_MASK,
-                0.0, 0.0, -z, 0.0, 0.0, -vz, 0.0, 0.0, -az, 0.0, 0.0)
+            msg = self._setpoint
+            msg.time_boot_ms = mav_icd.ms_from_k(k, self.fs_hz)
+            msg.z, msg.vz, msg.afz = -z, -vz, -az
+            self.conn.mav.send(msg)
 
     def link_lost(self) -> bool:
         """No platform HEARTBEAT for ``platform_link_lost_s`` of rig time."""
