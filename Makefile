@@ -9,9 +9,9 @@ STAMP  := $(VENV)/.installed
 .PHONY: demo test bench clean
 
 # pip would compile every module it installs on one core, pymavlink's forty dialects among
-# them (two thirds of the install); they are compiled here on every core instead, except the
-# dialects the ICD never loads (MAVLink 2, common)
-SKIP_PYC := pymavlink/dialects/v(10/|20/(?!common\.py|__init__\.py))
+# them (60 % of the install); they are compiled here on every core instead, except packages'
+# tests and the dialects nothing loads (the ICD's MAVLink 2 common; mavutil's "all")
+SKIP_PYC := pymavlink/dialects/(v10/(?!(all|__init__)\.py)|v20/(?!(common|all|__init__)\.py))|site-packages/.+/tests/
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)

@@ -3,7 +3,7 @@
 Identities, the platform's states (its HEARTBEAT ``custom_mode``), the heave setpoint's frame
 and type mask, the commands used, and the one rule that turns rig samples into MAVLink time
 stamps and back: nearest millisecond (or microsecond) out, nearest sample in. Importing this
-module selects MAVLink 2 for pymavlink, as the ICD requires.
+module selects MAVLink 2 and the common dialect for pymavlink, as the ICD requires.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import threading
 from enum import IntEnum
 
 os.environ.setdefault("MAVLINK20", "1")
+os.environ.setdefault("MAVLINK_DIALECT", "common")  # mavutil's default: else it loads "all"
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
