@@ -108,6 +108,8 @@ class _Washout:
     """Heave command → consistent (z, z', z'') through ``1/(s² + 2ζω s + ω²)`` (exactly
     discretised per sample), so low-frequency drift of the integrated command is washed out."""
 
+    _CHUNK = 64  # samples per cached block product
+
     def __init__(self, fs_hz: float) -> None:
         w, zeta = 2 * np.pi * _WASHOUT_HZ, 0.7
         self.a = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
@@ -115,25 +117,36 @@ class _Washout:
         big[:2, :2], big[1, 2] = self.a, 1.0
         e = expm(big / fs_hz)
         self.phi, self.gam = e[:2, :2], e[:2, 2]
-        # x[i+1] = Φ x[i] + Γ a[i]: forced part by lfilter, free part by Φ's eigenvalues
-        from scipy import signal  # ≈ 1 s to import: paid only where used
-        self._lfilter = signal.lfilter
-        self._num, self._den = signal.ss2tf(self.phi, self.gam[:, None], np.eye(2),
-                                            np.zeros((2, 1)))
-        self._lam, self._vec = np.linalg.eig(self.phi)
-        self._vec_inv = np.linalg.inv(self._vec)
         self.x = np.zeros(2)
+        # x[i] = Φ^i x[0] + Σ_{j<i} Φ^(i−1−j) Γ a[j] over a chunk: Φ^i and Φ^i Γ, i < chunk
+        powers = [np.eye(2)]
+        for _ in range(self._CHUNK):
+            powers.append(self.phi @ powers[-1])
+        self._phi_pow = np.array(powers)  # (chunk + 1, 2, 2)
+        self._phi_pow_gam = self._phi_pow @ self.gam  # (chunk + 1, 2)
+        self._forced: dict[int, NDArray[np.float64]] = {}
+
+    def _forced_matrix(self, n: int) -> NDArray[np.float64]:
+        """``(2n, n)``: rows ``2·i + s`` give state ``s`` at sample ``i`` from ``a[j], j < i``."""
+        m = self._forced.get(n)
+        if m is None:
+            lag = np.arange(n)[:, None] - 1 - np.arange(n)[None, :]  # i − 1 − j
+            m = np.where((lag >= 0)[:, :, None], self._phi_pow_gam[np.maximum(lag, 0)], 0.0)
+            m = np.ascontiguousarray(m.transpose(0, 2, 1)).reshape(2 * n, n)
+            self._forced[n] = m
+        return m
 
     def run(self, accel: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
         """States before each sample (z, z') and the commanded acceleration."""
         n = accel.size
-        if n == 0:
-            return np.zeros(0), np.zeros(0), np.zeros(0)
-        free = (self._vec @ (self._lam[:, None] ** np.arange(n)[None, :]
-                             * (self._vec_inv @ self.x)[:, None])).real
-        z = free[0] + self._lfilter(self._num[0], self._den, accel)
-        v = free[1] + self._lfilter(self._num[1], self._den, accel)
-        self.x = self.phi @ np.array([z[-1], v[-1]]) + self.gam * accel[-1]
+        states = np.empty((n, 2))
+        for s in range(0, n, self._CHUNK):
+            chunk = accel[s:s + self._CHUNK]
+            m = chunk.size
+            states[s:s + m] = (self._forced_matrix(m) @ chunk).reshape(m, 2) \
+                + self._phi_pow[:m] @ self.x
+            self.x = self.phi @ states[s + m - 1] + self.gam * chunk[-1]
+        z, v = states[:, 0], states[:, 1]
         a_cmd = accel + self.a[1, 0] * z + self.a[1, 1] * v
         return z, v, a_cmd
 
