@@ -69,3 +69,24 @@ def test_control_flags_a_plant_that_changes_beyond_the_abort_band():
     converged = next(i for i, s in enumerate(hist) if s.converged)
     assert converged < 10 and not any(s.abort for s in hist[converged:10])
     assert hist[10].abort and hist[10].max_error_db > definition.control.abort_db
+
+
+def test_washout_states_follow_the_exact_recursion_across_chunks():
+    """The platform's washout in blocks of any length (a cached product per 64 samples) gives
+    the states of ``x[i+1] = Φ x[i] + Γ a[i]`` stepped sample by sample, and its commanded
+    acceleration is the second derivative of those states' heave."""
+    from protocols.actuators import _Washout
+
+    washout = _Washout(FS)
+    rng = np.random.default_rng(4)
+    x = np.zeros(2)
+    for n in [205, 51, 1, 0, 64, 65, 130, 51]:
+        accel = 3.0 * rng.standard_normal(n)
+        exact = np.empty((n, 2))
+        for i in range(n):
+            exact[i] = x
+            x = washout.phi @ x + washout.gam * accel[i]
+        z, v, a_cmd = washout.run(accel)
+        assert np.allclose(np.c_[z, v], exact, rtol=0, atol=1e-12)
+        assert np.allclose(a_cmd, accel + washout.a[1] @ exact.T, rtol=0, atol=1e-9)
+    assert np.allclose(washout.x, x, rtol=0, atol=1e-12)
