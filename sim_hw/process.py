@@ -39,7 +39,7 @@ from threadpoolctl import threadpool_limits
 
 from icd import frame_ring
 from sim_hw.model.linear import PhysicalSetup
-from sim_hw.rig import FaultRequest, SimRig, SimRigConfig
+from sim_hw.rig import FaultRequest, SimRig, SimRigConfig, power_up_setup
 from sim_hw.pacing import SimRigRunner, open_platform_link
 
 __all__ = ["RigProcess", "RigProxy", "RingLink"]
@@ -179,7 +179,8 @@ class RigProcess:
             self.process.stdin.write(pickle.dumps({
                 "config": config, "shm_name": shm.name, "capacity": _CAPACITY,
                 "ring_fd": rig_sock.fileno(), "cmd_fd": child_cmd_sock.fileno(),
-                "mavlink_port": mavlink_port, "mode": mode, "setup": setup}))
+                "mavlink_port": mavlink_port, "mode": mode,
+                "setup": setup or power_up_setup()}))  # the child never reads definitions
             self.process.stdin.close()
             rig_sock.close()
             child_cmd_sock.close()

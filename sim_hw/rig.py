@@ -35,7 +35,7 @@ from sim_hw.model.plant import DiscretePlant
 from sim_hw.platform import PlatformControllerParams, PlatformSim
 from sim_hw.shaker_module import ShakerModule, ShakerModuleParams
 
-__all__ = ["FaultRequest", "NullMavlink", "RigFaults", "SimRig", "SimRigConfig"]
+__all__ = ["FaultRequest", "NullMavlink", "RigFaults", "SimRig", "SimRigConfig", "power_up_setup"]
 
 _OUT = {name: i for i, name in enumerate(OUTPUTS)}
 _IN = {name: i for i, name in enumerate(INPUTS)}
@@ -89,6 +89,12 @@ class RigFaults:
     garbage_per_s: float = 0.0
 
 
+def power_up_setup() -> PhysicalSetup:
+    """How the rig stands when it is switched on: as CD needs it (lever free, stinger
+    attached, no hand on the grip)."""
+    return PhysicalSetup.for_test("cd")
+
+
 def _to_counts(x: NDArray[np.float64]) -> NDArray[np.int64]:
     """``x`` (in counts) rounded to the nearest integer and saturated to int16."""
     r = np.rint(x)
@@ -125,7 +131,7 @@ class SimRig:
         self.lock = threading.RLock()
         self.rng = np.random.default_rng(config.seed)
         self.k = 0
-        self.setup = setup or PhysicalSetup.for_test("cd")
+        self.setup = setup or power_up_setup()
         self.estop = False
         self.faults = RigFaults()
         self.shaker = ShakerModule(self.fs_hz, config.shaker_module)

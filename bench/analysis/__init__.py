@@ -6,21 +6,22 @@ confidence bounds, one-shot and streaming), `lever` (the collective lever's line
 measurement) and `stepped_sine` (the steady-state harmonic estimator of the numerical tests).
 """
 
-from bench.analysis.decomposition import Comparison, Decomposition, compare, decompose
-from bench.analysis.frf import FRF, Channel, WelchAccumulator, estimate
-from bench.analysis.lever import LeverParams
-from bench.analysis.stepped_sine import SteppedSineResult, stepped_sine
+from importlib import import_module
 
-__all__ = [
-    "FRF",
-    "Channel",
-    "Comparison",
-    "Decomposition",
-    "LeverParams",
-    "SteppedSineResult",
-    "WelchAccumulator",
-    "compare",
-    "decompose",
-    "estimate",
-    "stepped_sine",
-]
+#: each name, and the module it comes from: loaded when first asked for, so that a module of
+#: the package (the lever's parameters, in the simulated rig's process) loads alone
+_EXPORTS = {
+    "Comparison": "decomposition", "Decomposition": "decomposition", "compare": "decomposition",
+    "decompose": "decomposition", "FRF": "frf", "Channel": "frf", "WelchAccumulator": "frf",
+    "estimate": "frf", "LeverParams": "lever", "SteppedSineResult": "stepped_sine",
+    "stepped_sine": "stepped_sine",
+}
+
+__all__ = ["FRF", "Channel", "Comparison", "Decomposition", "LeverParams", "SteppedSineResult",
+           "WelchAccumulator", "compare", "decompose", "estimate", "stepped_sine"]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(import_module(f"bench.analysis.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'bench.analysis' has no attribute {name!r}")

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from protocols.definition import ALL_TESTS, load_definition
 from sim_hw.model.params import RigPhysics
 
 __all__ = ["INPUTS", "OUTPUTS", "ContinuousModel", "PhysicalSetup", "build_model", "pade_delay"]
@@ -74,6 +73,9 @@ class PhysicalSetup:
     @classmethod
     def for_test(cls, test: str) -> PhysicalSetup:
         """The set-up a built-in test requires, as its definition file says (science.md §2)."""
+        # the definitions bring the analysis and scipy.special (half a rig process's start)
+        from protocols.definition import ALL_TESTS, load_definition
+
         if test.lower() not in ALL_TESTS:
             raise ValueError(f"unknown test {test!r}; expected one of {list(ALL_TESTS)}")
         s = load_definition(test.lower()).setup
