@@ -6,8 +6,10 @@ process on the in-process bus; in a process of its own over shared-memory rings)
 rig seconds, wall seconds, their ratio, the CPU seconds of all processes, the peak resident
 memory (this process plus the largest child), the reconstruction errors per band, and at the
 end the wall-time ratio of the transports, the most it could be on this machine's cores for
-the CPU each used, and whether their numbers are identical.
-Run: ``python -m benchmarks.campaign [--averages 60] [--transports thread,process]``.
+the CPU each used, and whether their numbers are identical. First, a CD test end to end on each
+transport: ``bench run cd`` from interpreter start to exit, against the rig time its recording
+spans (no platform traffic but telemetry; target ≥ 100× real time).
+Run: ``python -m benchmarks.campaign [--averages 60] [--transports thread,process] [--no-cd]``.
 """
 
 from __future__ import annotations
@@ -15,10 +17,14 @@ from __future__ import annotations
 import argparse
 import os
 import resource
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
+from mcap.reader import make_reader
 
 from bench.session import open_session
 from protocols.campaign import run_campaign
@@ -30,6 +36,21 @@ def _cpu_s() -> float:
     """User and system CPU of this process and of its children that have ended, s."""
     return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
                                                  resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
+def cd_end_to_end(transport: str, out: str) -> tuple[float, float]:
+    """``bench run cd`` (60 averages) in a fresh interpreter: (wall s, rig s), the rig time
+    read back from the recording's last message."""
+    Path(out).mkdir(parents=True)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "bench.cli", "run", "cd", "--yes",
+                    "--sim-transport", transport, "--out", out],
+                   check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    (recording,) = Path(out).glob("*.mcap")
+    with recording.open("rb") as f:
+        statistics = make_reader(f).get_summary().statistics
+    return wall, statistics.message_end_time / 1e9
 
 
 def one(transport: str, averages: int, out: str):
@@ -54,8 +75,18 @@ def main() -> None:
     ap.add_argument("--averages", type=int, default=60)
     ap.add_argument("--transports", default="process,thread")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--no-cd", action="store_true", help="skip the CD test end to end")
     args = ap.parse_args()
     out = args.out or tempfile.mkdtemp(prefix="bdft-campaign-")
+    if not args.no_cd:
+        cd_walls = {}
+        for transport in args.transports.split(","):
+            wall, rig_s = cd_end_to_end(transport, f"{out}/cd-{transport}")
+            cd_walls[transport] = wall
+            print(f"CD end to end, rig {transport}: {rig_s:.0f} s of rig time in {wall:.1f} s "
+                  f"wall ({rig_s / wall:.1f}× real time; target ≥ 100×)")
+        if set(cd_walls) == {"thread", "process"}:
+            print(f"  wall thread / wall process: {cd_walls['thread'] / cd_walls['process']:.2f}")
     print(f"default campaign, {args.averages} averages × 10 s per test, virtual time")
     walls, cpus, results = {}, {}, {}
     for transport in args.transports.split(","):
