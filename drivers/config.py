@@ -13,6 +13,7 @@ from urllib.parse import urlparse
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from icd import HOST_WATCHDOG_S
 from icd.calibration import Calibration
 
 __all__ = ["RigConfig", "RigConfigError", "SafetyLimits", "load_rig_config"]
@@ -56,9 +57,9 @@ class VirtualTimeConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    step_s: float = Field(0.2, gt=0, lt=0.25, description="rig time per grant while the "
-                          "platform does not stream; a grant's HOST_HB frames arrive together, "
-                          "so a grant must be shorter than the shaker's 250 ms host watchdog "
+    step_s: float = Field(0.2, gt=0, lt=HOST_WATCHDOG_S, description="rig time per grant "
+                          "while the platform does not stream; a grant's HOST_HB frames arrive "
+                          "together, so a grant must be shorter than the shaker's host watchdog "
                           "(while the platform streams, the ICD's 100 ms applies)")
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
-    "ACC_DATA", "CLOCK", "ENC_DATA", "FORCE_DATA", "FRAME_NAMES", "FT6_A", "FT6_B", "HOST_HB", "NODE_IDS",
+    "ACC_DATA", "CLOCK", "ENC_DATA", "HOST_WATCHDOG_S", "FORCE_DATA", "FRAME_NAMES", "FT6_A", "FT6_B", "HOST_HB", "NODE_IDS",
     "SAFETY", "SHK_ACK", "SHK_BUF", "SHK_CMD", "SHK_DRIVE", "SHK_MON", "SIM_GRANT",
     "INT16_MAX", "INT16_MIN", "STATUS_BASE", "TRIPLET_DTYPE", "DATA_IDS", "HOST_IDS", "RIG_IDS", "AckResult", "Clock", "HostHeartbeat", "HostState", "HubState", "Interlock",
     "MODULE_TRANSITIONS", "ModuleState", "NodeError", "NodeState", "Safety", "ShakerAck", "ShakerBuffer", "ShakerCmd",
@@ -41,6 +41,9 @@ SHK_ACK = 0x290
 SHK_DRIVE = 0x211
 SHK_BUF = 0x291
 SIM_GRANT = 0x7F0
+
+#: The shaker module faults when no HOST_HB has arrived for this long (ICD §5).
+HOST_WATCHDOG_S = 0.25
 
 #: Node numbers of the STATUS frames.
 NODE_IDS: dict[str, int] = {

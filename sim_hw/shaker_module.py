@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from icd import MODULE_TRANSITIONS, AckResult, Interlock, ModuleState, ShakerCommand, \
+from icd import HOST_WATCHDOG_S, MODULE_TRANSITIONS, AckResult, Interlock, ModuleState, ShakerCommand, \
     transition_problem
 
 __all__ = ["ShakerModule", "ShakerModuleParams", "PlayResult"]
@@ -29,7 +29,7 @@ class ShakerModuleParams(BaseModel):
     buffer_s: float = Field(2.0, gt=0)
     ramp_s: float = Field(0.1, gt=0)
     underrun_trip_s: float = Field(0.25, gt=0)
-    host_watchdog_s: float = Field(0.25, gt=0)
+    host_watchdog_s: float = Field(HOST_WATCHDOG_S, gt=0)
     force_limit_n: float = Field(400.0, gt=0)
     drive_limit_v: float = Field(10.0, gt=0)
     drive_v_per_count: float = Field(0.001, gt=0)
