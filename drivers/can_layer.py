@@ -469,6 +469,22 @@ class CanLayer:
         if flush:
             self.flush()
 
+    def hold_outbox(self) -> list[NDArray]:
+        """Take what waits in the outbox, to go out later with :meth:`release_outbox` (a
+        virtual clock keeps each grant's frames for that grant)."""
+        if self._outbox is None:
+            return []
+        with self._out_lock:
+            held, self._outbox = self._outbox, []
+        return held
+
+    def release_outbox(self, held: list[NDArray]) -> None:
+        """Put frames :meth:`hold_outbox` took back in the outbox, ahead of what waits there
+        (they were sent first)."""
+        if held and self._outbox is not None:
+            with self._out_lock:
+                self._outbox[:0] = held
+
     def flush(self) -> None:
         """Send what waits in the outbox (nothing without one)."""
         if self._outbox is None:

@@ -2,15 +2,15 @@
 
 Protocol code never sleeps; it asks the clock to :meth:`RigClock.advance` by a number of
 samples, or to :meth:`RigClock.wait_until` a condition holds, with a timeout in rig seconds.
-Before each step the clock runs the registered *hooks* ``hook(k_from, k_to)``: the health
+Before each grant the clock runs the registered *hooks* ``hook(k_from, k_to)``: the health
 source's heartbeats, and whatever the run must send ahead of the play position (shaker drive,
 platform setpoints); then the *flushes* (in virtual time, encoding the setpoints the hooks
-queued); then the *releases*, the last thing before the grant (in virtual time, sending the
-MAVLink written since the last grant as one datagram). After each step it runs the
-*after-hooks*, with the same arguments: in virtual time, taking what the platform sent during
-the step off its link; then the *late hooks*, which work on what the after-hooks took
-(parsing it): inside :meth:`RigClock.pipelined` they run once the next step is granted, while
-the rig simulates it.
+queued); then it *holds* what they wrote on a link not ordered with the grants, and
+*releases* it as the last thing before the grant (in virtual time, the MAVLink written since
+the last hold, sent as one datagram). After each step it runs the *after-hooks*, with the same
+arguments: in virtual time, taking what the platform sent during the step off its link; then
+the *late hooks*, which work on what the after-hooks took (parsing it): inside
+:meth:`RigClock.pipelined` they run once the next step is granted, while the rig simulates it.
 
 - :class:`VirtualClock` follows the simulated rig's sample clock through SIM_GRANT: it grants
   the next span, and the span is over when the CLOCK frame ``k_now = k_until`` arrives.
@@ -24,6 +24,12 @@ the rig simulates it.
   real rig, the host's answer to what it measured up to ``k`` reaches the rig one step later.
   Consumers then read data only up to the CLOCK of the step they are at
   (``SensorStreams.poll(until_clock_k=clock.k)``).
+  A step limit (the platform's, while its setpoints stream) shortens the grants, not the
+  pipelined step: the step is then granted in parts of at most the limit, each with its own
+  hooks, CAN frames and held MAVLink, and each part after the first is granted once the CLOCK
+  of the one before is read — the second right after the last step is filed, the others when
+  the host waits for the step's end. So the host works once per step, whatever the limit,
+  while what reaches the rig in each grant is what a clock stepping by the limit would send.
 - :class:`RealClock` follows the wall clock: a span is over when the hub's CLOCK frames say the
   rig has reached it.
 """
@@ -34,7 +40,8 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from contextlib import contextmanager
-from typing import Callable, Iterator
+from collections import deque
+from typing import Any, Callable, Iterator, NamedTuple
 
 import icd
 from drivers.can_layer import CanLayer, RigLinkLost
@@ -109,7 +116,7 @@ class RigClock(ABC):
         self.after_hooks: list[Hook] = []
         self.late_hooks: list[Hook] = []
         self.flushes: list[Callable[[], None]] = []
-        self.releases: list[Callable[[], None]] = []
+        self.releases: list[tuple[Callable[[], Any], Callable[[Any], None]]] = []
         self.k = 0  # the sample index the clock has reached
 
     @property
@@ -147,10 +154,11 @@ class RigClock(ABC):
         """Run ``flush`` after the hooks, before each step (it works on what they queued)."""
         self.flushes.append(flush)
 
-    def add_release(self, release: Callable[[], None]) -> None:
-        """Run ``release`` right before each step, once the step before is over: for what
+    def add_release(self, hold: Callable[[], Any], release: Callable[[Any], None]) -> None:
+        """After each grant's flushes, ``held = hold()`` takes what was written for it; right
+        before that grant, once the grant before is over, ``release(held)`` sends it: for what
         must not reach the rig earlier and travels on a link not ordered with the grants."""
-        self.releases.append(release)
+        self.releases.append((hold, release))
 
     def seconds(self, s: float) -> int:
         return int(round(s * self.fs_hz))
@@ -161,13 +169,16 @@ class RigClock(ABC):
         for flush in self.flushes:
             flush()
 
-    def _release(self) -> None:
-        for release in self.releases:
-            release()
+    def _hold(self) -> list[Any]:
+        return [hold() for hold, _ in self.releases]
+
+    def _release(self, held: list[Any]) -> None:
+        for (_, release), item in zip(self.releases, held):
+            release(item)
 
     def _run_hooks(self, k_from: int, k_to: int) -> None:
         self._prepare(k_from, k_to)
-        self._release()
+        self._release(self._hold())
 
     def advance(self, n_samples: int) -> int:
         """Let ``n_samples`` of rig time pass; return the sample index reached."""
@@ -205,6 +216,14 @@ class RigClock(ABC):
         """Synchronise with the rig's clock."""
 
 
+class _Grant(NamedTuple):
+    """A grant prepared and not yet sent: its end, its CAN frames, what its releases hold."""
+
+    k_until: int
+    frames: list
+    held: list[Any]
+
+
 class VirtualClock(RigClock):
     """Rig time granted with SIM_GRANT: nothing moves until the host grants it."""
 
@@ -215,7 +234,10 @@ class VirtualClock(RigClock):
         super().__init__(layer, fs_hz, step_s)
         self.wall_timeout_s = wall_timeout_s
         self._pipelined_n: int | None = None  # the step, fixed while granting ahead
+        self._grant_n: int | None = None  # and its grants' longest span
         self._ahead: int | None = None  # the end of the step granted and not yet waited for
+        self._queued: deque[_Grant] = deque()  # the rest of that step's grants, not yet sent
+        self._granted: int | None = None  # the end of the last grant sent
         self._late: tuple[int, int] | None = None  # the step whose late hooks are due
 
     @property
@@ -224,12 +246,15 @@ class VirtualClock(RigClock):
 
     @contextmanager
     def pipelined(self) -> Iterator[None]:
-        """Inside, every step has the length it had on entry: a step granted ahead has it."""
-        self._pipelined_n = self.step_n
+        """Inside, every step and grant has the length it had on entry: the clock's own step
+        (in whole grants), granted in parts no longer than a step limit asked for."""
+        grant_n = self.step_n
+        self._pipelined_n = max(1, self._step_n // grant_n) * grant_n
+        self._grant_n = grant_n
         try:
             yield
         finally:
-            self._pipelined_n = None
+            self._pipelined_n = self._grant_n = None
             self.sync()
 
     def sync(self) -> None:
@@ -245,22 +270,35 @@ class VirtualClock(RigClock):
         end = self.k + n_samples
         while self.k < end:
             if self._ahead is None:
-                self._prepare(self.k, self.k + self.step_n)
-                self._grant(self.k + self.step_n)
+                first = self._prepare_step(self.k, self.k + self.step_n)
+                self._grant_step(self.k + self.step_n, first)
             k_ahead = self._ahead
             assert k_ahead is not None
             if k_ahead > end:
                 raise ValueError("a pipelined clock advances by whole steps "
                                  f"({self.step_n} samples), asked {n_samples}")
             k_next = k_ahead + self.step_n
-            self._prepare(k_ahead, k_next)  # while the rig still works on its step
+            following = self._prepare_step(k_ahead, k_next)  # while the rig works on its step
             self._complete(defer=True)
             try:
-                self._grant(k_next)  # the rig works on it while the host works
+                self._grant_step(k_next, following)  # the rig works on it while the host works
             finally:
                 self.layer.file_read()  # filed even if the grant fails (a lost link)
             self._run_late_hooks()
+            if self._queued:  # the step's second grant, as soon as its first is over
+                self._grant_queued()
         return self.k
+
+    def _prepare_step(self, k_from: int, k_to: int) -> deque[_Grant]:
+        """Each grant of the step ``[k_from, k_to)``: its hooks and flushes run, and what they
+        sent (CAN frames, held releases) is kept for it."""
+        grants: deque[_Grant] = deque()
+        grant_n = self._grant_n or k_to - k_from
+        for a in range(k_from, k_to, grant_n):
+            b = min(a + grant_n, k_to)
+            self._prepare(a, b)
+            grants.append(_Grant(b, self.layer.hold_outbox(), self._hold()))
+        return grants
 
     def _run_late_hooks(self) -> None:
         if self._late is not None:
@@ -269,18 +307,44 @@ class VirtualClock(RigClock):
             for hook in self.late_hooks:
                 hook(k_from, k)
 
-    def _grant(self, k: int) -> None:
-        """Release what waits for the step before to be over, then grant up to ``k`` (the
-        step's hooks and flushes have run)."""
-        self._release()
-        self.layer.send(icd.SIM_GRANT, icd.encode_grant(k))
-        self._ahead = k
+    def _grant_step(self, k_until: int, grants: deque[_Grant]) -> None:
+        """Send the first grant of the step that ends at ``k_until``; keep the others."""
+        self._queued = grants
+        self._send_grant()
+        self._ahead = k_until
+
+    def _send_grant(self) -> None:
+        """Send the next grant prepared, with its CAN frames, once its releases are out (the
+        grant before it is over); on failure nothing more of the step is granted."""
+        grant = self._queued.popleft()
+        try:
+            self.layer.release_outbox(grant.frames)
+            self._release(grant.held)
+            self.layer.send(icd.SIM_GRANT, icd.encode_grant(grant.k_until))
+        except BaseException:
+            self._queued.clear()
+            self._ahead = None
+            raise
+        self._granted = grant.k_until
+
+    def _grant_queued(self) -> None:
+        """Grant the next part of the step ahead as soon as the part before is over."""
+        assert self._granted is not None
+        try:
+            self._wait(self._granted, defer=True)
+        except BaseException:
+            self._queued.clear()
+            self._ahead = None
+            raise
+        self._send_grant()
 
     def _complete(self, defer: bool = False) -> None:
-        """Wait for the step granted ahead; ``defer``: its frames are filed by the caller
-        (:meth:`CanLayer.file_read`), after the next grant."""
+        """Wait for the step granted ahead (granting the rest of it on the way); ``defer``: its
+        frames are filed by the caller (:meth:`CanLayer.file_read`), after the next grant."""
         k, k_from = self._ahead, self.k
         assert k is not None
+        while self._queued:
+            self._grant_queued()
         self._ahead = None
         self._wait(k, defer)
         self.k = k

@@ -147,7 +147,7 @@ class SetpointStream:
 
     def flush(self) -> None:
         """Virtual time: send what was scheduled since the last grant (a clock flush: the
-        packets leave with the driver's :meth:`PlatformDriver.flush` right before the grant,
+        packets are held by :meth:`PlatformDriver.hold` and leave right before the grant,
         so a setpoint reaches the platform at the grant after it was scheduled, whatever the
         threads do); after :meth:`repeat_if_idle`, with nothing to send, repeat the last
         setpoint, unchanged (it replaces nothing but itself)."""
@@ -343,10 +343,14 @@ class PlatformDriver:
 
     # -- link --------------------------------------------------------------------------------
 
-    def flush(self) -> None:
-        """Virtual time: send the packets written since the last flush as one datagram (a
-        clock release: the last thing before the grant, once the step before is over)."""
-        self._out.flush()
+    def hold(self) -> bytes:
+        """Virtual time: the packets written since the last hold, as one datagram to be sent
+        by :meth:`release` (a clock release: held after a grant's flushes, sent as the last
+        thing before that grant, once the grant before is over)."""
+        return self._out.take()
+
+    def release(self, datagram: bytes) -> None:
+        self._out.send(datagram)
 
     def heartbeat(self) -> None:
         with self._send_lock:

@@ -51,7 +51,7 @@ class RigConnection:
                 clock.add_hook(health.tick)
                 if platform is not None:  # no threads: the clock's steps write and read it
                     clock.add_flush(platform.stream.flush)
-                    clock.add_release(platform.flush)
+                    clock.add_release(platform.hold, platform.release)
                     clock.add_after_hook(platform.receive)
                     clock.add_late_hook(platform.handle_received)
             else:

@@ -87,7 +87,8 @@ def k_from_ms(ms: int, fs_hz: float) -> int:
 
 class DatagramPerFlush:
     """Where a pymavlink encoder writes (``conn.mav.file``). Packed (virtual time), the packets
-    written between two :meth:`flush` calls leave as one UDP datagram — a MAVLink stream the
+    written between two :meth:`flush` calls (or taken with :meth:`take`, sent later with
+    :meth:`send`) leave as one UDP datagram — a MAVLink stream the
     peer parses whole, read at the grant either way; unpacked (real time), each packet is a
     datagram of its own as it is written, as real equipment sends them (pymavlink's
     ``recv_match`` reads a new datagram for each message it returns: behind several packets
@@ -106,12 +107,20 @@ class DatagramPerFlush:
         with self._lock:
             self._packets.append(bytes(buf))
 
-    def flush(self) -> None:
-        """Send what was written since the last flush, as one datagram."""
+    def take(self) -> bytes:
+        """What was written since the last take or flush, to be sent with :meth:`send`."""
         with self._lock:
             data, self._packets = b"".join(self._packets), []
+        return data
+
+    def send(self, data: bytes) -> None:
+        """Send ``data`` (from :meth:`take`) as one datagram, if any."""
         if data:
             self.conn.write(data)
+
+    def flush(self) -> None:
+        """Send what was written since the last flush, as one datagram."""
+        self.send(self.take())
 
 
 def parse_datagram(mav: mavlink.MAVLink, data: bytes) -> list:

@@ -228,14 +228,14 @@ def test_a_pipelined_step_prepares_the_next_before_its_clock_and_releases_after_
     monkeypatch.setattr(layer, "file_read", filed)
     clock.add_hook(lambda k_from, k_to: events.append(("hook", k_from, k_to)))
     clock.add_flush(lambda: events.append(("flush",)))
-    clock.add_release(lambda: events.append(("release",)))
+    clock.add_release(lambda: events.append(("hold",)), lambda held: events.append(("release",)))
     k0 = clock.k
     with clock.pipelined():
         clock.advance(step)  # grants the first step and the one after it
         events.clear()
         clock.advance(step)
         a, b = k0 + 2 * step, k0 + 3 * step
-        assert events == [("hook", a, b), ("flush",), ("clock", a), ("release",),
+        assert events == [("hook", a, b), ("flush",), ("hold",), ("clock", a), ("release",),
                           ("grant", b), ("file",)]
     assert clock.k == b == layer.k_now
 

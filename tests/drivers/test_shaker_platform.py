@@ -103,7 +103,7 @@ def test_grants_last_100_ms_while_the_setpoints_stream_and_the_clock_step_otherw
     """ICD §6: a grant's setpoints arrive together, so while they stream (from the engage
     command until parked) the host grants at most 100 ms at a time; otherwise it grants the
     configured step (0.2 s), also inside a pipelined section."""
-    _, rig = connect(setup="bdft")
+    sim, rig = connect(setup="bdft")
     clock, send, grants = rig.clock, rig.layer.send, []
 
     def sent(aid: int, data: bytes) -> None:
@@ -127,7 +127,27 @@ def test_grants_last_100_ms_while_the_setpoints_stream_and_the_clock_step_otherw
     grants.clear()
     rig.platform.engage(clock)
     assert set(np.diff([k_engage, *grants]).tolist()) == {51}  # floor(0.1 s · 512 Hz)
+    clock.add_hook(rig.platform.hold_neutral)  # engaged, the platform must be fed
     assert spans(10 * 51) == spans(4 * 51, pipelined=True) == {51}
+    # pipelined, the host still works once per 0.2 s: each step is granted in two halves,
+    # each with its own hooks and its own setpoint datagram, released once the half before it
+    # is over, so the platform sees an arrival in every grant
+    hooked: list[tuple[int, int]] = []
+    clock.add_hook(lambda k_from, k_to: hooked.append((k_from, k_to)))
+    platform = sim.rig.platform
+    seen = len(platform.arrivals_k)
+    with clock.pipelined():
+        assert clock.step_n == 102
+        k0 = clock.k
+        grants.clear()
+        clock.advance(4 * 102)
+    assert set(np.diff([k0, *grants]).tolist()) == {51}
+    assert clock.k == k0 + 5 * 102  # the step granted ahead was waited for on the way out
+    assert [(a - k0, b - a) for a, b in hooked] == [(51 * i, 51) for i in range(10)]
+    arrived = np.unique(list(platform.arrivals_k)[seen:])
+    assert arrived.tolist() == list(range(k0, k0 + 10 * 51, 51))
+    assert platform.state is mav_icd.PlatformState.ENGAGED  # never stalled
+    clock.remove_hook(rig.platform.hold_neutral)
     rig.platform.park(clock)
     assert spans(5 * 102) == spans(4 * 102, pipelined=True) == {102}
 
