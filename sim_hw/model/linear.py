@@ -123,6 +123,32 @@ def pade_delay(tau_s: float, order: int) -> tuple[NDArray[np.float64], NDArray[n
     return num[::-1].copy(), coef[::-1].copy()
 
 
+def controllable_canonical(num: NDArray[np.float64], den: NDArray[np.float64]
+                           ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """``(A, B, C, D)`` of ``num(s)/den(s)`` (highest power first, ``deg num ≤ deg den``) in
+    controllable canonical form: first row of ``A`` is ``−den[1:]/den[0]``, ``B = e₁``, the
+    same realisation as ``scipy.signal.tf2ss``, whose module costs ≈ 1 s to import."""
+    den = np.trim_zeros(np.asarray(den, dtype=float), "f")
+    num = np.asarray(num, dtype=float)
+    if den.size == 0:
+        raise ValueError("denominator polynomial is zero")
+    num, den = num / den[0], den / den[0]
+    nonzero = np.flatnonzero(np.abs(num) > 1e-14)
+    num = num[nonzero[0]:] if nonzero.size else num[-1:]
+    n = den.size - 1  # states
+    if num.size > n + 1:
+        raise ValueError(f"improper transfer function: numerator degree {num.size - 1} "
+                         f"above denominator degree {n}")
+    num = np.concatenate([np.zeros(n + 1 - num.size), num])
+    d = np.array([[num[0]]])
+    if n == 0:
+        return np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), d
+    a = np.vstack([-den[1:], np.eye(n - 1, n)])
+    b = np.eye(n, 1)
+    c = (num[1:] - num[0] * den[1:])[None, :]
+    return a, b, c, d
+
+
 class _Lin:
     """A linear expression ``cx·x + cu·u`` over the model's states and inputs."""
 
@@ -182,8 +208,7 @@ def build_model(physics: RigPhysics, setup: PhysicalSetup, pilot=None) -> Contin
     den = np.polymul([pil.reflex_lag_s, 1.0], pd)
     ar = br = cr = dr = None
     if hand and np.any(num):
-        from scipy.signal import tf2ss  # ≈ 1 s to import: paid only where used
-        ar, br, cr, dr = tf2ss(num, den)
+        ar, br, cr, dr = controllable_canonical(num, den)
     n_reflex = 0 if ar is None else ar.shape[0]
 
     states = ["heave", "heave_vel", "torso", "torso_vel"]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -11,7 +13,7 @@ from sim_hw.model import (
     INPUTS, OUTPUTS, DiscretePlant, PhysicalSetup, PilotParams, RigPhysics, Subject,
     build_model, exact_frfs,
 )
-from sim_hw.model.linear import pade_delay
+from sim_hw.model.linear import controllable_canonical, pade_delay
 from sim_hw.model.plant import foh
 
 F = np.round(np.arange(0.5, 7.51, 0.1), 10)
@@ -71,6 +73,25 @@ def test_pade_delay_matches_the_true_delay_in_band():
     s = 2j * np.pi * F
     approx = np.polyval(num, s) / np.polyval(den, s)
     np.testing.assert_allclose(approx, np.exp(-s * 0.03), atol=1e-6)
+
+
+@pytest.mark.parametrize("num, den", [
+    (np.polymul([80.0, 1500.0], pade_delay(0.12, 3)[0]),
+     np.polymul([0.05, 1.0], pade_delay(0.12, 3)[1])),
+    ([0.0, 0.0, 2.0, 1.0], [4.0, 3.0, 2.0, 1.0]),  # leading zeros, strictly proper
+    ([3.0], [2.0]),  # no state
+])
+def test_controllable_canonical_realises_the_transfer_function(num, den):
+    """``C (sI − A)⁻¹ B + D = num(s)/den(s)``, and it is scipy's realisation, bit for bit."""
+    a, b, c, d = controllable_canonical(np.asarray(num), np.asarray(den))
+    s = 2j * np.pi * np.array([0.1, 1.0, 7.0])
+    tf = np.polyval(num, s) / np.polyval(den, s)
+    ss = np.array([(c @ np.linalg.solve(si * np.eye(a.shape[0]) - a, b) + d)[0, 0] for si in s])
+    np.testing.assert_allclose(ss, tf, rtol=1e-12)
+    with pytest.warns(signal.BadCoefficients) if num[0] == 0 else contextlib.nullcontext():
+        ref = signal.tf2ss(num, den)
+    for got, want in zip((a, b, c, d), ref):
+        assert got.shape == want.shape and np.array_equal(got, want)
 
 
 def test_foh_step_is_exact_for_a_ramp_input():
