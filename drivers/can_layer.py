@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 import icd
 from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG,
-                            frames_array, frames_waiting, messages_from_frames)
+                            concat_frames, frames_array, frames_waiting, messages_from_frames)
 
 __all__ = ["DATA_IDS", "NODE_FAILED", "NODE_FRAMES", "CanLayer", "DataFrames", "NodeHealth",
            "NodeStatus", "RigLinkLost"]
@@ -492,7 +492,7 @@ class CanLayer:
         with self._out_lock:
             out, self._outbox = self._outbox, []
             if out:
-                self._transmit(out[0] if len(out) == 1 else np.concatenate(out))
+                self._transmit(concat_frames(out))
 
     def _transmit(self, frames: NDArray) -> None:
         send_array = getattr(self.bus, "send_array", None)

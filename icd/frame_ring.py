@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["CAN_EFF_FLAG", "CAN_ERR_FLAG", "CAN_FRAME_DTYPE", "CAN_RTR_FLAG", "FrameRing",
-           "PeerGone", "RingEndpoint", "frames_array", "frames_from_messages", "frames_waiting",
+           "PeerGone", "RingEndpoint", "concat_frames", "frames_array", "frames_from_messages", "frames_waiting",
            "lookup", "messages_from_frames", "publish", "ring_block_size", "withdraw"]
 
 CAN_EFF_FLAG = 0x80000000
@@ -83,6 +83,15 @@ def frames_array(can_id: NDArray[np.integer], data: NDArray[np.uint8],
     out["len"] = length
     out["data"] = data
     return out
+
+
+def concat_frames(batches: list[NDArray]) -> NDArray:
+    """Frame arrays joined in order, copied as raw records (numpy joins structured arrays
+    field by field, several times slower)."""
+    if len(batches) == 1:
+        return batches[0]
+    raw = np.concatenate([np.ascontiguousarray(b).view(np.uint8) for b in batches])
+    return raw.view(CAN_FRAME_DTYPE)
 
 
 def frames_from_messages(msgs: list[can.Message]) -> NDArray:

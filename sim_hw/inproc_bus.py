@@ -82,7 +82,7 @@ class InProcBus(can.BusABC):
             self._rx.clear()
         if not batches:
             return np.zeros(0, dtype=frame_ring.CAN_FRAME_DTYPE)
-        return batches[0] if len(batches) == 1 else np.concatenate(batches)
+        return frame_ring.concat_frames(batches)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if not self._messages:

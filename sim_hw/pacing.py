@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from icd.frame_ring import frames_waiting  # noqa: E402
+from icd.frame_ring import concat_frames, frames_waiting  # noqa: E402
 from sim_hw.rig import SimRig, SimRigConfig  # noqa: E402
 
 __all__ = ["BusLink", "CanLink", "EmbeddedSimRig", "SimRigRunner", "open_platform_link"]
@@ -124,7 +124,7 @@ class SimRigRunner:
         if hasattr(self.can, "send_frames"):  # a link that takes frame arrays
             frames, _ = self.rig.take_frame_array()
             if clock:
-                frames = np.concatenate([frames, self.rig.clock_frame_array()])
+                frames = concat_frames([frames, self.rig.clock_frame_array()])
             self.can.send_frames(frames)
             return
         msgs = self.rig.take_frames()

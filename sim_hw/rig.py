@@ -28,7 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field
 import icd
 from icd.calibration import Calibration
 from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_FRAME_DTYPE, CAN_RTR_FLAG,
-                            frames_array, messages_from_frames)
+                            concat_frames, frames_array, messages_from_frames)
 from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
 from sim_hw.model.params import RigPhysics
 from sim_hw.model.plant import DiscretePlant
@@ -324,7 +324,7 @@ class SimRig:
         single, rows = self._out, self._out_rows
         self._out, self._out_rows = [], []
         if rows:
-            frames = rows[0][0] if len(rows) == 1 else np.concatenate([r[0] for r in rows])
+            frames = concat_frames([r[0] for r in rows])
             ks = rows[0][1] if len(rows) == 1 else np.concatenate([r[1] for r in rows])
         else:
             frames, ks = np.zeros(0, dtype=CAN_FRAME_DTYPE), np.zeros(0, dtype=np.int64)
