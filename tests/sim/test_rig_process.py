@@ -229,7 +229,7 @@ from bench.session import open_session
 from protocols.definition import load_definition
 from protocols.runner import TestRunner
 with open_session(sim="fast", seed=1, transport="process") as s:
-    print(s.sim.pid, flush=True)
+    print(s.sim.pid, s.sim.endpoint.shm.name.lstrip("/"), flush=True)
     d = load_definition("bdft").with_acquisition(averages=60)  # acquiring after 4 frames
     def on_event(ev):
         if ev.get("type") == "progress" and ev.get("averages") == 1:
@@ -244,7 +244,8 @@ def test_no_rig_process_outlives_its_host(tmp_path, how):
     host = subprocess.Popen([sys.executable, "-c", _HOST, str(tmp_path)],
                             stdout=subprocess.PIPE, text=True)
     try:
-        rig_pid = int(host.stdout.readline())
+        pid, shm_name = host.stdout.readline().split()
+        rig_pid = int(pid)
         assert host.stdout.readline().strip() == "acquiring"  # mid-run: the first average is in
         assert _alive(rig_pid) and host.poll() is None
         host.send_signal(how)
@@ -253,8 +254,8 @@ def test_no_rig_process_outlives_its_host(tmp_path, how):
         while _alive(rig_pid) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert not _alive(rig_pid)
-        assert not [p for p in os.listdir("/dev/shm") if p.startswith("psm_")
-                    and os.stat(f"/dev/shm/{p}").st_mtime > time.time() - 60]
+        # (its own block: another test's rig process may be starting meanwhile)
+        assert not os.path.exists(f"/dev/shm/{shm_name}")
     finally:
         if host.poll() is None:
             host.kill()
