@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import icd
-from drivers.can_layer import CanLayer
+from drivers.can_layer import CanLayer, RigLinkLost
 from drivers.config import SafetyLimits
 from drivers.platform import PlatformDriver, PlatformError, heave_profile
 from drivers.shaker import ShakerError, ShakerLimitError
@@ -150,6 +150,31 @@ def test_grants_last_100_ms_while_the_setpoints_stream_and_the_clock_step_otherw
     clock.remove_hook(rig.platform.hold_neutral)
     rig.platform.park(clock)
     assert spans(5 * 102) == spans(4 * 102, pipelined=True) == {102}
+
+
+def test_a_grant_that_fails_mid_step_ends_the_step_without_another_grant(connect, monkeypatch):
+    """Granted in halves, a step whose second half cannot be granted (the link lost) is not
+    waited for nor granted any further, not even by the pipelined section's exit; the step
+    completed before it is kept."""
+    _, rig = connect(setup="bdft")
+    clock, send = rig.clock, rig.layer.send
+    rig.platform.engage(clock)
+    clock.add_hook(rig.platform.hold_neutral)
+    attempts: list[int] = []
+    k0 = clock.k
+
+    def lost(aid: int, data: bytes) -> None:
+        if aid == icd.SIM_GRANT and (icd.decode_grant(data) - k0) % 102 == 0:
+            attempts.append(icd.decode_grant(data))
+            raise RigLinkLost("link lost (test)")
+        send(aid, data)
+
+    with pytest.raises(RigLinkLost, match=r"link lost \(test\)"), clock.pipelined():
+        clock.advance(102)  # the first step is over, the second granted ahead (both halves)
+        monkeypatch.setattr(rig.layer, "send", lost)
+        clock.advance(102)  # the second is over; the third's second half fails
+    assert attempts == [k0 + 3 * 102]  # tried once, and nothing after it
+    assert clock.k == k0 + 2 * 102
 
 
 def test_platform_refusals_and_faults(connect):

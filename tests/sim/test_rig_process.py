@@ -198,7 +198,8 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def test_a_killed_rig_process_ends_the_run_as_a_rig_fault(tmp_path):
+@pytest.mark.parametrize("test", ["cd", "bdft"])  # bdft: steps granted in two halves
+def test_a_killed_rig_process_ends_the_run_as_a_rig_fault(tmp_path, test):
     killed: dict[str, float] = {}
     session_box = {}
 
@@ -209,7 +210,7 @@ def test_a_killed_rig_process_ends_the_run_as_a_rig_fault(tmp_path):
 
     with open_session(sim="fast", seed=11, transport="process") as s:
         session_box["s"] = s
-        d = short_frames(load_definition("cd").with_acquisition(averages=6))
+        d = short_frames(load_definition(test).with_acquisition(averages=6))
         result = TestRunner(s.rig, s.operator, tmp_path, seed=2, on_event=on_event).run(
             d, {"code": "S01"}, "killed")
         ended = time.monotonic()
