@@ -39,8 +39,8 @@ from __future__ import annotations
 import threading
 import time
 from abc import ABC, abstractmethod
-from contextlib import contextmanager
 from collections import deque
+from contextlib import contextmanager
 from typing import Any, Callable, Iterator, NamedTuple
 
 import icd

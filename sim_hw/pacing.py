@@ -24,7 +24,6 @@ from typing import Callable, Literal, Protocol
 from icd import mavlink as mav_icd  # selects MAVLink 2 before pymavlink.mavutil loads
 
 import can  # noqa: E402
-import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
