@@ -20,7 +20,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize
 
 __all__ = ["LineSet", "band_lines", "crest_factor", "low_crest_phases", "multisine_lines",
            "synthesize"]
@@ -101,6 +100,8 @@ def low_crest_phases(n: int, lines: NDArray[np.int64], amplitude: NDArray[np.flo
     grows the Lp norm tends to the peak, so the rms being fixed by the amplitudes, the crest
     factor falls. About 1.41 for 71 flat lines and 1.48 for 27 random-odd lines.
     """
+    from scipy import optimize  # ≈ 0.1 s to import: only a run with a multisine designs one
+
     amplitude = np.asarray(amplitude, dtype=float)
     kk = np.arange(1, lines.size + 1)
     phases = -np.pi * kk * (kk - 1) / lines.size
