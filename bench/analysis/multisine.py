@@ -100,7 +100,8 @@ def low_crest_phases(n: int, lines: NDArray[np.int64], amplitude: NDArray[np.flo
     grows the Lp norm tends to the peak, so the rms being fixed by the amplitudes, the crest
     factor falls. About 1.41 for 71 flat lines and 1.48 for 27 random-odd lines.
     """
-    from scipy import optimize  # ≈ 0.1 s to import: only a run with a multisine designs one
+    # ≈ 0.1 s to import: only a run with a multisine designs one
+    from scipy import optimize
 
     amplitude = np.asarray(amplitude, dtype=float)
     kk = np.arange(1, lines.size + 1)
