@@ -220,8 +220,8 @@ class _Grant(NamedTuple):
     """A grant prepared and not yet sent: its end, its CAN frames, what its releases hold."""
 
     k_until: int
-    frames: list
-    held: list[Any]
+    frames: list  # CAN frame arrays, from CanLayer.hold_outbox
+    held: list[Any]  # one item per release
 
 
 class VirtualClock(RigClock):
@@ -322,8 +322,7 @@ class VirtualClock(RigClock):
             self._release(grant.held)
             self.layer.send(icd.SIM_GRANT, icd.encode_grant(grant.k_until))
         except BaseException:
-            self._queued.clear()
-            self._ahead = None
+            self._abandon_step()
             raise
         self._granted = grant.k_until
 
@@ -333,10 +332,15 @@ class VirtualClock(RigClock):
         try:
             self._wait(self._granted, defer=True)
         except BaseException:
-            self._queued.clear()
-            self._ahead = None
+            self._abandon_step()
             raise
         self._send_grant()
+
+    def _abandon_step(self) -> None:
+        """A grant of the step ahead failed or was not confirmed: nothing more of the step is
+        granted, and nothing of it is waited for."""
+        self._queued.clear()
+        self._ahead = None
 
     def _complete(self, defer: bool = False) -> None:
         """Wait for the step granted ahead (granting the rest of it on the way); ``defer``: its
