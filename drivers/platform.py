@@ -350,6 +350,7 @@ class PlatformDriver:
         return self._out.take()
 
     def release(self, datagram: bytes) -> None:
+        """Send a datagram :meth:`hold` took."""
         self._out.send(datagram)
 
     def heartbeat(self) -> None:

@@ -34,8 +34,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["CAN_EFF_FLAG", "CAN_ERR_FLAG", "CAN_FRAME_DTYPE", "CAN_RTR_FLAG", "FrameRing",
-           "PeerGone", "RingEndpoint", "concat_frames", "frames_array", "frames_from_messages", "frames_waiting",
-           "lookup", "messages_from_frames", "publish", "ring_block_size", "withdraw"]
+           "PeerGone", "RingEndpoint", "concat_frames", "frames_array", "frames_from_messages",
+           "frames_waiting", "lookup", "messages_from_frames", "publish", "ring_block_size",
+           "withdraw"]
 
 CAN_EFF_FLAG = 0x80000000
 CAN_RTR_FLAG = 0x40000000
