@@ -67,6 +67,15 @@ def test_ring_delivers_every_frame_once_in_order_across_wraps(batches, seed):
         shm.unlink()
 
 
+def test_frame_arrays_join_record_for_record():
+    rng = np.random.default_rng(3)
+    batches = [_frames(rng, n) for n in (5, 0, 1, 17)]
+    joined = frame_ring.concat_frames(batches)
+    assert joined.dtype == frame_ring.CAN_FRAME_DTYPE
+    assert joined.tobytes() == np.concatenate(batches).tobytes()
+    assert frame_ring.concat_frames(batches[3:]) is batches[3]
+
+
 def test_threads_sending_on_one_endpoint_lose_and_repeat_nothing():
     """The host sends from several threads (run loop, heartbeats in real time): every frame
     arrives once, each thread's in its own order."""
