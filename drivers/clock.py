@@ -242,6 +242,8 @@ class VirtualClock(RigClock):
 
     @property
     def step_n(self) -> int:
+        """As for any clock; inside :meth:`pipelined`, the step fixed on entry, whose grants
+        may be shorter."""
         return super().step_n if self._pipelined_n is None else self._pipelined_n
 
     @contextmanager
