@@ -193,6 +193,16 @@ def _print_report(report: dict) -> None:
     console.print(f"frame counters: {report['counters']}")
 
 
+def _prestart_rig(sim: str, transport: str, can_url: str | None, config: str | None) -> None:
+    """Start the embedded rig's process now, if it will be one, so that it imports while this
+    process imports the service (≈ 0.5 s less before the first sample)."""
+    if can_url is None and config is None and sim in ("fast", "realtime") \
+            and transport == "process":
+        from sim_hw import spawn
+
+        spawn.prestart()
+
+
 def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport="thread"):
     from bench.session import open_session
     from sim_hw.model.params import Subject
@@ -307,6 +317,7 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
              yes: bool = _YES, out: str = _OUT) -> None:
     """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json (the combined fdbt:
     OUT/<run id>.h_fdft.frf.json and OUT/<run id>.h_bdft.frf.json)."""
+    _prestart_rig(sim, sim_transport, can_url, config)
     import time
 
     from protocols.runner import TestRunner
@@ -348,6 +359,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
                                            "four separate tests")) -> None:
     """Run CD, FDFT, B2FOL and BDFT (or, --combined, CD, B2FOL and fdbt), decompose H_BDFT,
     write decomposition.json and report.html."""
+    _prestart_rig(sim, sim_transport, can_url, config)
     import time
 
     from protocols.campaign import PROTOCOLS, run_campaign

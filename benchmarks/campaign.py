@@ -32,10 +32,10 @@ from protocols.definition import TEST_NAMES, load_definition
 from protocols.runner import TestRunner
 
 
-def _cpu_s() -> float:
-    """User and system CPU of this process and of its children that have ended, s."""
-    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
-                                                 resource.getrusage(resource.RUSAGE_CHILDREN)))
+def _cpu_s() -> tuple[float, float]:
+    """User and system CPU of this process, and of its children that have ended, s."""
+    return tuple(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                   resource.getrusage(resource.RUSAGE_CHILDREN)))
 
 
 def cd_end_to_end(transport: str, out: str) -> tuple[float, float]:
@@ -54,8 +54,9 @@ def cd_end_to_end(transport: str, out: str) -> tuple[float, float]:
 
 
 def one(transport: str, averages: int, out: str):
-    """The default campaign on one transport: (wall s, CPU s, rig s, peak MB, result). The
-    peak is this process's so far plus the largest child's: run the process transport first."""
+    """The default campaign on one transport: (wall s, (host CPU s, rig process CPU s), rig s,
+    peak MB, result). The peak is this process's so far plus the largest child's: run the
+    process transport first."""
     defs = {t: load_definition(t).with_acquisition(averages=averages) for t in TEST_NAMES}
     cpu0 = _cpu_s()
     t0 = time.perf_counter()
@@ -64,7 +65,8 @@ def one(transport: str, averages: int, out: str):
         result = run_campaign(runner, defs, {"code": "BENCH"})
         rig_s = session.rig.clock.k / session.rig.clock.fs_hz
     wall = time.perf_counter() - t0
-    cpu = _cpu_s() - cpu0  # the rig process has been waited for when the session closed
+    # the rig process has been waited for when the session closed
+    cpu = tuple(b - a for a, b in zip(cpu0, _cpu_s()))
     peak_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
                + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
     return wall, cpu, rig_s, peak_mb, result
@@ -93,19 +95,27 @@ def main() -> None:
         wall, cpu, rig_s, peak_mb, result = one(transport, args.averages, f"{out}/{transport}")
         walls[transport], cpus[transport], results[transport] = wall, cpu, result
         print(f"rig {transport}: {rig_s:.0f} s of rig time in {wall:.1f} s wall "
-              f"({rig_s / wall:.1f}× real time), {cpu:.1f} CPU s ({cpu / wall:.2f} cores), "
-              f"peak resident {peak_mb:.0f} MB")
+              f"({rig_s / wall:.1f}× real time), {sum(cpu):.1f} CPU s "
+              f"({sum(cpu) / wall:.2f} cores), peak resident {peak_mb:.0f} MB")
+        if cpu[1]:
+            print(f"  host process {cpu[0]:.1f} CPU s ({cpu[0] / wall:.0%} of the wall time), "
+                  f"rig process {cpu[1]:.1f} CPU s ({cpu[1] / wall:.0%})")
         for name, b in result.comparison.bands.items():
             print(f"  {name:<12} max {b.max_abs_mag_db:.3f} dB, rms {b.rms_mag_db:.3f} dB, "
                   f"max {b.max_abs_phase_deg:.2f}°, rms {b.rms_phase_deg:.2f}°")
     if set(walls) == {"thread", "process"}:
         ra, rb = results["thread"], results["process"]
         same = all(np.array_equal(ra.frfs[t].hv, rb.frfs[t].hv) for t in ra.frfs)
-        # the process transport spends its CPU on at most this many cores at once
+        # the process transport spends its CPU on at most this many cores at once; and its
+        # wall time is at least the busier process's CPU time, less what that process ran on
+        # a core of its own beside its main thread (the recorder's compression, numpy)
         cores = len(os.sched_getaffinity(0))
+        host_cpu_s, rig_cpu_s = cpus["process"]
         print(f"wall thread / wall process: {walls['thread'] / walls['process']:.2f} "
-              f"(target ≥ 2; at most {walls['thread'] * cores / cpus['process']:.2f} with "
-              f"{cpus['process']:.0f} CPU s on {cores} cores); FRFs identical: {same}")
+              f"(target ≥ 2; at most {walls['thread'] * cores / sum(cpus['process']):.2f} with "
+              f"{sum(cpus['process']):.0f} CPU s on {cores} cores, "
+              f"≈ {walls['thread'] / max(host_cpu_s, rig_cpu_s):.2f} with the busier process's "
+              f"{max(host_cpu_s, rig_cpu_s):.0f} CPU s on one); FRFs identical: {same}")
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 :class:`RigProcess` starts a :class:`~sim_hw.rig.SimRig` with its :class:`~sim_hw.pacing.
 SimRigRunner` in a child process (a fresh interpreter, ``python -m sim_hw.process``, given its
 configuration on standard input and its two sockets as inherited descriptors; never a fork of
-a host with threads), so rig and host run on two cores. CAN
+a host with threads; started ahead of its configuration by :mod:`sim_hw.spawn` when a command
+asks), so rig and host run on two cores. CAN
 frames cross both ways through shared-memory rings (:mod:`icd.frame_ring`), encoded by the rig
 and decoded by the host per the ICD; MAVLink stays MAVLink over UDP on 127.0.0.1, encoded and
 parsed by pymavlink on both sides. The host opens the bus as ``ring://NAME``.
@@ -38,6 +39,7 @@ from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from icd import frame_ring
+from sim_hw import spawn
 from sim_hw.model.linear import PhysicalSetup
 from sim_hw.rig import FaultRequest, SimRig, SimRigConfig, power_up_setup
 from sim_hw.pacing import SimRigRunner, open_platform_link
@@ -165,38 +167,33 @@ class RigProcess:
                  setup: PhysicalSetup | None = None, channel: str | None = None) -> None:
         self.channel = channel or f"rig-process-{next(_names)}"
         self.mavlink_port = mavlink_port
-        shm = shared_memory.SharedMemory(create=True, size=frame_ring.ring_block_size(_CAPACITY))
-        host_sock, rig_sock = socket.socketpair()
-        cmd_sock, child_cmd_sock = socket.socketpair()
-        self._cmd = Connection(cmd_sock.detach())
+        child = spawn.take()  # started ahead by spawn.prestart(), or now
+        self._cmd = Connection(child.cmd_sock.detach())
         self._cmd_lock = threading.Lock()
-        self.process: subprocess.Popen | None = None
+        self.process: subprocess.Popen = child.process
         try:
-            self.process = subprocess.Popen(
-                [sys.executable, "-m", "sim_hw.process"], stdin=subprocess.PIPE,
-                pass_fds=(rig_sock.fileno(), child_cmd_sock.fileno()))
-            assert self.process.stdin is not None
-            self.process.stdin.write(pickle.dumps({
+            shm = shared_memory.SharedMemory(create=True,
+                                             size=frame_ring.ring_block_size(_CAPACITY))
+        except BaseException:
+            child.kill()
+            self._cmd.close()
+            raise
+        try:
+            child.configure(pickle.dumps({
                 "config": config, "shm_name": shm.name, "capacity": _CAPACITY,
-                "ring_fd": rig_sock.fileno(), "cmd_fd": child_cmd_sock.fileno(),
-                "mavlink_port": mavlink_port, "mode": mode,
+                **child.child_fds, "mavlink_port": mavlink_port, "mode": mode,
                 "setup": setup or power_up_setup()}))  # the child never reads definitions
-            self.process.stdin.close()
-            rig_sock.close()
-            child_cmd_sock.close()
             if not self._cmd.poll(_START_TIMEOUT_S):
                 raise RuntimeError("the simulated rig process did not start within "
                                    f"{_START_TIMEOUT_S:.0f} s")
             self._cmd.recv()
         except BaseException:
-            if self.process is not None:
-                self.process.kill()
-                self.process.wait()
+            child.kill()
             self._cmd.close()
-            host_sock.close()
             shm.close()
             shm.unlink()
             raise
+        host_sock = child.host_sock
         shm.unlink()  # both sides have it mapped; the name is no longer needed
         self.endpoint = frame_ring.RingEndpoint(shm, _CAPACITY, host_sock, "host")
         frame_ring.publish(self.channel, self.endpoint)
@@ -262,7 +259,10 @@ def _main() -> None:
     # the rig's products are small (a 64-sample modal chunk at most): a pool of BLAS threads
     # would only spin after each one, on the core the host works on
     threadpool_limits(limits=1, user_api="blas")
-    args = pickle.load(sys.stdin.buffer)
+    try:
+        args = pickle.load(sys.stdin.buffer)
+    except EOFError:  # a prestarted child nobody configured (sim_hw.spawn)
+        return
     sock = socket.socket(fileno=args["ring_fd"])
     cmd = Connection(args["cmd_fd"])
     _serve(args["config"], args["shm_name"], args["capacity"], sock, cmd,

@@ -1,6 +1,6 @@
 """Signal processing and physics of the bench, as pure functions over numpy arrays.
 
-This leaf depends only on numpy, scipy and pydantic: `frf` (Welch spectra, H1/H2/Hv and their
+This leaf depends only on numpy, scipy and pydantic: `band` (the default excitation band), `frf` (Welch spectra, H1/H2/Hv and their
 confidence bounds, one-shot and streaming), `lever` (the collective lever's linear model),
 `decomposition` (H_ADM and the reconstructed H_BDFT, and their comparison with a direct
 measurement) and `stepped_sine` (the steady-state harmonic estimator of the numerical tests).

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bench.analysis.frf import DEFAULT_BAND_HZ, FRF
+from bench.analysis.band import DEFAULT_BAND_HZ
+from bench.analysis.frf import FRF
 
 __all__ = [
     "DEFAULT_BANDS_HZ",

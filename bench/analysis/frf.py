@@ -24,6 +24,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
+from bench.analysis.band import DEFAULT_BAND_HZ
+
 if TYPE_CHECKING:
     from bench.analysis.mimo import MimoFRF
     from bench.analysis.periodic import PeriodicFRF
@@ -39,9 +41,6 @@ __all__ = [
     "scatter_radius_any_shape",
     "within_precision",
 ]
-
-#: Default excitation band of the bench, Hz (both ends are lines of the estimate).
-DEFAULT_BAND_HZ: tuple[float, float] = (0.5, 7.5)
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from drivers.can_layer import CanLayer
 from icd import frame_ring
 from protocols.definition import load_definition
 from protocols.runner import TestRunner
+from sim_hw import spawn
 from tests.conftest import QuietBus, short_frames
 
 _CAP = 64
@@ -266,6 +267,45 @@ def test_no_rig_process_outlives_its_host(tmp_path, how):
         assert not _alive(rig_pid)
         # (its own block: another test's rig process may be starting meanwhile)
         assert not os.path.exists(f"/dev/shm/{shm_name}")
+    finally:
+        if host.poll() is None:
+            host.kill()
+
+
+def test_a_prestarted_rig_process_is_the_one_the_next_session_takes(tmp_path):
+    spare = spawn.prestart()
+    assert spawn.prestart() is spare  # one spare at a time
+    with open_session(sim="fast", seed=3, transport="process") as s:
+        assert s.sim.pid == spare.process.pid
+        d = short_frames(load_definition("cd").with_acquisition(averages=2))
+        result = TestRunner(s.rig, s.operator, tmp_path, seed=3).run(d, {"code": "S01"}, "r")
+    assert result.state == "done"
+    assert not _alive(spare.process.pid)
+    with open_session(sim="fast", seed=3, transport="process") as s:  # taken once only
+        assert s.sim.pid != spare.process.pid
+
+
+_SPARE_HOST = """
+import sys, time
+from sim_hw import spawn
+print(spawn.prestart().process.pid, flush=True)
+time.sleep(float(sys.argv[1]))
+"""
+
+
+@pytest.mark.parametrize("how", ["exit", signal.SIGKILL])
+def test_a_spare_rig_process_nobody_took_ends_with_its_host(how):
+    host = subprocess.Popen([sys.executable, "-c", _SPARE_HOST, "0" if how == "exit" else "60"],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        rig_pid = int(host.stdout.readline())
+        if how != "exit":
+            host.send_signal(how)
+        assert host.wait(timeout=20) == (0 if how == "exit" else -how)
+        deadline = time.monotonic() + 5.0
+        while _alive(rig_pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(rig_pid)
     finally:
         if host.poll() is None:
             host.kill()
