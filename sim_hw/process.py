@@ -206,18 +206,17 @@ class RigProcess:
 
     @property
     def pid(self) -> int:
-        assert self.process is not None
         return self.process.pid
 
     @property
     def alive(self) -> bool:
-        return self.process is not None and self.process.poll() is None
+        return self.process.poll() is None
 
     def request(self, kind: str, name: str, *args: Any, **kwargs: Any) -> Any:
         with self._cmd_lock:
             if not self.alive:
                 raise RuntimeError(f"the simulated rig process has ended "
-                                   f"(exit code {self.process and self.process.returncode})")
+                                   f"(exit code {self.process.returncode})")
             self._cmd.send((kind, name, args, kwargs))
             if not self._cmd.poll(_CALL_TIMEOUT_S):
                 raise TimeoutError(f"the simulated rig process did not answer {name!r}")
@@ -243,7 +242,6 @@ class RigProcess:
                 self._cmd.send(("stop", "", (), {}))
         except (OSError, ValueError):
             pass
-        assert self.process is not None
         try:
             self.process.wait(timeout=5.0)
         except subprocess.TimeoutExpired:
