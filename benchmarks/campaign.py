@@ -3,10 +3,12 @@
 The default campaign is 4 tests × 60 averages × 10 s = 2 400 s of acquisition, plus tare,
 ramp, convergence and ramp-down. For each transport of the simulated rig (in a thread of this
 process on the in-process bus; in a process of its own over shared-memory rings) it prints
-rig seconds, wall seconds, their ratio, the CPU seconds of all processes, the peak resident
-memory (this process plus the largest child), the reconstruction errors per band, and at the
-end the wall-time ratio of the transports, the most it could be on this machine's cores for
-the CPU each used, and whether their numbers are identical. First, a CD test end to end on each
+rig seconds, wall seconds, their ratio, the CPU seconds of all processes (of the host and of
+the rig process apart, and the share of the wall time each was busy), the peak resident memory
+(this process plus the largest child), the reconstruction errors per band, and at the end the
+wall-time ratio of the transports, the most it could be on this machine's cores for the CPU
+each used (and with the busier process's CPU on one core: its interpreter lock), and whether
+their numbers are identical. First, a CD test end to end on each
 transport: ``bench run cd`` from interpreter start to exit, against the rig time its recording
 spans (no platform traffic but telemetry; target ≥ 100× real time).
 Run: ``python -m benchmarks.campaign [--averages 60] [--transports thread,process] [--no-cd]``.
