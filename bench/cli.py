@@ -193,10 +193,15 @@ def _print_report(report: dict) -> None:
     console.print(f"frame counters: {report['counters']}")
 
 
+def _external(can_url: str | None, config: str | None) -> bool:
+    """An external rig was named: no embedded simulated rig."""
+    return can_url is not None or config is not None
+
+
 def _prestart_rig(sim: str, transport: str, can_url: str | None, config: str | None) -> None:
     """Start the embedded rig's process now, if it will be one, so that it imports while this
     process imports the service (≈ 0.5 s less before the first sample)."""
-    if can_url is None and config is None and sim in ("fast", "realtime") \
+    if not _external(can_url, config) and sim in ("fast", "realtime") \
             and transport == "process":
         from sim_hw import spawn
 
@@ -218,9 +223,8 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport
     if transport not in ("thread", "process"):
         raise typer.BadParameter("--sim-transport is thread or process",
                                  param_hint="--sim-transport")
-    external = can_url is not None or config is not None
-    return open_session(sim=None if external else sim, can_url=can_url, mavlink_url=mavlink,
-                        config_path=config, subject=subject, seed=seed,
+    return open_session(sim=None if _external(can_url, config) else sim, can_url=can_url,
+                        mavlink_url=mavlink, config_path=config, subject=subject, seed=seed,
                         realism=realism == "on", yes=yes, transport=transport), subject
 
 

@@ -73,8 +73,7 @@ class PhysicalSetup:
     @classmethod
     def for_test(cls, test: str) -> PhysicalSetup:
         """The set-up a built-in test requires, as its definition file says (science.md §2)."""
-        # imported here: the definitions bring the analysis and scipy.special, which a rig
-        # process that is handed its set-up never needs
+        # imported here: a rig process that is handed its set-up never reads the definitions
         from protocols.definition import ALL_TESTS, load_definition
 
         if test.lower() not in ALL_TESTS:
