@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 
 # the package's own bytecode, for every process a run starts (the rig's, each command's):
 # where bytecode is not written at import (PYTHONDONTWRITEBYTECODE), each would compile it
-PACKAGES := bench drivers icd protocols sim_hw benchmarks
+PACKAGES := analysis bench drivers icd protocols sim_hw benchmarks
 
 demo: $(STAMP)
 	$(BIN)/python -m compileall -q -j 0 $(PACKAGES)

@@ -1,10 +1,7 @@
-"""The bench service core.
+"""The top of the house: the service, the `bench` command, sessions and reports.
 
-Configuration, clocks, the run engine, MCAP recording, the catalog, the REST API, the `bench`
-command and reports live here. Its subpackage :mod:`bench.analysis` is a leaf that needs only
-numpy and scipy: the Welch FRF estimators, the lever model, the BDFT decomposition and the
-stepped-sine estimator, which every other part of the project (the simulated rig included) may
-use.
+`bench.service` is the REST API, the catalog, tokens, the run manager and the control-room
+page; `bench.cli` the command line; `bench.session` where a run meets a rig (simulated or
+real); `bench.report` the HTML report. The science leaf is the top-level package `analysis`.
 """
 
-__version__ = "0.1.0"

@@ -6,8 +6,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from bench import __version__
 from protocols.definition import ALL_TESTS
+from protocols.version import SOFTWARE_VERSION
 
 app = typer.Typer(
     help="bdft-bench: acquisition service of the collective-lever BDFT test bench.",
@@ -25,7 +25,7 @@ def _main() -> None:
 @app.command()
 def version() -> None:
     """Print the software version."""
-    console.print(__version__)
+    console.print(SOFTWARE_VERSION)
 
 
 @app.command("sim-rig")
@@ -80,14 +80,13 @@ def rig_check(
     """Read S seconds of rig time and report channels, nodes, SAFETY bits and platform."""
     import json
 
-    from drivers.can_layer import NODE_FAILED
-    from drivers.check import check_rig
-    from drivers.config import RigConfig, RigConfigError, load_rig_config
-    from drivers.rig import RigConnection
-
     from can import CanError
 
+    from drivers.can_layer import NODE_FAILED
+    from drivers.check import check_rig
     from drivers.clock import ClockStalled
+    from drivers.config import RigConfig, RigConfigError, load_rig_config
+    from drivers.rig import RigConnection
 
     try:
         cfg = load_rig_config(config) if config else RigConfig()
@@ -366,6 +365,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
     _prestart_rig(sim, sim_transport, can_url, config)
     import time
 
+    from bench.report import write_report
     from protocols.campaign import PROTOCOLS, run_campaign
     from protocols.drives import frf_lines_hz
     from protocols.runner import TestRunner
@@ -388,8 +388,9 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
         result = run_campaign(runner, definitions, subject.model_dump(),
                               run_prefix=time.strftime("%Y%m%d-%H%M%S"),
                               on_test=lambda t: console.print(f"[bold cyan]{t.upper()}[/]"),
-                              exact=session.exact(grid), protocol=protocol)
+                              protocol=protocol)
         rig_s = session.rig.clock.k / session.rig.clock.fs_hz
+        exact = session.exact(grid)
     for t, r in result.runs.items():
         console.print(f"{t}: {r.state} {r.reason}".rstrip())
     if not result.complete:
@@ -401,7 +402,8 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
         table.add_row(name, f"{b.max_abs_mag_db:.2f}", f"{b.rms_mag_db:.2f}",
                       f"{b.max_abs_phase_deg:.1f}", f"{b.rms_phase_deg:.1f}")
     console.print(table)
-    console.print(f"decomposition: {result.decomposition_path}\nreport: {result.report_path}")
+    report = write_report(result, subject.model_dump(), out / "report.html", exact=exact)
+    console.print(f"decomposition: {result.decomposition_path}\nreport: {report}")
     console.print(f"{rig_s:.0f} s of rig time in {time.perf_counter() - t0:.1f} s wall")
 
 
@@ -484,12 +486,12 @@ def export(frf_json: str = typer.Argument(..., help="an FRF JSON file (<run>.frf
     import json
     from pathlib import Path
 
-    from bench.analysis.frf import FRF
+    from analysis.frf_io import load_frf
     from bench.export import write_uff
 
     src = Path(frf_json)
     try:
-        frf = FRF.from_json(src.read_text(encoding="utf-8"))
+        frf = load_frf(src.read_text(encoding="utf-8"))
     except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
         console.print(f"[red]cannot read {src}:[/red] {exc}")
         raise typer.Exit(2) from exc

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pyuff
 
-from bench.analysis.frf import FRF
+from analysis.frf import FRF
 
 __all__ = ["frf_to_uff", "write_uff"]
 

@@ -1,7 +1,7 @@
 """Benchmark: Welch FRF estimation, this project's estimators against scipy.signal.csd.
 
 60 records of 10 s at 512 Hz, 1 input and 3 outputs, timed in one run:
-  (a) bench.analysis.frf.estimate on the finished arrays
+  (a) analysis.frf.estimate on the finished arrays
   (b) WelchAccumulator fed 0.1 s blocks (as the live acquisition does)
   (c) H1/H2/Hv built from scipy.signal.csd (three vectorised calls: Gxx, Gyy, Gxy)
 Prints medians and the ratios (a)/(c) and (b)/(c); targets (a)/(c) <= 0.35 and a per-record
@@ -16,7 +16,7 @@ import time
 import numpy as np
 from scipy import signal
 
-from bench.analysis.frf import WelchAccumulator, estimate
+from analysis.frf import WelchAccumulator, estimate
 
 FS_HZ = 512.0
 RECORD_S = 10.0

@@ -31,8 +31,8 @@ import time
 
 import numpy as np
 
-from bench.analysis.decomposition import decompose
-from bench.analysis.lever import LeverParams
+from analysis.decomposition import decompose
+from analysis.lever import LeverParams
 from bench.session import open_session
 from protocols.definition import TEST_NAMES, load_definition
 from protocols.runner import TestRunner

@@ -9,10 +9,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.analysis.frf import FRF, Channel, WelchAccumulator, within_precision
-from bench.analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
-from bench.analysis.multisine import crest_factor
-from bench.analysis.periodic import PeriodicAccumulator, PeriodicFRF
+from analysis.frf import FRF, WelchAccumulator
+from analysis.frf_base import Channel, within_precision
+from analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
+from analysis.multisine import crest_factor
+from analysis.periodic import PeriodicAccumulator, PeriodicFRF
 from drivers.streams import CHANNELS
 from protocols.actuators import Actuator
 from protocols.control import ControlStatus

@@ -19,11 +19,20 @@ from typing import Any, Callable
 
 import numpy as np
 
-from bench.analysis.decomposition import DEFAULT_BANDS_HZ, Comparison, Decomposition, compare, \
-    decompose
-from bench.analysis.lever import LeverParams
-from protocols.definition import CAMPAIGN_PROTOCOLS, TEST_NAMES, TestDefinition, \
-    builtin_definitions
+from analysis.decomposition import (
+    DEFAULT_BANDS_HZ,
+    Comparison,
+    Decomposition,
+    compare,
+    decompose,
+)
+from analysis.lever import LeverParams
+from protocols.definition import (
+    CAMPAIGN_PROTOCOLS,
+    TEST_NAMES,
+    TestDefinition,
+    builtin_definitions,
+)
 from protocols.runner import RunResult, TestRunner
 from protocols.states import RunState
 
@@ -57,7 +66,6 @@ class CampaignResult:
     decomposition: Decomposition | None = None
     comparison: Comparison | None = None
     decomposition_path: Path | None = None
-    report_path: Path | None = None
 
     @property
     def complete(self) -> bool:
@@ -114,10 +122,10 @@ def decompose_runs(result: CampaignResult, lever: LeverParams = LeverParams()) -
 def run_campaign(runner: TestRunner, definitions: dict[str, TestDefinition],
                  subject: dict[str, Any], *, lever: LeverParams = LeverParams(),
                  run_prefix: str = "run", on_test: Callable[[str], None] | None = None,
-                 exact: dict[str, np.ndarray] | None = None,
                  protocol: str = "separate") -> CampaignResult:
     """Run the protocol's tests (:data:`PROTOCOLS`); stop at the first that does not finish;
-    decompose."""
+    decompose and write ``decomposition.json``. The caller draws the report
+    (:func:`bench.report.write_report`)."""
     if protocol not in PROTOCOLS:
         raise ValueError(f"unknown campaign protocol {protocol!r}: one of {', '.join(PROTOCOLS)}")
     result = CampaignResult(protocol=protocol)
@@ -132,7 +140,4 @@ def run_campaign(runner: TestRunner, definitions: dict[str, TestDefinition],
     decompose_runs(result, lever)
     result.decomposition_path = out / "decomposition.json"
     result.decomposition_path.write_text(json.dumps(decomposition_document(result)))
-    from bench.report import write_report
-
-    result.report_path = write_report(result, subject, out / "report.html", exact=exact)
     return result

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.analysis.frf import WelchAccumulator
+from analysis.frf import WelchAccumulator
 from protocols.definition import Control, Excitation
 
 __all__ = ["ControlStatus", "RandomController"]

@@ -9,7 +9,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from bench.analysis.band import DEFAULT_BAND_HZ
+from analysis.band import DEFAULT_BAND_HZ
 
 __all__ = ["ALL_TESTS", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TEST_NAMES", "TestDefinition",
            "builtin_definitions", "load_definition"]

@@ -20,7 +20,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.analysis.multisine import (band_lines, crest_factor, low_crest_phases, multisine_lines,
+from analysis.multisine import (band_lines, crest_factor, low_crest_phases, multisine_lines,
                                       synthesize)
 from protocols.control import ControlStatus, RandomController
 from protocols.definition import Control, Excitation, TestDefinition
@@ -81,7 +81,7 @@ class MultisineDrive:
     Target on the controlled channel: ``T``, amplitude ``level_rms·sqrt(2/K)`` on each of the
     ``K`` excited lines (rms ``level_rms`` over the band, like the random target; with
     ``match = "peak"`` the rms is raised by ``crest_factor / design crest factor`` so that the
-    peak is the random test's), phases from :func:`~bench.analysis.multisine.low_crest_phases`.
+    peak is the random test's), phases from :func:`~analysis.multisine.low_crest_phases`.
     Period ``q`` is synthesised as ``g_q·D`` — ``D`` the full-level drive spectrum, ``g_q`` the
     ramp gain, rising from ``start_db`` over ``ramp_frames`` periods. Each measured period ``p``
     (played spectrum ``S_p`` known) adds to a least-squares estimate

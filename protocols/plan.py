@@ -16,13 +16,13 @@ import json
 
 import numpy as np
 
-from bench import __version__
 from drivers.streams import Block
 from protocols.aborts import Abort, precondition_problem
 from protocols.definition import TestDefinition
 from protocols.engine import Plan, RunContext, Step
 from protocols.excite import control_and_acquire, estimate, ramp_down, start_excitation
 from protocols.states import RunState
+from protocols.version import SOFTWARE_VERSION
 
 __all__ = ["plan_for"]
 
@@ -53,7 +53,7 @@ def _uses_grip(d: TestDefinition) -> bool:
 def describe(ctx: RunContext) -> None:
     """The run, subject, protocol, calibration and configuration, into the recording."""
     d, rec, result = ctx.definition, ctx.recorder, ctx.result
-    rec.metadata("run", {"id": result.run_id, "test": d.name, "software": __version__,
+    rec.metadata("run", {"id": result.run_id, "test": d.name, "software": SOFTWARE_VERSION,
                          "started_at": result.started_at})
     rec.metadata("subject", {k: str(v) for k, v in ctx.subject.items()})
     rec.metadata("protocol", {"title": d.test.title, "definition": d.model_dump_json()})

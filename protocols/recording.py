@@ -33,7 +33,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from bench import __version__
+from protocols.version import SOFTWARE_VERSION
 
 __all__ = ["RunRecorder", "recover", "TOPICS"]
 
@@ -95,7 +95,7 @@ class RunRecorder:
         self._file: BinaryIO = open(self.path, "wb")
         self.writer = Writer(self._file, chunk_size=256 * 1024,
                              compression=CompressionType.ZSTD)
-        self.writer.start(profile="", library=f"bdft-bench/{__version__}")
+        self.writer.start(profile="", library=f"bdft-bench/{SOFTWARE_VERSION}")
         self._channels: dict[str, int] = {}
         for topic, schema in TOPICS.items():
             sid = self.writer.register_schema(
@@ -241,7 +241,7 @@ def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]
                 raise ValueError(f"{src}: not a readable MCAP file ({exc})") from exc
     with open(dst, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD)
-        w.start(profile="", library=f"bdft-bench/{__version__} recover")
+        w.start(profile="", library=f"bdft-bench/{SOFTWARE_VERSION} recover")
         schema_map = {sid: w.register_schema(s.name, s.encoding, s.data)
                       for sid, s in schemas.items()}
         channel_map = {cid: w.register_channel(c.topic, c.message_encoding,

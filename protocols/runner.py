@@ -24,8 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from bench import __version__
-from bench.analysis.frf import FRF
+from analysis.frf import FRF
 from drivers.rig import RigConnection
 from protocols.aborts import Abort
 from protocols.acquisition import estimate_summary
@@ -35,6 +34,7 @@ from protocols.operator import Operator
 from protocols.plan import plan_for
 from protocols.recording import RunRecorder
 from protocols.states import RunState
+from protocols.version import SOFTWARE_VERSION
 
 __all__ = ["RIG_LOCK", "Abort", "RunResult", "TestRunner", "estimate_summary"]
 
@@ -65,7 +65,7 @@ class RunResult:
     def run_doc(self, subject: dict[str, Any]) -> dict[str, Any]:
         return {"id": self.run_id, "test": self.test, "subject": subject,
                 "started_at": self.started_at, "outcome": self.state, "reason": self.reason,
-                "software": __version__}
+                "software": SOFTWARE_VERSION}
 
 
 class TestRunner:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.analysis.decomposition import compare, decompose
-from bench.analysis.frf import estimate
-from bench.analysis.lever import LeverParams
+from analysis.decomposition import compare, decompose
+from analysis.frf import estimate
+from analysis.lever import LeverParams
 
 FREQ_HZ = np.round(np.arange(0.5, 7.51, 0.1), 10)
 

@@ -7,7 +7,8 @@ import pyuff
 from scipy import signal
 from typer.testing import CliRunner
 
-from bench.analysis.frf import Channel, estimate
+from analysis.frf import estimate
+from analysis.frf_base import Channel
 from bench.cli import app
 
 

@@ -10,15 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
-from bench.analysis.frf import (
-    FRF,
-    Channel,
+from analysis.frf import (
     WelchAccumulator,
     effective_averages,
     estimate,
     goodman_radius,
     periodic_window,
 )
+from analysis.frf_base import Channel
+from analysis.frf_io import load_frf
 from tests.conftest import FS_HZ, exact_response, second_order_ba
 
 
@@ -225,7 +225,7 @@ def test_json_round_trip(rng):
     assert doc["input"] == {"name": "stinger_torque", "unit": "N m"}
     assert len(doc["gain_ci95"]["lo"]) == 71
     np.testing.assert_array_equal(np.array(doc["hv"]["re"]), frf.hv.real)
-    back = FRF.from_json(frf.to_json())
+    back = load_frf(frf.to_json())
     np.testing.assert_array_equal(back.hv, frf.hv)
     np.testing.assert_array_equal(back.gain_ci95[1], frf.gain_ci95[1])
     assert back.output == frf.output and back.n_averages == 3
@@ -243,7 +243,7 @@ def test_json_round_trip(rng):
 )
 def test_from_json_rejects_bad_documents(text, match):
     with pytest.raises(ValueError, match=match):
-        FRF.from_json(text)
+        load_frf(text)
 
 
 def test_bad_inputs_raise_clear_errors(rng):

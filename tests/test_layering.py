@@ -1,50 +1,86 @@
-"""The layering is an import-linter contract (``[tool.importlinter]`` in ``pyproject.toml``)
-that the suite runs: the analysis leaf, ``icd/`` between ``drivers/`` and ``sim_hw/`` (which
-never import each other), drivers below the protocol layer, protocols below the service."""
+"""The house is an import-linter contract (``[tool.importlinter]`` in ``pyproject.toml``) that
+the suite runs: one layers contract — bench → protocols → drivers | sim_hw → analysis | icd —
+and no import circle in any package. Both are shown to fail on a copy of the tree into which an
+offending import is injected."""
 
 from __future__ import annotations
 
+import ast
+import shutil
 import subprocess
 import sys
 import tomllib
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 LINT = Path(sys.executable).with_name("lint-imports")
+CONFIG = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+PACKAGES = CONFIG["root_packages"]
 
 
-def _lint(config: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([str(LINT), str(config), "--no-cache"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+def _lint(tree: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([str(LINT), str(tree / "pyproject.toml"), "--no-cache"],
+                          cwd=tree, capture_output=True, text=True, timeout=120)
 
 
-def _lint_forbidding(tmp_path: Path, source: str, forbidden: str) -> subprocess.CompletedProcess:
-    """lint-imports with one contract only: ``source`` must not import ``forbidden``."""
-    cfg = tmp_path / "one-contract.toml"
-    cfg.write_text(f'[tool.importlinter]\nroot_packages = ["{source}", "{forbidden}"]\n'
-                   '[[tool.importlinter.contracts]]\nname = "x"\ntype = "forbidden"\n'
-                   f'source_modules = ["{source}"]\nforbidden_modules = ["{forbidden}"]\n')
-    return _lint(cfg)
+def _copy_of_the_tree(tmp_path: Path) -> Path:
+    tree = tmp_path / "tree"
+    for name in PACKAGES:
+        shutil.copytree(ROOT / name, tree / name, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "pyproject.toml", tree / "pyproject.toml")
+    return tree
 
 
-def test_every_contract_is_kept():
-    out = _lint(ROOT / "pyproject.toml")
+def test_the_contracts_are_kept_with_no_import_ignored():
+    out = _lint(ROOT)
     assert out.returncode == 0, out.stdout + out.stderr
-    n = len(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
-            ["contracts"])
-    assert n >= 6 and f"Contracts: {n} kept, 0 broken." in out.stdout
+    contracts = CONFIG["contracts"]
+    assert not any("ignore_imports" in c for c in contracts)
+    assert [c["type"] for c in contracts] == ["layers", "acyclic_siblings"]
+    assert contracts[0]["layers"] == ["bench", "protocols", "drivers | sim_hw", "analysis | icd"]
+    assert f"Contracts: {len(contracts)} kept, 0 broken." in out.stdout
 
 
-def test_the_simulated_rig_reads_only_the_registry_of_the_protocol_layer(tmp_path):
-    """Without its one allowed import, the simulated rig's contract breaks: it is checked."""
-    doc = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
-    contract = next(c for c in doc["contracts"] if c.get("source_modules") == ["sim_hw"])
-    assert contract["ignore_imports"] == ["sim_hw.model.linear -> protocols.definition"]
-    out = _lint_forbidding(tmp_path, "sim_hw", "protocols")
-    assert out.returncode != 0 and "sim_hw.model.linear -> protocols.definition" in out.stdout
+@pytest.mark.parametrize(("module", "upward"), [
+    ("analysis/band.py", "protocols.definition"),   # the leaf reaching up
+    ("sim_hw/model/params.py", "protocols.definition"),
+    ("protocols/states.py", "bench.report"),
+    ("drivers/clock.py", "sim_hw.pacing"),          # siblings on one floor
+])
+def test_an_upward_import_breaks_the_layers(tmp_path, module, upward):
+    tree = _copy_of_the_tree(tmp_path)
+    with (tree / module).open("a") as f:
+        f.write(f"\nimport {upward}  # injected by the test\n")
+    out = _lint(tree)
+    importer = module.removesuffix(".py").replace("/", ".")
+    assert out.returncode != 0 and "the house" in out.stdout and "BROKEN" in out.stdout
+    assert f"{importer} -> {upward}" in out.stdout, out.stdout
 
 
-def test_a_broken_contract_fails(tmp_path):
-    """The check can fail: drivers do import icd, so forbidding it must break."""
-    out = _lint_forbidding(tmp_path, "drivers", "icd")
-    assert out.returncode != 0 and "BROKEN" in out.stdout
+def test_an_import_circle_breaks_the_contract(tmp_path):
+    tree = _copy_of_the_tree(tmp_path)
+    with (tree / "analysis/band.py").open("a") as f:
+        f.write("\nfrom typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+                "    import analysis.lever  # injected by the test\n")
+    with (tree / "analysis/lever.py").open("a") as f:
+        f.write("\nimport analysis.band  # injected by the test\n")
+    out = _lint(tree)
+    assert out.returncode != 0 and "No cycles are allowed in analysis" in out.stdout, out.stdout
+
+
+def _private_names_imported_across_modules() -> list[str]:
+    found = []
+    for name in PACKAGES:
+        for path in (ROOT / name).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.ImportFrom) and node.module:
+                    found += [f"{path.relative_to(ROOT)}: {node.module}.{a.name}"
+                              for a in node.names
+                              if a.name.startswith("_") and not a.name.startswith("__")]
+    return found
+
+
+def test_no_private_name_is_imported_from_another_module():
+    assert _private_names_imported_across_modules() == []

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from bench.analysis.lever import LeverParams
+from analysis.lever import LeverParams
 
 
 def _sig4(x: float) -> float:

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from bench.analysis.frf import FRF, scatter_radius, scatter_radius_any_shape
-from bench.analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
-from bench.analysis.multisine import low_crest_phases, multisine_lines, synthesize
+from analysis.frf_base import scatter_radius, scatter_radius_any_shape
+from analysis.frf_io import load_frf
+from analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
+from analysis.multisine import low_crest_phases, multisine_lines, synthesize
 from tests.conftest import FS_HZ
 
 N = int(10 * FS_HZ)
@@ -79,11 +80,11 @@ def test_json_round_trip():
     f1, f2 = acc.result()
     doc = json.loads(f2.to_json())
     assert doc["estimator"] == "mimo-periodic" and doc["ill_conditioned_hz"] == []
-    back = FRF.from_json(f2.to_json())
+    back = load_frf(f2.to_json())
     assert isinstance(back, MimoFRF)
     assert np.allclose(back.hv, f2.hv) and np.allclose(back.ci95_radius(), f2.ci95_radius())
     with pytest.raises(ValueError, match="h_pairs"):
-        FRF.from_json(json.dumps({**doc, "condition": [1.0]}))
+        load_frf(json.dumps({**doc, "condition": [1.0]}))
 
 
 @pytest.mark.parametrize("shape, circular_alone", [("circular", (0.94, 0.96)),

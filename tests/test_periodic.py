@@ -9,10 +9,16 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from bench.analysis.frf import FRF, within_precision
-from bench.analysis.multisine import (band_lines, crest_factor, low_crest_phases,
-                                      multisine_lines, synthesize)
-from bench.analysis.periodic import PeriodicAccumulator, PeriodicFRF, steady_start
+from analysis.frf_base import within_precision
+from analysis.frf_io import load_frf
+from analysis.multisine import (
+    band_lines,
+    crest_factor,
+    low_crest_phases,
+    multisine_lines,
+    synthesize,
+)
+from analysis.periodic import PeriodicAccumulator, PeriodicFRF, steady_start
 from tests.conftest import FS_HZ, second_order_ba
 
 N = int(10 * FS_HZ)  # 10 s periods: 0.1 Hz lines
@@ -119,7 +125,7 @@ def test_json_round_trip_and_precision_check():
     frf = acc.result()
     doc = json.loads(frf.to_json())
     assert doc["estimator"] == "periodic" and doc["periods_discarded"] == frf.periods_discarded
-    back = FRF.from_json(json.dumps(doc))
+    back = load_frf(json.dumps(doc))
     assert isinstance(back, PeriodicFRF)
     assert np.allclose(back.hv, frf.hv) and np.allclose(back.ci95_radius(), frf.ci95_radius())
     assert np.allclose(back.distortion_db, frf.distortion_db)
@@ -129,6 +135,6 @@ def test_json_round_trip_and_precision_check():
     assert within_precision(frf, worst_db * 1.01)
     assert not within_precision(frf, worst_db * 0.99)
     with pytest.raises(ValueError, match="unknown estimator"):
-        FRF.from_json(json.dumps({**doc, "estimator": "magic"}))
+        load_frf(json.dumps({**doc, "estimator": "magic"}))
     with pytest.raises(ValueError, match="'x_mean' has"):
-        FRF.from_json(json.dumps({**doc, "x_mean": {"re": [1.0], "im": [0.0]}}))
+        load_frf(json.dumps({**doc, "x_mean": {"re": [1.0], "im": [0.0]}}))

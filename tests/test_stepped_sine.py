@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from bench.analysis.stepped_sine import single_bin_dft, stepped_sine, steady_state_change
+from analysis.stepped_sine import single_bin_dft, steady_state_change, stepped_sine
 
 
 class SineDrivenOscillator:

@@ -20,23 +20,44 @@ from typing import Annotated, Any
 
 from fastapi import Depends, FastAPI, HTTPException, Query, Request, status
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import (FileResponse, HTMLResponse, JSONResponse, Response,
-                               StreamingResponse)
-from starlette.routing import Match
+from fastapi.responses import (
+    FileResponse,
+    HTMLResponse,
+    JSONResponse,
+    Response,
+    StreamingResponse,
+)
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from bench import __version__
+from bench.service.actions import Actions
 from bench.service.auth import ROLES, Principal, TokenStore
 from bench.service.catalog import Catalog, RunRowState
 from bench.service.config import ServiceConfig
-from bench.service.actions import Actions
 from bench.service.manager import DROP, RunManager, frf_document
-from bench.service.schemas import (Aborting, Confirmed, Created, Decomposition, ErrorItem,
-                                   ErrorOut, EstopOut, FrfName, FrfOut, Health, Id, RigStatus,
-                                   RunIn, RunOut, SSE_EVENT_SCHEMA, SubjectIn, SubjectOut,
-                                   error_responses)
+from bench.service.schemas import (
+    SSE_EVENT_SCHEMA,
+    Aborting,
+    Confirmed,
+    Created,
+    Decomposition,
+    ErrorItem,
+    ErrorOut,
+    EstopOut,
+    FrfName,
+    FrfOut,
+    Health,
+    Id,
+    RigStatus,
+    RunIn,
+    RunOut,
+    SubjectIn,
+    SubjectOut,
+    error_responses,
+)
+from protocols.version import SOFTWARE_VERSION
 
 __all__ = ["MAX_BODY_BYTES", "SESSION_COOKIE", "create_app"]
 
@@ -136,7 +157,7 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
         yield
         await asyncio.to_thread(mgr.stop)
 
-    app = FastAPI(title="bdft-bench", version=__version__, lifespan=lifespan)
+    app = FastAPI(title="bdft-bench", version=SOFTWARE_VERSION, lifespan=lifespan)
     app.add_middleware(_BodyLimit, limit=MAX_BODY_BYTES)
     app.state.manager = mgr
 
@@ -194,7 +215,7 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
 
     @app.get("/health")
     def health() -> Health:
-        return Health(status="ok", version=__version__)
+        return Health(status="ok", version=SOFTWARE_VERSION)
 
     @app.get("/rig", responses=_AUTH)
     def rig(who: Principal = viewer) -> RigStatus:
@@ -293,14 +314,14 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
                  "description": "the FRF as a Universal File Format dataset 58 (ASCII)"},
                  **_READY})
     def run_frf_uff(run_id: Id, who: Principal = viewer) -> Response:
-        from bench.analysis.frf import FRF
+        from analysis.frf_io import load_frf
         from bench.export import frf_to_uff
 
         row = _run(run_id)
         doc = frf_document(row)
         if doc is None:
             raise HTTPException(409, f"run {run_id} has no FRF (yet)")
-        data = frf_to_uff(FRF.from_json(json.dumps(doc)), f"run {run_id} {row.test}")
+        data = frf_to_uff(load_frf(json.dumps(doc)), f"run {run_id} {row.test}")
         return Response(data, media_type="application/octet-stream", headers={
             "Content-Disposition": f'attachment; filename="run-{run_id}-{row.test}.uff"'})
 

@@ -19,12 +19,16 @@ from typing import Any, Callable
 import numpy as np
 from mcap.reader import make_reader
 
-from bench.analysis.frf import FRF
+from analysis.frf_io import load_frf
 from bench.service.catalog import Catalog, RunRow, RunRowState
 from bench.service.config import ServiceConfig
 from bench.session import Session, open_session
-from protocols.campaign import (PROTOCOLS, CampaignResult, decompose_runs,
-                                decomposition_document)
+from protocols.campaign import (
+    PROTOCOLS,
+    CampaignResult,
+    decompose_runs,
+    decomposition_document,
+)
 from protocols.definition import load_definition
 from protocols.operator import ConfirmedOperator
 from protocols.recording import recover
@@ -341,7 +345,7 @@ class RunManager:
             files = {name: _frf_file(row, name) for name in names}
             if not all(p is not None and p.exists() for p in files.values()):
                 continue
-            frfs = {name: FRF.from_json(Path(p).read_text()) for name, p in files.items()}
+            frfs = {name: load_frf(Path(p).read_text()) for name, p in files.items()}
             out[row.test] = RunResult(f"run-{row.id}-{row.test}", row.test, RunState.DONE,
                                       frf=next(iter(frfs.values())), frfs=frfs)
         return out

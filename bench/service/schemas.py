@@ -11,8 +11,14 @@ from typing import Annotated, Any, Literal
 
 from fastapi import Path
 from jsonschema import Draft202012Validator
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema, \
-    model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    WithJsonSchema,
+    model_validator,
+)
 
 from protocols.definition import ALL_TESTS, builtin_definitions
 
@@ -27,7 +33,7 @@ TestName = Literal[ALL_TESTS]  # type: ignore[valid-type]
 #: FRF names a run can have (``h_<test>``; the combined fdbt: h_fdft and h_bdft).
 FrfName = Literal[tuple(dict.fromkeys(  # type: ignore[misc]
     name for d in builtin_definitions().values() for _, _, _, name in d.parts))]
-#: How an FRF was estimated (``FRF.from_json`` reads each).
+#: How an FRF was estimated (``analysis.frf_io.load_frf`` reads each).
 Estimator = Literal["welch", "periodic", "mimo-periodic"]
 
 

@@ -33,7 +33,8 @@ from numpy.typing import NDArray
 
 from sim_hw.model.params import RigPhysics
 
-__all__ = ["INPUTS", "OUTPUTS", "ContinuousModel", "PhysicalSetup", "build_model", "pade_delay"]
+__all__ = ["INPUTS", "OUTPUTS", "TEST_SETUPS", "ContinuousModel", "PhysicalSetup", "build_model",
+           "pade_delay"]
 
 #: Model inputs, in order.
 INPUTS: tuple[str, ...] = (
@@ -72,15 +73,23 @@ class PhysicalSetup:
 
     @classmethod
     def for_test(cls, test: str) -> PhysicalSetup:
-        """The set-up a built-in test requires, as its definition file says (science.md §2)."""
-        # imported here: a rig process that is handed its set-up never reads the definitions
-        from protocols.definition import ALL_TESTS, load_definition
+        """The set-up in which science.md §2 measures ``test``'s FRF (:data:`TEST_SETUPS`)."""
+        try:
+            return TEST_SETUPS[test.lower()]
+        except KeyError:
+            raise ValueError(f"unknown test {test!r}; expected one of {list(TEST_SETUPS)}") from None
 
-        if test.lower() not in ALL_TESTS:
-            raise ValueError(f"unknown test {test!r}; expected one of {list(ALL_TESTS)}")
-        s = load_definition(test.lower()).setup
-        return cls(hand_on_grip=s.hand_on_grip, lever_locked=s.lever_locked,
-                   shaker_attached=s.shaker_attached)
+
+#: The rig's set-up for each of science.md's tests: the physics the exact FRFs are defined in.
+#: The test definitions (``protocols/definitions/*.toml``) say the same as the operator's set-up,
+#: and tests/protocols/test_definitions.py holds the two equal.
+TEST_SETUPS: dict[str, PhysicalSetup] = {
+    "cd": PhysicalSetup(hand_on_grip=False, lever_locked=False, shaker_attached=True),
+    "fdft": PhysicalSetup(hand_on_grip=True, lever_locked=False, shaker_attached=True),
+    "b2fol": PhysicalSetup(hand_on_grip=True, lever_locked=True, shaker_attached=False),
+    "bdft": PhysicalSetup(hand_on_grip=True, lever_locked=False, shaker_attached=False),
+    "fdbt": PhysicalSetup(hand_on_grip=True, lever_locked=False, shaker_attached=True),
+}
 
 
 @dataclass(frozen=True)

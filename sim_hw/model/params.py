@@ -21,7 +21,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from bench.analysis.lever import LeverParams
+from analysis.lever import LeverParams
 
 __all__ = [
     "DE_LEVA_FRACTIONS",

@@ -7,8 +7,8 @@ import pytest
 from drivers.config import RigConfig
 from drivers.rig import RigConnection
 from sim_hw.model.linear import PhysicalSetup
-from sim_hw.rig import SimRigConfig
 from sim_hw.pacing import EmbeddedSimRig
+from sim_hw.rig import SimRigConfig
 from tests.sim.host import free_port
 
 _names = itertools.count()

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import icd
-from icd.calibration import Calibration
 from drivers.can_layer import CanLayer, NodeStatus, RigLinkLost
 from drivers.config import RigConfig
-from icd.frame_ring import frames_array
 from drivers.streams import Block
+from icd.calibration import Calibration
+from icd.frame_ring import frames_array
 from sim_hw.model.linear import OUTPUTS
 from sim_hw.model.params import RealismParams, RigPhysics
 from sim_hw.rig import FaultRequest, SimRigConfig

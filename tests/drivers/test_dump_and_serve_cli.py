@@ -9,10 +9,10 @@ import uvicorn
 from typer.testing import CliRunner
 
 import bench.service.api as api
+import icd
 from bench.cli import app
 from bench.session import free_loopback_port
 from drivers.dump import describe_frame, parse_ids
-import icd
 from sim_hw.model.linear import PhysicalSetup
 from sim_hw.pacing import EmbeddedSimRig
 

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 import icd
-
-from bench.analysis.frf import FRF
+from analysis.frf_io import load_frf
 from bench.session import open_session
 from protocols.campaign import run_campaign
 from protocols.definition import load_definition
@@ -75,7 +74,7 @@ def test_fdbt_gives_both_frfs_to_0_05_db(combined):
         assert not frf.ill_conditioned.any()
         doc = json.loads((out / f"cmb-fdbt.{name}.frf.json").read_text())
         assert doc["name"] == name and doc["run"]["test"] == "fdbt"
-        assert np.allclose(FRF.from_json(json.dumps(doc)).hv, frf.hv)
+        assert np.allclose(load_frf(json.dumps(doc)).hv, frf.hv)
     # both controls held their channel's part within ±1 dB while acquiring
     assert set(run.crest_factors) == {"stinger_force", "seat_accel"}
     acquiring = [c for c in run.control if c["converged"]]

@@ -17,8 +17,14 @@ from icd.mavlink import PlatformState
 from protocols.definition import ALL_TESTS, load_definition
 from protocols.plan import plan_for
 from protocols.runner import TestRunner
-from protocols.states import (EXCITING, FINAL, TRANSITIONS, IllegalTransition, RunState,
-                              RunStateMachine)
+from protocols.states import (
+    EXCITING,
+    FINAL,
+    TRANSITIONS,
+    IllegalTransition,
+    RunState,
+    RunStateMachine,
+)
 from sim_hw.rig import FaultRequest
 from tests.conftest import short_frames
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from bench.analysis.frf import estimate
+from analysis.frf import estimate
 from protocols.control import RandomController
 from protocols.definition import Control, Excitation, load_definition
 from protocols.random_synth import RandomSynth

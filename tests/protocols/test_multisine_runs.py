@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from bench.analysis.frf import FRF
+from analysis.frf_io import load_frf
 from bench.session import open_session
 from protocols.campaign import run_campaign
 from protocols.definition import TEST_NAMES, load_definition
@@ -69,7 +69,7 @@ def test_precision_stops_early_and_the_frf_json_says_why(campaign):
         assert doc["estimator"] == "periodic" and doc["stop_reason"] == run.stop_reason
         assert doc["crest_factor"] == pytest.approx(run.crest_factor)
         assert doc["distortion_db"] == []  # every band line is excited
-        back = FRF.from_json(run.frf_path.read_text())
+        back = load_frf(run.frf_path.read_text())
         assert np.allclose(back.hv, run.frf.hv)
 
 

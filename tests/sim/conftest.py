@@ -5,8 +5,8 @@ import itertools
 import can
 import pytest
 
-from sim_hw.rig import SimRigConfig
 from sim_hw.pacing import EmbeddedSimRig
+from sim_hw.rig import SimRigConfig
 from tests.sim.host import Host, free_port
 
 _names = itertools.count()

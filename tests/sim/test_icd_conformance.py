@@ -9,7 +9,16 @@ import numpy as np
 
 from sim_hw.rig import SimRigConfig
 from tests.sim.host import (
-    FS, ID_ACC, ID_BUF, ID_CLOCK, ID_ENC, ID_FORCE, ID_FT6A, ID_FT6B, ID_MON, ID_SAFETY,
+    FS,
+    ID_ACC,
+    ID_BUF,
+    ID_CLOCK,
+    ID_ENC,
+    ID_FORCE,
+    ID_FT6A,
+    ID_FT6B,
+    ID_MON,
+    ID_SAFETY,
 )
 
 GRIP_C = np.array([

@@ -8,10 +8,17 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from bench.analysis.decomposition import decompose
+from analysis.decomposition import decompose
 from sim_hw.model import (
-    INPUTS, OUTPUTS, DiscretePlant, PhysicalSetup, PilotParams, RigPhysics, Subject,
-    build_model, exact_frfs,
+    INPUTS,
+    OUTPUTS,
+    DiscretePlant,
+    PhysicalSetup,
+    PilotParams,
+    RigPhysics,
+    Subject,
+    build_model,
+    exact_frfs,
 )
 from sim_hw.model.linear import controllable_canonical, pade_delay
 from sim_hw.model.plant import foh

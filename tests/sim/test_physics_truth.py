@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from bench.analysis.frf import estimate
+from analysis.frf import estimate
 from sim_hw.model.exact import exact_frf
 from sim_hw.model.linear import OUTPUTS, PhysicalSetup, build_model
 from sim_hw.rig import SimRigConfig

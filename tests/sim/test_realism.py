@@ -10,7 +10,6 @@ from sim_hw.platform import PlatformState
 from sim_hw.rig import FaultRequest, SimRig, SimRigConfig
 
 
-
 def rig_with(setup: str, seed: int = 0, **realism) -> SimRig:
     config = SimRigConfig(physics=RigPhysics(realism=RealismParams(**realism)), seed=seed)
     return SimRig(config, None, PhysicalSetup.for_test(setup))

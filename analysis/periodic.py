@@ -25,15 +25,20 @@ distortion plus noise/√P; its level is given per line as ``20 log10(|Ȳ_u| / r
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bench.analysis.frf import (Channel, CircleBounds, _complex_from_dict, _complex_to_dict,
-                                scatter_radius)
+from analysis import strict_json
+from analysis.frf_base import (
+    Channel,
+    CircleBounds,
+    complex_from_dict,
+    complex_to_dict,
+    scatter_radius,
+)
 
 __all__ = ["PeriodicAccumulator", "PeriodicFRF", "steady_start"]
 
@@ -53,7 +58,7 @@ def steady_start(y_periods: NDArray[np.complex128], steady_tol: float = 0.01) ->
 
 @dataclass(frozen=True, eq=False)
 class PeriodicFRF(CircleBounds):
-    """A periodic-excitation FRF; the same reading interface as :class:`~bench.analysis.frf.FRF`.
+    """A periodic-excitation FRF; the same reading interface as :class:`~analysis.frf.FRF`.
 
     ``x_mean``/``y_mean`` are the period-averaged spectra on ``freq_hz`` (the excited lines),
     ``sxx``/``syy``/``sxy`` the means over periods of ``|X|²``, ``|Y|²`` and ``X* Y``;
@@ -151,8 +156,8 @@ class PeriodicFRF(CircleBounds):
         return {
             "estimator": self.estimator,
             "freq_hz": self.freq_hz.tolist(),
-            "hv": _complex_to_dict(self.hv), "h1": _complex_to_dict(self.hv),
-            "h2": _complex_to_dict(self.hv),
+            "hv": complex_to_dict(self.hv), "h1": complex_to_dict(self.hv),
+            "h2": complex_to_dict(self.hv),
             "coherence": self.coherence.tolist(),
             "gain_ci95": {"lo": lo.tolist(), "hi": hi.tolist()},
             "phase_ci95_deg": self.phase_ci95_deg.tolist(),
@@ -162,16 +167,16 @@ class PeriodicFRF(CircleBounds):
             "window": self.window,
             "input": self.input.to_dict(), "output": self.output[0].to_dict(),
             "gxx": (density * self.sxx).tolist(), "gyy": (density * self.syy).tolist(),
-            "gxy": _complex_to_dict(density * self.sxy),
-            "x_mean": _complex_to_dict(self.x_mean), "y_mean": _complex_to_dict(self.y_mean),
+            "gxy": complex_to_dict(density * self.sxy),
+            "x_mean": complex_to_dict(self.x_mean), "y_mean": complex_to_dict(self.y_mean),
             "distortion_freq_hz": self.distortion_freq_hz.tolist(),
             "distortion_db": [None if not np.isfinite(v) else float(v)
                               for v in self.distortion_db],
-            "y_unexcited": _complex_to_dict(self.y_unexcited),
+            "y_unexcited": complex_to_dict(self.y_unexcited),
         }
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict(), allow_nan=True)
+        return strict_json.dumps(self.to_dict())
 
     @classmethod
     def from_dict(cls, doc: dict[str, Any]) -> PeriodicFRF:
@@ -183,11 +188,11 @@ class PeriodicFRF(CircleBounds):
             raise ValueError(f"periodic FRF JSON: missing key(s) {', '.join(missing)}")
         freq = np.asarray(doc["freq_hz"], dtype=float)
         density = float(doc["record_s"]) / 2.0
-        arrays = {"x_mean": _complex_from_dict(doc["x_mean"], "x_mean"),
-                  "y_mean": _complex_from_dict(doc["y_mean"], "y_mean"),
+        arrays = {"x_mean": complex_from_dict(doc["x_mean"], "x_mean"),
+                  "y_mean": complex_from_dict(doc["y_mean"], "y_mean"),
                   "gxx": np.asarray(doc["gxx"], dtype=float),
                   "gyy": np.asarray(doc["gyy"], dtype=float),
-                  "gxy": _complex_from_dict(doc["gxy"], "gxy")}
+                  "gxy": complex_from_dict(doc["gxy"], "gxy")}
         for key, arr in arrays.items():
             if arr.shape != freq.shape:
                 raise ValueError(f"periodic FRF JSON: '{key}' has {arr.size} values for "
@@ -200,7 +205,7 @@ class PeriodicFRF(CircleBounds):
             periods_discarded=int(doc.get("periods_discarded", 0)),
             fs_hz=float(doc["fs_hz"]), record_s=float(doc["record_s"]),
             distortion_freq_hz=np.asarray(doc.get("distortion_freq_hz", []), dtype=float),
-            y_unexcited=_complex_from_dict(unexcited, "y_unexcited"),
+            y_unexcited=complex_from_dict(unexcited, "y_unexcited"),
             input=Channel(**doc.get("input", {"name": "x"})),
             output=(Channel(**doc.get("output", {"name": "y"})),),
         )

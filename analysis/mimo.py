@@ -22,15 +22,20 @@ held the exact H_BDFT on 83–87 % of lines instead of 95 %. The 2-norm conditio
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bench.analysis.frf import (Channel, CircleBounds, _complex_from_dict, _complex_to_dict,
-                                scatter_radius_any_shape)
+from analysis import strict_json
+from analysis.frf_base import (
+    Channel,
+    CircleBounds,
+    complex_from_dict,
+    complex_to_dict,
+    scatter_radius_any_shape,
+)
 
 __all__ = ["MimoFRF", "TwoInputPeriodicAccumulator", "solve_pairs"]
 
@@ -50,7 +55,7 @@ def solve_pairs(u1: NDArray[np.complex128], u2: NDArray[np.complex128],
 @dataclass(frozen=True, eq=False)
 class MimoFRF(CircleBounds):
     """One of the two FRFs of a two-input estimate; the reading interface of
-    :class:`~bench.analysis.frf.FRF`. ``h_pairs`` holds one estimate per (+, −) block pair."""
+    :class:`~analysis.frf.FRF`. ``h_pairs`` holds one estimate per (+, −) block pair."""
 
     freq_hz: NDArray[np.float64]
     h_pairs: NDArray[np.complex128]  # pairs × lines
@@ -110,22 +115,22 @@ class MimoFRF(CircleBounds):
         lo, hi = self.gain_ci95
         return {
             "estimator": self.estimator, "freq_hz": self.freq_hz.tolist(),
-            "hv": _complex_to_dict(self.hv), "h1": _complex_to_dict(self.hv),
-            "h2": _complex_to_dict(self.hv), "coherence": self.coherence.tolist(),
+            "hv": complex_to_dict(self.hv), "h1": complex_to_dict(self.hv),
+            "h2": complex_to_dict(self.hv), "coherence": self.coherence.tolist(),
             "gain_ci95": {"lo": lo.tolist(), "hi": hi.tolist()},
             "phase_ci95_deg": self.phase_ci95_deg.tolist(),
             "n_averages": self.n_averages, "n_effective": self.n_effective,
             "periods_discarded": self.periods_discarded, "fs_hz": self.fs_hz,
             "record_s": self.record_s, "overlap": 0.0, "window": self.window,
             "input": self.input.to_dict(), "output": self.output[0].to_dict(),
-            "h_pairs": [_complex_to_dict(h) for h in self.h_pairs],
+            "h_pairs": [complex_to_dict(h) for h in self.h_pairs],
             "condition": self.condition.tolist(), "max_condition": self.max_condition,
             "ill_conditioned_hz": self.freq_hz[self.ill_conditioned].tolist(),
             "distortion_db": None,
         }
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict(), allow_nan=True)
+        return strict_json.dumps(self.to_dict())
 
     @classmethod
     def from_dict(cls, doc: dict[str, Any]) -> MimoFRF:
@@ -134,7 +139,7 @@ class MimoFRF(CircleBounds):
         if missing:
             raise ValueError(f"two-input FRF JSON: missing key(s) {', '.join(missing)}")
         freq = np.asarray(doc["freq_hz"], dtype=float)
-        pairs = np.array([_complex_from_dict(h, "h_pairs") for h in doc["h_pairs"]])
+        pairs = np.array([complex_from_dict(h, "h_pairs") for h in doc["h_pairs"]])
         cond = np.asarray(doc["condition"], dtype=float)
         if pairs.ndim != 2 or pairs.shape[1] != freq.size or cond.shape != freq.shape:
             raise ValueError(f"two-input FRF JSON: 'h_pairs' and 'condition' must have "

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bench.analysis.band import DEFAULT_BAND_HZ
-from bench.analysis.frf import FRF
+from analysis.band import DEFAULT_BAND_HZ
+from analysis.frf import FRF
 
 __all__ = [
     "DEFAULT_BANDS_HZ",
@@ -110,7 +110,7 @@ def decompose(
     h_cdft : lever torque per seat acceleration, pilot off: a scalar (``−S cos θ0``) or an array.
     freq_hz : the common grid, if the FRFs are plain arrays; FRF objects carry their own.
 
-    FRF estimates (:class:`~bench.analysis.frf.FRF`) contribute their ``hv``; their grids must
+    FRF estimates (:class:`~analysis.frf.FRF`) contribute their ``hv``; their grids must
     agree. Plain arrays must all have the same length.
     """
     named: dict[str, FrfLike] = {"h_cd": h_cd, "h_fdft": h_fdft, "h_b2fol": h_b2fol}

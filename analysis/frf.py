@@ -16,53 +16,24 @@ Two ways to get the same numbers: :func:`estimate` on finished arrays, or a
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
-from bench.analysis.band import DEFAULT_BAND_HZ
+from analysis import strict_json
+from analysis.band import DEFAULT_BAND_HZ
+from analysis.frf_base import (
+    Channel,
+    CircleBounds,
+    complex_from_dict,
+    complex_to_dict,
+    frf_document,
+)
 
-if TYPE_CHECKING:
-    from bench.analysis.mimo import MimoFRF
-    from bench.analysis.periodic import PeriodicFRF
-
-__all__ = [
-    "FRF",
-    "Channel",
-    "WelchAccumulator",
-    "effective_averages",
-    "estimate",
-    "goodman_radius",
-    "scatter_radius",
-    "scatter_radius_any_shape",
-    "within_precision",
-]
-
-
-@dataclass(frozen=True)
-class Channel:
-    """Name and engineering unit of a signal, e.g. ``Channel("stinger_torque", "N m")``."""
-
-    name: str = "x"
-    unit: str = ""
-
-    def to_dict(self) -> dict[str, str]:
-        return {"name": self.name, "unit": self.unit}
-
-
-def _complex_to_dict(z: NDArray[np.complexfloating]) -> dict[str, list[float]]:
-    return {"re": z.real.tolist(), "im": z.imag.tolist()}
-
-
-def _complex_from_dict(d: dict[str, Sequence[float]], key: str) -> NDArray[np.complex128]:
-    try:
-        return np.asarray(d["re"], dtype=float) + 1j * np.asarray(d["im"], dtype=float)
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"FRF JSON: '{key}' must be an object with 're' and 'im' lists") from exc
+__all__ = ["FRF", "WelchAccumulator", "effective_averages", "estimate", "goodman_radius"]
 
 
 def effective_averages(n_segments: int, window: NDArray[np.floating], step: int) -> float:
@@ -111,60 +82,6 @@ def goodman_radius(
     ratio = np.clip(ratio, 0.0, None)
     with np.errstate(invalid="ignore"):
         return np.sqrt(2.0 / (n - 2.0) * f_crit * ratio) * gain
-
-
-def scatter_radius(variance: NDArray[np.float64], n: int,
-                   confidence: float = 0.95) -> NDArray[np.float64]:
-    """Radius of the confidence circle of a mean of ``n`` circular complex estimates whose
-    mean has variance ``variance``: ``r² = σ²·F(2, 2n−2; confidence)`` (the variance
-    estimated with 2n−2 real degrees of freedom). Infinite with fewer than two."""
-    variance = np.asarray(variance, dtype=float)
-    if n < 2:
-        return np.full(variance.shape, np.inf)
-    return np.sqrt(variance * special.fdtri(2.0, 2.0 * n - 2.0, confidence))
-
-
-def scatter_radius_any_shape(estimates: NDArray[np.complex128],
-                             confidence: float = 0.95) -> NDArray[np.float64]:
-    """Radius of a confidence circle of the mean of ``estimates`` (n × lines) that holds
-    whatever the shape of their scatter: the larger of the circular radius
-    (:func:`scatter_radius`) and the one-dimensional bound along the scatter's principal
-    axis, ``r² = λ_max·F(1, n−1; confidence)`` with ``λ_max`` the largest eigenvalue of the
-    2 × 2 covariance of the mean of (Re, Im). A scatter elongated in one direction (a gain
-    error, say) has n−1 degrees of freedom there, not 2n−2, and the circular radius alone
-    then covers less than ``confidence``. Infinite with fewer than two estimates."""
-    h = np.asarray(estimates, dtype=complex)
-    n = h.shape[0]
-    if n < 2:
-        return np.full(h.shape[1:], np.inf)
-    e = h - h.mean(axis=0)
-    sxx = np.sum(e.real ** 2, axis=0) / (n - 1) / n
-    syy = np.sum(e.imag ** 2, axis=0) / (n - 1) / n
-    sxy = np.sum(e.real * e.imag, axis=0) / (n - 1) / n
-    lam_max = 0.5 * (sxx + syy) + np.sqrt(0.25 * (sxx - syy) ** 2 + sxy ** 2)
-    axis = np.sqrt(lam_max * special.fdtri(1.0, n - 1.0, confidence))
-    return np.maximum(scatter_radius(sxx + syy, n, confidence), axis)
-
-
-class CircleBounds:
-    """Gain and phase bounds of any estimate with ``hv`` and a confidence circle
-    ``ci95_radius()`` around it (Welch, periodic and two-input estimates alike)."""
-
-    @property
-    def gain_ci95(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Lower and upper 95 % bounds on ``|hv|`` (the lower one clipped at 0)."""
-        gain = np.abs(self.hv)
-        r = self.ci95_radius()
-        return np.clip(gain - r, 0.0, None), gain + r
-
-    @property
-    def phase_ci95_deg(self) -> NDArray[np.float64]:
-        """Half-width of the 95 % bound on the phase of ``hv``, degrees (180 if unbounded)."""
-        gain = np.abs(self.hv)
-        r = self.ci95_radius()
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rel = np.where(gain > 0, r / gain, np.inf)
-        return np.where(rel < 1.0, np.degrees(np.arcsin(np.minimum(rel, 1.0))), 180.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -267,9 +184,9 @@ class FRF(CircleBounds):
         return {
             "estimator": "welch",
             "freq_hz": self.freq_hz.tolist(),
-            "hv": _complex_to_dict(self.hv),
-            "h1": _complex_to_dict(self.h1),
-            "h2": _complex_to_dict(self.h2),
+            "hv": complex_to_dict(self.hv),
+            "h1": complex_to_dict(self.h1),
+            "h2": complex_to_dict(self.h2),
             "coherence": self.coherence.tolist(),
             "gain_ci95": {"lo": lo.tolist(), "hi": hi.tolist()},
             "phase_ci95_deg": self.phase_ci95_deg.tolist(),
@@ -283,7 +200,7 @@ class FRF(CircleBounds):
             "output": self.output[0].to_dict(),
             "gxx": self.gxx.tolist(),
             "gyy": self.gyy.tolist(),
-            "gxy": _complex_to_dict(self.gxy),
+            "gxy": complex_to_dict(self.gxy),
             "periods_discarded": 0,
             "distortion_db": None,
         }
@@ -296,33 +213,24 @@ class FRF(CircleBounds):
         ``n_averages``, ``n_effective``, ``fs_hz``, ``record_s``, ``overlap``, ``window``,
         ``input``/``output`` (``{"name", "unit"}``), and the averaged spectra ``gxx``, ``gyy``,
         ``gxy`` from which :meth:`from_json` rebuilds the estimate exactly. Several outputs:
-        one document per element of :meth:`split`.
+        one document per element of :meth:`split`. Strict JSON: a bound that is not finite
+        (``gain_ci95.hi`` with too few averages) is ``null``.
         """
-        return json.dumps(self.to_dict(), allow_nan=True)
+        return strict_json.dumps(self.to_dict())
 
     @classmethod
-    def from_json(cls, text: str) -> FRF | PeriodicFRF | MimoFRF:
-        """Rebuild an FRF written by :meth:`to_json`, or by the periodic or two-input
-        estimators' ``to_json`` (``"estimator"``: ``"periodic"``, ``"mimo-periodic"``);
-        ``ValueError`` says which key is wrong."""
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"FRF JSON is not valid JSON: {exc}") from exc
+    def from_json(cls, text: str) -> FRF:
+        """Rebuild an FRF written by :meth:`to_json`; ``ValueError`` says which key is wrong.
+        :func:`analysis.frf_io.load_frf` reads every kind of estimate."""
+        return cls.from_dict(frf_document(text))
+
+    @classmethod
+    def from_dict(cls, doc: dict[str, Any]) -> FRF:
+        """Rebuild an FRF from the layout of :meth:`to_dict`."""
         if not isinstance(doc, dict):
             raise ValueError("FRF JSON: top level must be an object")
-        estimator = doc.get("estimator", "welch")
-        if estimator == "periodic":
-            from bench.analysis.periodic import PeriodicFRF
-
-            return PeriodicFRF.from_dict(doc)
-        if estimator == "mimo-periodic":
-            from bench.analysis.mimo import MimoFRF
-
-            return MimoFRF.from_dict(doc)
-        if estimator != "welch":
-            raise ValueError(f"FRF JSON: unknown estimator {estimator!r} ('welch', 'periodic' "
-                             "or 'mimo-periodic')")
+        if doc.get("estimator", "welch") != "welch":
+            raise ValueError(f"FRF JSON: estimator {doc['estimator']!r} is not 'welch'")
         required = ("freq_hz", "gxx", "gyy", "gxy", "n_averages", "fs_hz", "record_s")
         missing = [k for k in required if k not in doc]
         if missing:
@@ -330,7 +238,7 @@ class FRF(CircleBounds):
         freq = np.asarray(doc["freq_hz"], dtype=float)
         gxx = np.asarray(doc["gxx"], dtype=float)
         gyy = np.asarray(doc["gyy"], dtype=float)
-        gxy = _complex_from_dict(doc["gxy"], "gxy")
+        gxy = complex_from_dict(doc["gxy"], "gxy")
         for key, arr in (("gxx", gxx), ("gyy", gyy), ("gxy", gxy)):
             if arr.shape != freq.shape:
                 raise ValueError(
@@ -351,20 +259,6 @@ class FRF(CircleBounds):
             input=Channel(**doc.get("input", {"name": "x"})),
             output=(Channel(**doc.get("output", {"name": "y"})),),
         )
-
-
-def within_precision(frf: FRF | PeriodicFRF, gain_db: float, phase_deg: float | None = None
-                     ) -> bool:
-    """Whether every line's 95 % gain bounds lie within ``±gain_db`` of the estimate (and its
-    phase bound within ``±phase_deg``); works for any estimate with ``gain_ci95``."""
-    gain = np.abs(frf.hv)
-    lo, hi = frf.gain_ci95
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ok = bool(np.all((lo > 0) & (20 * np.log10(hi / gain) <= gain_db)
-                         & (20 * np.log10(gain / lo) <= gain_db)))
-    if phase_deg is not None:
-        ok = ok and bool(np.all(frf.phase_ci95_deg <= phase_deg))
-    return ok
 
 
 def _as_channels(output: Channel | Sequence[Channel] | None, n_outputs: int) -> tuple[Channel, ...]:

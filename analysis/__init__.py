@@ -23,5 +23,5 @@ __all__ = ["FRF", "Channel", "Comparison", "Decomposition", "LeverParams", "Step
 
 def __getattr__(name: str):
     if name in _EXPORTS:
-        return getattr(import_module(f"bench.analysis.{_EXPORTS[name]}"), name)
-    raise AttributeError(f"module 'bench.analysis' has no attribute {name!r}")
+        return getattr(import_module(f"analysis.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'analysis' has no attribute {name!r}")
