@@ -4,6 +4,7 @@ when to stop (``averages`` reached, or every line within ``precision_db``)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -14,13 +15,15 @@ from analysis.frf_base import Channel, within_precision
 from analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
 from analysis.multisine import crest_factor
 from analysis.periodic import PeriodicAccumulator, PeriodicFRF
+from drivers.clock import RigClock
 from drivers.streams import CHANNELS
 from protocols.actuators import Actuator
 from protocols.control import ControlStatus
 from protocols.definition import Acquisition, TestDefinition
 from protocols.drives import DriveLoop, MultisineDrive
+from protocols.recording import RunRecorder
 
-__all__ = ["AcquiredFRFs", "CrestMeter", "ExcitedPart", "acquisition_for", "estimate_summary",
+__all__ = ["AcquiredFRFs", "CrestMeter", "ExcitedPart", "RunExcitation", "acquisition_for", "estimate_summary",
            "stop_reason"]
 
 
@@ -60,6 +63,35 @@ class ExcitedPart:
 
 def _channel(name: str) -> Channel:
     return Channel(name, CHANNELS[name][0])
+
+
+@dataclass
+class RunExcitation:
+    """The run's excitation: its parts, and how far the drive has been written."""
+
+    parts: list[ExcitedPart]
+    frame_n: int
+    control_meta: list[dict]
+    actuators: list[Actuator] = field(default_factory=list)  #: those switched on
+    on: bool = False
+    k_start: int = 0
+    drive_written: int = 0
+
+    def write_ahead(self, clock: RigClock, recorder: RunRecorder, k_to: int) -> None:
+        """Write every part's drive up to ``k_to`` plus the actuators' lead, and record it."""
+        if not self.on:
+            return
+        upto = k_to + clock.seconds(max(p.actuator.lead_s for p in self.parts))
+        n = upto - self.drive_written
+        if n <= 0:
+            return
+        for part in self.parts:
+            played = part.actuator.play(self.drive_written, part.loop.take(n), upto)
+            recorder.write("/drive", self.drive_written, {
+                "k0": self.drive_written, "kind": part.actuator.drive_kind,
+                "values": np.round(played, 6)})
+            part.drive.append(played)
+        self.drive_written = upto
 
 
 class AcquiredFRFs:

@@ -78,7 +78,7 @@ class CampaignResult:
         out = {}
         for role, (test, name) in _SOURCES[self.protocol].items():
             run = self.runs[test]
-            out[role] = run.frfs.get(name, run.frf) if run.frfs else run.frf
+            out[role] = run.frfs.get(name, run.frf)
         return out
 
     @property

@@ -4,8 +4,9 @@ A :class:`Plan` is two sequences of :class:`Step`: the steps proper, and the cle
 the engine runs whatever happened (ramp the excitation down, close the recording). Between
 steps the engine checks for an operator abort; inside, the steps run the full abort checks
 (:meth:`RunContext.check_aborts`) once per clock step. A step stops the run by raising
-:class:`~protocols.aborts.Abort` (or a driver's fault); the run then ends ``aborted`` if the
-excitation had started and ``failed`` if not, with the exception's message as its reason.
+:class:`~protocols.aborts.Abort` (or a driver's fault); the run then ends ``aborted`` if it
+had entered an exciting state (:data:`~protocols.states.EXCITING`) and ``failed`` if not,
+with the exception's message as its reason.
 
 :class:`RunContext` is the state of one run that the steps share: the rig, the recorder, the
 result being filled in and the run's :class:`~protocols.states.RunStateMachine`; every state
@@ -18,22 +19,20 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from drivers.can_layer import RigLinkLost
 from drivers.platform import PlatformError
 from drivers.rig import RigConnection
 from drivers.shaker import ShakerError
 from protocols.aborts import Abort, operator_problem, rig_problem
+from protocols.acquisition import AcquiredFRFs, RunExcitation
 from protocols.definition import Setup, TestDefinition
 from protocols.operator import Operator
 from protocols.recording import RunRecorder
-from protocols.states import RunState, RunStateMachine
+from protocols.result import RunResult
+from protocols.states import EXCITING, RunState, RunStateMachine
 
-if TYPE_CHECKING:
-    from protocols.acquisition import AcquiredFRFs
-    from protocols.excite import RunExcitation
-    from protocols.runner import RunResult
 
 __all__ = ["RUN_ENDING_ERRORS", "Plan", "RunContext", "RunEngine", "Step"]
 
@@ -118,7 +117,8 @@ class RunEngine:
                 step.run(ctx)
             result.state = RunState.DONE
         except RUN_ENDING_ERRORS as exc:
-            result.state = RunState.ABORTED if ctx.excitation is not None else RunState.FAILED
+            excited = any(s in EXCITING for s in ctx.machine.history)
+            result.state = RunState.ABORTED if excited else RunState.FAILED
             result.reason = str(exc)
             result.k_abort = ctx.rig.clock.k
         finally:

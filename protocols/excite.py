@@ -25,7 +25,7 @@ from drivers.platform import PlatformError
 from drivers.shaker import ShakerError
 from drivers.streams import Block
 from protocols.aborts import Abort, data_problem, limit_problem
-from protocols.acquisition import (ExcitedPart, acquisition_for, estimate_summary,
+from protocols.acquisition import (RunExcitation, ExcitedPart, acquisition_for, estimate_summary,
                                    stop_reason)
 from protocols.actuators import Actuator, actuator_for
 from protocols.control import ControlStatus
@@ -33,41 +33,11 @@ from protocols.drives import drive_for
 from protocols.engine import RunContext
 from protocols.states import EXCITING, RunState
 
-__all__ = ["RunExcitation", "control_and_acquire", "estimate", "ramp_down", "start_excitation"]
+__all__ = ["control_and_acquire", "estimate", "ramp_down", "start_excitation"]
 
 _RAMP_DOWN_S = 0.1
 _HEARTBEATS_S = 0.3  # the module accepts enable only from a host it has heard for a while
 _PLAY_DELAY_S = 0.05  # the first drive sample plays this long after the actuators start
-
-
-@dataclass
-class RunExcitation:
-    """The run's excitation: its parts, and how far the drive has been written."""
-
-    parts: list[ExcitedPart]
-    frame_n: int
-    control_meta: list[dict]
-    actuators: list[Actuator] = field(default_factory=list)  #: those switched on
-    on: bool = False
-    k_start: int = 0
-    drive_written: int = 0
-
-    def write_ahead(self, ctx: RunContext, k_to: int) -> None:
-        """Write every part's drive up to ``k_to`` plus the actuators' lead, and record it."""
-        if not self.on:
-            return
-        clock = ctx.rig.clock
-        upto = k_to + clock.seconds(max(p.actuator.lead_s for p in self.parts))
-        n = upto - self.drive_written
-        if n <= 0:
-            return
-        for part in self.parts:
-            played = part.actuator.play(self.drive_written, part.loop.take(n), upto)
-            ctx.recorder.write("/drive", self.drive_written, {
-                "k0": self.drive_written, "kind": part.actuator.drive_kind,
-                "values": np.round(played, 6)})
-            part.drive.append(played)
-        self.drive_written = upto
 
 
 def _excitation_parts(ctx: RunContext) -> RunExcitation:
@@ -139,7 +109,7 @@ def _one_step(ctx: RunContext, excitation: RunExcitation, progress: _Progress) -
     """One clock step; True once the acquisition may stop."""
     rig, clock = ctx.rig, ctx.rig.clock
     rig.health.feed()
-    excitation.write_ahead(ctx, clock.k + clock.step_n)
+    excitation.write_ahead(clock, ctx.recorder, clock.k + clock.step_n)
     clock.advance(clock.step_n)
     for part in excitation.parts:
         part.actuator.record(ctx.recorder, clock.k)
@@ -245,10 +215,8 @@ def estimate(ctx: RunContext) -> None:
     """The final estimates of every FRF of the test, and the crest factors played."""
     result, parts = ctx.result, ctx.excitation.parts
     estimates = ctx.acquisition.result()
-    result.frf = estimates[0]
     result.frfs = {name: frf for (_, _, _, name), frf in zip(ctx.definition.parts, estimates)}
     result.crest_factors = {p.control_channel: p.crest.value for p in parts}
-    result.crest_factor = parts[0].crest.value
     ctx.enter(RunState.RAMPING_DOWN, f"acquisition complete: {result.stop_reason}")
 
 

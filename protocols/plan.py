@@ -109,7 +109,7 @@ def finish(ctx: RunContext) -> None:
     _drain(ctx)
     doc = result.run_doc(ctx.subject)
     several = len(result.frfs) > 1
-    for i, (name, frf) in enumerate(result.frfs.items()):
+    for name, frf in result.frfs.items():
         frf_doc = frf.to_dict() | {
             "name": name, "crest_factor": result.crest_factor,
             "crest_factors": result.crest_factors, "stop_reason": result.stop_reason,
@@ -119,8 +119,6 @@ def finish(ctx: RunContext) -> None:
                               else f"{result.run_id}.frf.json")
         path.write_text(json.dumps(frf_doc))
         result.frf_paths[name] = path
-        if i == 0:
-            result.frf_path = path
     rec.metadata("outcome", {"state": result.state, "reason": result.reason})
     if ctx.trail is not None:
         rec.metadata("audit", {"trail": json.dumps(ctx.trail())})

@@ -20,11 +20,9 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from analysis.frf import FRF
 from drivers.rig import RigConnection
 from protocols.aborts import Abort
 from protocols.acquisition import estimate_summary
@@ -33,39 +31,13 @@ from protocols.engine import RunContext, RunEngine
 from protocols.operator import Operator
 from protocols.plan import plan_for
 from protocols.recording import RunRecorder
+from protocols.result import RunResult
 from protocols.states import RunState
-from protocols.version import SOFTWARE_VERSION
 
 __all__ = ["RIG_LOCK", "Abort", "RunResult", "TestRunner", "estimate_summary"]
 
 #: One run at a time on the rig.
 RIG_LOCK = threading.Lock()
-
-
-@dataclass
-class RunResult:
-    run_id: str
-    test: str
-    state: RunState  # done / aborted / failed
-    reason: str = ""
-    frf: FRF | None = None
-    control: list[dict] = field(default_factory=list)
-    recording: Path | None = None
-    frf_path: Path | None = None
-    started_at: str = ""
-    k_abort: int | None = None
-    k_excitation_on: int | None = None
-    k_excitation_off: int | None = None
-    stop_reason: str = ""
-    crest_factor: float | None = None  # of the (first) controlled channel while acquiring
-    crest_factors: dict[str, float | None] = field(default_factory=dict)  # per channel
-    frfs: dict[str, Any] = field(default_factory=dict)  # FRF name → estimate, the first first
-    frf_paths: dict[str, Path] = field(default_factory=dict)
-
-    def run_doc(self, subject: dict[str, Any]) -> dict[str, Any]:
-        return {"id": self.run_id, "test": self.test, "subject": subject,
-                "started_at": self.started_at, "outcome": self.state, "reason": self.reason,
-                "software": SOFTWARE_VERSION}
 
 
 class TestRunner:

@@ -19,11 +19,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-__all__ = ["ROLES", "Principal", "Role", "TokenStore"]
+__all__ = ["ROLES", "SESSION_COOKIE", "Principal", "Role", "TokenStore", "may"]
 
 Role = Literal["viewer", "operator", "admin"]
 ROLES: dict[str, int] = {"viewer": 0, "operator": 1, "admin": 2}
+
+#: The control-room page's sign-in cookie (HttpOnly, SameSite=Strict, for the browser session).
+SESSION_COOKIE = "bdft_token"
 _LAST_USED_RESOLUTION_S = 60.0  # the file is rewritten at most this often per token
+
+
+def may(role: str, min_role: str) -> bool:
+    """Whether ``role`` has at least the rights of ``min_role``."""
+    return ROLES.get(role, -1) >= ROLES[min_role]
 
 
 def _digest(token: str) -> str:

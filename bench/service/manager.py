@@ -32,7 +32,8 @@ from protocols.campaign import (
 from protocols.definition import load_definition
 from protocols.operator import ConfirmedOperator
 from protocols.recording import recover
-from protocols.runner import RIG_LOCK, RunResult, TestRunner
+from protocols.result import RunResult
+from protocols.runner import RIG_LOCK, TestRunner
 from protocols.states import RunState
 from sim_hw.model.params import Subject
 
@@ -345,9 +346,8 @@ class RunManager:
             files = {name: _frf_file(row, name) for name in names}
             if not all(p is not None and p.exists() for p in files.values()):
                 continue
-            frfs = {name: load_frf(Path(p).read_text()) for name, p in files.items()}
             out[row.test] = RunResult(f"run-{row.id}-{row.test}", row.test, RunState.DONE,
-                                      frf=next(iter(frfs.values())), frfs=frfs)
+                                      frfs={name: load_frf(Path(p)) for name, p in files.items()})
         return out
 
     def decomposition(self, subject_id: int) -> CampaignResult | None:

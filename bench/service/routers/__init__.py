@@ -1,0 +1,1 @@
+"""One router per resource: health, rig, subjects, runs, events, and the control-room page."""

@@ -1,0 +1,56 @@
+"""What one run produced: its outcome, its estimates and the files it wrote.
+
+One field per fact. A test with several FRFs (the combined test) fills each mapping with one
+entry per FRF, the test's first FRF first; ``frf``, ``frf_path`` and ``crest_factor`` are
+that first entry, for the tests that have one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from analysis.frf_io import AnyFRF
+from protocols.states import RunState
+from protocols.version import SOFTWARE_VERSION
+
+__all__ = ["RunResult"]
+
+
+@dataclass
+class RunResult:
+    run_id: str
+    test: str
+    state: RunState  #: done / aborted / failed
+    reason: str = ""
+    control: list[dict] = field(default_factory=list)
+    recording: Path | None = None
+    started_at: str = ""
+    k_abort: int | None = None
+    k_excitation_on: int | None = None
+    k_excitation_off: int | None = None
+    stop_reason: str = ""
+    frfs: dict[str, AnyFRF] = field(default_factory=dict)  #: FRF name → final estimate
+    frf_paths: dict[str, Path] = field(default_factory=dict)  #: FRF name → its JSON file
+    #: controlled channel → crest factor while acquiring (None if never measured)
+    crest_factors: dict[str, float | None] = field(default_factory=dict)
+
+    @property
+    def frf(self) -> AnyFRF | None:
+        """The test's first FRF."""
+        return next(iter(self.frfs.values()), None)
+
+    @property
+    def frf_path(self) -> Path | None:
+        return next(iter(self.frf_paths.values()), None)
+
+    @property
+    def crest_factor(self) -> float | None:
+        """Of the first controlled channel."""
+        return next(iter(self.crest_factors.values()), None)
+
+    def run_doc(self, subject: dict[str, Any]) -> dict[str, Any]:
+        return {"id": self.run_id, "test": self.test, "subject": subject,
+                "started_at": self.started_at, "outcome": self.state, "reason": self.reason,
+                "software": SOFTWARE_VERSION}
