@@ -1,6 +1,6 @@
 # Two entry points, both self-contained on a fresh machine with Python >= 3.11 and pip:
 #   make demo   set up .venv and run the main job: a full campaign on the simulated rig
-#   make test   set up .venv and run the whole test suite
+#   make test   set up .venv and the system packages the suite needs, and run the whole suite
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
@@ -28,7 +28,9 @@ demo: $(STAMP)
 	$(BIN)/python -m compileall -q -j 0 $(PACKAGES)
 	$(BIN)/bench demo --out out
 
+# the suite's system packages first (Debian's chromium for the page's tests), then the suite
 test: $(STAMP)
+	bash tests/system-packages.sh
 	$(BIN)/python -m compileall -q -j 0 $(PACKAGES)
 	$(BIN)/python -m pytest -n 2 --dist loadfile
 

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 from rich.console import Console
 from rich.table import Table
 
+from icd.defaults import (CONTROL_PORT, DEFAULT_CAN_URL, DEFAULT_MAVLINK_URL, FS_HZ,
+                          MAVLINK_PORT, SOCKETCAND_PORT)
 from protocols.definition import ALL_TESTS
 from protocols.version import SOFTWARE_VERSION
 
@@ -34,9 +38,9 @@ def sim_rig(
     virtual_time: bool = typer.Option(
         False, "--virtual-time", help="advance only on SIM_GRANT (the default)"
     ),
-    can_port: int = typer.Option(29536, min=0, max=65535, help="socketcand TCP port"),
-    mavlink_port: int = typer.Option(14560, min=1, max=65535, help="MAVLink UDP port"),
-    control_port: int = typer.Option(29537, min=0, max=65535, help="control HTTP port"),
+    can_port: int = typer.Option(SOCKETCAND_PORT, min=0, max=65535, help="socketcand TCP port"),
+    mavlink_port: int = typer.Option(MAVLINK_PORT, min=1, max=65535, help="MAVLink UDP port"),
+    control_port: int = typer.Option(CONTROL_PORT, min=0, max=65535, help="control HTTP port"),
     pilot: str = typer.Option("", help="e.g. sex=female,age=26,mass_kg=53,height_m=1.72,task=relaxed"),
     setup: str = typer.Option("cd", help="initial physical set-up, as a test's: "
                               + ", ".join(ALL_TESTS)),
@@ -67,8 +71,9 @@ app.add_typer(rig_app, name="rig")
 
 @rig_app.command("check")
 def rig_check(
-    can_url: str = typer.Option(None, "--can", help="CAN URL, e.g. socketcand://127.0.0.1:29536/can0"),
-    mavlink: str = typer.Option("udpout:127.0.0.1:14560", "--mavlink", help="MAVLink URL"),
+    can_url: str = typer.Option(None, "--can", help=f"CAN URL, e.g. {DEFAULT_CAN_URL}"),
+    mavlink: str = typer.Option(None, "--mavlink",
+                                help=f"MAVLink URL (default: the configuration's, else {DEFAULT_MAVLINK_URL})"),
     config: str = typer.Option(None, "--config", help="rig configuration TOML"),
     seconds: float = typer.Option(2.0, min=0.1, help="rig seconds to read"),
     sim: bool = typer.Option(False, "--sim", help="start the embedded simulated rig"),
@@ -90,9 +95,7 @@ def rig_check(
 
     try:
         cfg = load_rig_config(config) if config else RigConfig()
-        if can_url:
-            cfg = RigConfig.model_validate({**cfg.model_dump(), "can": can_url,
-                                            "mavlink": mavlink})
+        cfg = cfg.with_links(can_url, mavlink)
     except (RigConfigError, ValueError) as exc:
         console.print(f"[red]bad configuration:[/red] {exc}")
         raise typer.Exit(2) from exc
@@ -121,8 +124,8 @@ def rig_check(
 
 @rig_app.command("dump")
 def rig_dump(
-    can_url: str = typer.Option(..., "--can", help="CAN URL, e.g. socketcand://127.0.0.1:29536/can0"),
-    mavlink: str = typer.Option(None, "--mavlink", help="MAVLink URL, e.g. udpout:127.0.0.1:14560"),
+    can_url: str = typer.Option(..., "--can", help=f"CAN URL, e.g. {DEFAULT_CAN_URL}"),
+    mavlink: str = typer.Option(None, "--mavlink", help=f"MAVLink URL, e.g. {DEFAULT_MAVLINK_URL}"),
     seconds: float = typer.Option(2.0, min=0.05, max=3600.0, help="wall seconds to listen"),
     ids: str = typer.Option("", "--ids", help="CAN frames to show: names or ids, e.g. CLOCK,0x100"),
     config: str = typer.Option(None, "--config", help="rig configuration TOML (calibration)"),
@@ -228,7 +231,7 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport
 
 
 def _definitions(tests, averages, record_s, overlap, level, signal=None, lines=None,
-                 precision_db=None, precision_deg=None, match=None, fs_hz: float = 512.0):
+                 precision_db=None, precision_deg=None, match=None, fs_hz: float = FS_HZ):
     """The tests' definitions with the command line's settings; a combination that cannot
     run is refused here, before any rig is touched (exit 2, naming the option)."""
     from protocols.definition import load_definition
@@ -300,9 +303,9 @@ _LINES = typer.Option(None, "--lines", help="multisine lines: all or random-odd 
 _MATCH = typer.Option(None, "--match", help="multisine level: rms (the random test's, default) "
                       "or peak (its peak: higher rms, same actuator and envelope peaks)")
 _PREC = typer.Option(None, "--precision-db", min=0.01, max=20.0, help="stop once every line's "
-                     "95 %% gain bound is within ±dB (--averages is the ceiling)")
+                     "95 % gain bound is within ±dB (--averages is the ceiling)")
 _PREC_DEG = typer.Option(None, "--precision-deg", min=0.01, max=90.0,
-                         help="… and its 95 %% phase bound within ±degrees")
+                         help="… and its 95 % phase bound within ±degrees")
 _SEED = typer.Option(0, "--seed", help="random seed (excitation and simulated rig)")
 _REAL = typer.Option("off", "--realism", help="simulated pilot remnant/variability/friction")
 _YES = typer.Option(False, "--yes", help="external rig: confirm every operator step")
@@ -402,7 +405,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
         table.add_row(name, f"{b.max_abs_mag_db:.2f}", f"{b.rms_mag_db:.2f}",
                       f"{b.max_abs_phase_deg:.1f}", f"{b.rms_phase_deg:.1f}")
     console.print(table)
-    report = write_report(result, subject.model_dump(), out / "report.html", exact=exact)
+    report = write_report(result, subject.model_dump(), Path(out) / "report.html", exact=exact)
     console.print(f"decomposition: {result.decomposition_path}\nreport: {report}")
     console.print(f"{rig_s:.0f} s of rig time in {time.perf_counter() - t0:.1f} s wall")
 
@@ -484,7 +487,6 @@ def export(frf_json: str = typer.Argument(..., help="an FRF JSON file (<run>.frf
                                    "[default: beside the JSON, .uff]")) -> None:
     """Export an FRF as a Universal File Format dataset 58 (modal and vibration tools)."""
     import json
-    from pathlib import Path
 
     from analysis.frf_io import load_frf
     from bench.export import write_uff

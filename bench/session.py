@@ -78,9 +78,7 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
     threadpool_limits(limits=1, user_api="blas")
     cfg = load_rig_config(config_path) if config_path else RigConfig()
     if sim is None:
-        if can_url:
-            cfg = RigConfig.model_validate({**cfg.model_dump(), "can": can_url,
-                                            "mavlink": mavlink_url or cfg.mavlink})
+        cfg = cfg.with_links(can_url, mavlink_url)
         rig = RigConnection.open(cfg, simulated_time=False)
         operator: Operator = AutoConfirmOperator() if yes else TerminalOperator(ask)
         return Session(rig, operator, subject)

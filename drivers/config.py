@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from icd import HOST_WATCHDOG_S
 from icd.calibration import Calibration
+from icd.defaults import DEFAULT_MAVLINK_URL, FS_HZ
 
 __all__ = ["RigConfig", "RigConfigError", "SafetyLimits", "load_rig_config"]
 
@@ -69,8 +70,8 @@ class RigConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     can: str = Field("virtual://bdft-sim", description="CAN transport URL")
-    mavlink: str = Field("udpout:127.0.0.1:14560", description="pymavlink connection string")
-    fs_hz: int = Field(512, ge=64, le=4096, description="rig sample rate the host expects")
+    mavlink: str = Field(DEFAULT_MAVLINK_URL, description="pymavlink connection string")
+    fs_hz: int = Field(FS_HZ, ge=64, le=4096, description="rig sample rate the host expects")
     calibration: Calibration = Calibration()
     limits: SafetyLimits = SafetyLimits()
     ack_timeout_s: float = Field(0.5, gt=0, le=10.0)
@@ -96,8 +97,14 @@ class RigConfig(BaseModel):
         kind, _, rest = url.partition(":")
         host, _, port = rest.rpartition(":")
         if kind not in ("udpout", "udpin", "udp", "tcp") or not host or not port.isdigit():
-            raise ValueError(f"MAVLink URL {url!r}: expected e.g. udpout:127.0.0.1:14560")
+            raise ValueError(f"MAVLink URL {url!r}: expected e.g. {DEFAULT_MAVLINK_URL}")
         return url
+
+    def with_links(self, can: str | None = None, mavlink: str | None = None) -> RigConfig:
+        """This configuration with the links a command line names (``--can``, ``--mavlink``);
+        a link it does not name stays this configuration's. ``ValueError`` for a bad URL."""
+        given = {k: v for k, v in (("can", can), ("mavlink", mavlink)) if v is not None}
+        return RigConfig.model_validate({**self.model_dump(), **given}) if given else self
 
 
 def _describe(exc: ValidationError, source: str) -> str:

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 import icd
+from icd.defaults import DRIVE_V_PER_COUNT
 from drivers.can_layer import CanLayer
 from drivers.config import SafetyLimits
 
@@ -44,7 +45,7 @@ def interlock_names(bits: int) -> tuple[str, ...]:
 class ShakerDriver:
     """Commands and drive for the shaker output module on a CAN layer."""
 
-    def __init__(self, layer: CanLayer, limits: SafetyLimits, *, drive_v_per_count: float = 0.001,
+    def __init__(self, layer: CanLayer, limits: SafetyLimits, *, drive_v_per_count: float = DRIVE_V_PER_COUNT,
                  ack_timeout_s: float = 0.5) -> None:
         self.layer = layer
         self.limits = limits

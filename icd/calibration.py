@@ -13,6 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from icd.defaults import DRIVE_V_PER_COUNT, R_CRANK_M, THETA0_DEG
+
 __all__ = ["DEFAULT_GRIP_MATRIX", "Calibration"]
 
 #: Default grip load-cell matrix C: rows Fx, Fy, Fz (N/count), Mx, My, Mz (N m/count).
@@ -34,12 +36,12 @@ class Calibration(BaseModel):
     angle_rad_per_count: float = Field(2e-5, gt=0)
     force_n_per_count: float = Field(0.02, gt=0)
     accel_m_s2_per_count: float = Field(0.001, gt=0)
-    drive_v_per_count: float = Field(0.001, gt=0)
+    drive_v_per_count: float = Field(DRIVE_V_PER_COUNT, gt=0)
     current_a_per_count: float = Field(0.001, gt=0)
     grip_matrix: tuple[tuple[float, ...], ...] = DEFAULT_GRIP_MATRIX
     grip_distance_m: float = Field(0.450, gt=0, description="load-cell centre from the pivot")
-    r_crank_m: float = Field(0.100, gt=0)
-    theta0_deg: float = Field(22.0, gt=-90, lt=90, description="lever reference angle")
+    r_crank_m: float = Field(R_CRANK_M, gt=0)
+    theta0_deg: float = Field(THETA0_DEG, gt=-90, lt=90, description="lever reference angle")
 
     @field_validator("grip_matrix")
     @classmethod

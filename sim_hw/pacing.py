@@ -28,6 +28,7 @@ from numpy.typing import NDArray  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from icd.frame_ring import concat_frames, frames_waiting  # noqa: E402
+from icd.defaults import MAVLINK_PORT  # noqa: E402
 from sim_hw.rig import SimRig, SimRigConfig  # noqa: E402
 
 __all__ = ["BusLink", "CanLink", "EmbeddedSimRig", "SimRigRunner", "open_platform_link"]
@@ -183,7 +184,7 @@ class EmbeddedSimRig:
     """
 
     def __init__(self, config: SimRigConfig = SimRigConfig(), *, channel: str = "bdft-sim",
-                 mavlink_port: int = 14560, mode: Mode = "virtual", setup=None,
+                 mavlink_port: int = MAVLINK_PORT, mode: Mode = "virtual", setup=None,
                  interface: str = "virtual") -> None:
         self.channel = channel
         self.interface = interface

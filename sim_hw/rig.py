@@ -27,6 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 import icd
 from icd.calibration import Calibration
+from icd.defaults import FS_HZ
 from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_FRAME_DTYPE, CAN_RTR_FLAG,
                             concat_frames, frames_array, messages_from_frames)
 from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
@@ -51,7 +52,7 @@ class SimRigConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    fs_hz: int = Field(512, ge=64, le=4096)
+    fs_hz: int = Field(FS_HZ, ge=64, le=4096)
     physics: RigPhysics = RigPhysics()
     calibration: Calibration = Calibration()
     shaker_module: ShakerModuleParams = ShakerModuleParams()

@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from icd import HOST_WATCHDOG_S, MODULE_TRANSITIONS, AckResult, Interlock, ModuleState, ShakerCommand, \
     transition_problem
+from icd.defaults import DRIVE_V_PER_COUNT
 
 __all__ = ["ShakerModule", "ShakerModuleParams", "PlayResult"]
 
@@ -32,7 +33,7 @@ class ShakerModuleParams(BaseModel):
     host_watchdog_s: float = Field(HOST_WATCHDOG_S, gt=0)
     force_limit_n: float = Field(400.0, gt=0)
     drive_limit_v: float = Field(10.0, gt=0)
-    drive_v_per_count: float = Field(0.001, gt=0)
+    drive_v_per_count: float = Field(DRIVE_V_PER_COUNT, gt=0)  # the truth; the host calibrates its own
 
 
 @dataclass

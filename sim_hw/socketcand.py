@@ -19,6 +19,7 @@ import can
 from numpy.typing import NDArray
 
 from icd.frame_ring import frames_waiting
+from icd.defaults import LOOPBACK, SOCKETCAND_PORT
 
 __all__ = ["SocketcandServer", "format_frame", "parse_send"]
 
@@ -69,7 +70,7 @@ class _Client:
 class SocketcandServer:
     """Accepts socketcand clients; ``recv``/``send`` give the rig a bus-like interface."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 29536, channel: str = "can0"):
+    def __init__(self, host: str = LOOPBACK, port: int = SOCKETCAND_PORT, channel: str = "can0"):
         self.channel = channel
         self._listener = socket.create_server((host, port), reuse_port=False)
         self._listener.settimeout(0.2)

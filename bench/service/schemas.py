@@ -20,6 +20,7 @@ from pydantic import (
     model_validator,
 )
 
+from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
 
 __all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "Confirmed", "Created", "Decomposition",
@@ -97,10 +98,10 @@ class SubjectIn(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
     code: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_.-]+$")
-    sex: Literal["female", "male"]
-    age_years: float = Field(ge=16, le=90)
-    mass_kg: float = Field(ge=35, le=150)
-    height_m: float = Field(ge=1.4, le=2.1)
+    sex: Sex
+    age_years: AgeYears
+    mass_kg: MassKg
+    height_m: HeightM
     notes: str = Field("", max_length=2000)
 
 

@@ -22,6 +22,8 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from analysis.lever import LeverParams
+from analysis.subject import Anthropometry, Sex
+from icd.defaults import R_CRANK_M
 
 __all__ = [
     "DE_LEVA_FRACTIONS",
@@ -34,7 +36,6 @@ __all__ = [
     "Subject",
 ]
 
-Sex = Literal["female", "male"]
 Task = Literal["stiff", "relaxed", "compliant"]
 
 #: de Leva (1996) segment-mass fractions of body mass, (male, female).
@@ -69,15 +70,10 @@ def _arm_kg(sex: Sex, mass_kg: float) -> float:
     return sum(_segment_kg(s, sex, mass_kg) for s in ("upper_arm", "forearm", "hand"))
 
 
-class Subject(BaseModel):
-    """Biometrics of a simulated pilot; defaults are the paper's subject."""
+class Subject(Anthropometry):
+    """A simulated pilot: the shared anthropometry, and the neuromuscular task the pilot
+    holds (it belongs to the run, not the subject: it moves there with the studies work)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    sex: Sex = "female"
-    age_years: float = Field(26.0, ge=16, le=90)
-    mass_kg: float = Field(53.0, ge=35, le=150)
-    height_m: float = Field(1.72, ge=1.4, le=2.1)
     task: Task = "relaxed"
 
     @classmethod
@@ -149,7 +145,7 @@ class ShakerParams(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    r_crank_m: float = Field(0.100, gt=0)
+    r_crank_m: float = Field(R_CRANK_M, gt=0)  # the truth; the host calibrates its own
     amp_gain_a_per_v: float = Field(1.0, gt=0)
     bl_n_per_a: float = Field(20.0, gt=0)
     armature_mass_kg: float = Field(0.3, ge=0)

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from drivers.config import RigConfig, RigConfigError, load_rig_config
+from drivers.transport import open_can
 
 EXAMPLE = Path(__file__).parents[2] / "deploy" / "rig.example.toml"
 
@@ -43,7 +44,51 @@ def test_missing_file():
         load_rig_config("/nonexistent/rig.toml")
 
 
-def test_urls_accepted():
-    for url in ("socketcan://can0", "virtual://rig", "inproc://rig",
-                "socketcand://127.0.0.1:29536/can0"):
-        assert RigConfig(can=url).can == url
+@pytest.mark.parametrize("url, interface, kwargs", [
+    ("socketcan://can0", "socketcan", {"channel": "can0"}),
+    ("virtual://rig", "virtual", {"channel": "rig"}),
+    ("inproc://rig", "bdft_inproc", {"channel": "rig"}),
+    ("socketcand://127.0.0.1:29536/can0", "socketcand",
+     {"host": "127.0.0.1", "port": 29536, "channel": "can0"}),
+    ("socketcand://10.1.2.3:4000/vcan7", "socketcand",
+     {"host": "10.1.2.3", "port": 4000, "channel": "vcan7"}),
+])
+def test_an_accepted_url_is_the_bus_opened(monkeypatch, url, interface, kwargs):
+    """What the configuration accepts is what the CAN layer opens (no bus is connected)."""
+    opened = {}
+    monkeypatch.setattr("drivers.transport.can.Bus",
+                        lambda **kw: opened.update(kw) or "bus")
+    assert open_can(RigConfig(can=url).can) == "bus"
+    assert opened.pop("interface") == interface
+    assert {k: opened[k] for k in kwargs} == kwargs
+
+
+def test_command_line_links_replace_only_what_they_name():
+    cfg = RigConfig(can="socketcan://can0", mavlink="udpout:127.0.0.1:14999")
+    assert cfg.with_links() is cfg
+    assert cfg.with_links(can="virtual://x").mavlink == "udpout:127.0.0.1:14999"
+    assert cfg.with_links(mavlink="udpout:127.0.0.1:1").can == "socketcan://can0"
+    with pytest.raises(ValueError, match="CAN URL"):
+        cfg.with_links(can="udp_multicast://x")
+
+
+def test_rig_check_keeps_the_files_mavlink_url_when_can_is_given(tmp_path, monkeypatch):
+    """``bench rig check --config F --can URL`` talks to F's platform, not the default one."""
+    from typer.testing import CliRunner
+
+    from bench.cli import app
+
+    path = tmp_path / "rig.toml"
+    path.write_text("[rig]\ncan = 'socketcan://can0'\nmavlink = 'udpout:127.0.0.1:14999'\n")
+    seen = {}
+
+    def refuse(cfg, **kw):
+        seen["cfg"] = cfg
+        raise OSError("no rig here")
+
+    monkeypatch.setattr("drivers.rig.RigConnection.open", refuse)
+    result = CliRunner().invoke(app, ["rig", "check", "--config", str(path),
+                                      "--can", "virtual://elsewhere"])
+    assert result.exit_code == 1, result.output
+    assert seen["cfg"].can == "virtual://elsewhere"
+    assert seen["cfg"].mavlink == "udpout:127.0.0.1:14999"

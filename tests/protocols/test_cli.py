@@ -3,10 +3,23 @@
 from __future__ import annotations
 
 import json
+import re
 
+import typer
+from mcap.reader import make_reader
 from typer.testing import CliRunner
 
 from bench.cli import app
+
+
+def test_help_texts_say_percent_once():
+    commands = typer.main.get_command(app).commands
+    for command in ("run", "campaign"):
+        r = CliRunner().invoke(app, [command, "--help"])
+        assert r.exit_code == 0 and "%%" not in r.output and "95 %" in r.output
+        helps = {p.name: p.help for p in commands[command].params}
+        assert "95 % gain bound" in helps["precision_db"]
+        assert "95 % phase bound" in helps["precision_deg"]
 
 
 def test_protocol_show_and_render(tmp_path):
@@ -35,5 +48,19 @@ def test_run_then_recover_a_truncated_copy(tmp_path):
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
     r = CliRunner().invoke(app, ["recover", str(cut)])
-    assert r.exit_code == 0 and "recovered" in r.output and "messages" in r.output
+    assert r.exit_code == 0, r.output
+    saved = int(re.search(r"recovered (\d+) messages", r.output).group(1))
+    recovered = _messages(tmp_path / "cut.recovered.mcap")
+    original = _messages(mcap)
+    # what the standard reader finds is what was said, a good share of the original, and
+    # exactly its first messages: samples kept, none invented
+    assert saved == len(recovered) and len(original) // 4 < saved < len(original)
+    assert recovered == original[:saved]
+    assert {"/raw/block", "/state"} <= {topic for topic, _ in recovered}
     assert CliRunner().invoke(app, ["run", "xyz"]).exit_code != 0
+
+
+def _messages(path):
+    with open(path, "rb") as f:
+        return [(channel.topic, message.data)
+                for _, channel, message in make_reader(f).iter_messages(log_time_order=False)]

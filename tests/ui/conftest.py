@@ -18,7 +18,7 @@ CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-q
 @pytest.fixture(scope="module")
 def browser():
     path = shutil.which("chromium") or shutil.which("chromium-browser")
-    assert path, "Debian's chromium is needed (.ci/run installs it: apt-get install chromium)"
+    assert path, "Debian's chromium is needed (make test installs it: apt-get install chromium)"
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
         yield b

@@ -24,6 +24,11 @@ def test_every_vendored_file_matches_its_sha256():
 
 
 def test_the_page_loads_nothing_from_outside():
-    for t in TEMPLATES.glob("*.html"):
-        for url in re.findall(r'(?:src|href)="([^"]+)"', t.read_text()):
-            assert url.startswith(("/", "#", "data:")) or "{{" in url, f"{t.name}: {url}"
+    templates = sorted(TEMPLATES.glob("*.html"))
+    # the page's own templates are all here (a moved folder must not leave nothing to check)
+    assert {"base.html", "index.html", "signin.html"} <= {t.name for t in templates}
+    urls = {t.name: re.findall(r'(?:src|href)="([^"]+)"', t.read_text()) for t in templates}
+    assert any(u.startswith("/static/vendor/") for u in urls["base.html"])  # scripts found
+    for name, found in urls.items():
+        for url in found:
+            assert url.startswith(("/", "#", "data:")) or "{{" in url, f"{name}: {url}"
