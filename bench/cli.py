@@ -83,9 +83,9 @@ def rig_check(
     as_json: bool = typer.Option(False, "--json", help="print one JSON document"),
 ) -> None:
     """Read S seconds of rig time and report channels, nodes, SAFETY bits and platform."""
-    import json
-
     from can import CanError
+
+    from analysis import strict_json
 
     from drivers.can_layer import NODE_FAILED
     from drivers.check import check_rig
@@ -113,7 +113,7 @@ def rig_check(
         raise typer.Exit(1) from exc
     bad = [n for n, h in report["nodes"].items() if h["state"] in NODE_FAILED]
     if as_json:
-        print(json.dumps(report, indent=2, default=str))
+        print(strict_json.dumps(report, indent=2, default=str))
     else:
         _print_report(report)
     if bad:
@@ -231,19 +231,29 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport
 
 
 def _definitions(tests, averages, record_s, overlap, level, signal=None, lines=None,
-                 precision_db=None, precision_deg=None, match=None, fs_hz: float = FS_HZ):
+                 precision_db=None, precision_deg=None, match=None, fs_hz: float = FS_HZ,
+                 notes: list[str] | None = None):
     """The tests' definitions with the command line's settings; a combination that cannot
-    run is refused here, before any rig is touched (exit 2, naming the option)."""
+    run is refused here, before any rig is touched (exit 2, naming the option). With
+    ``notes`` (a campaign), a test that cannot play at equal peak plays at equal rms, and
+    ``notes`` says so."""
+    from protocols.campaign import campaign_excitation
     from protocols.definition import load_definition
 
     if (lines is not None or match is not None) and signal is None:
         signal = "multisine"
+    excitation = {"level_rms": level, "signal": signal, "lines": lines, "match": match}
     try:
-        defs = {t: load_definition(t).with_acquisition(
-                    averages=averages, record_s=record_s, overlap=overlap,
-                    precision_db=precision_db, precision_deg=precision_deg,
-                ).with_excitation(level_rms=level, signal=signal, lines=lines, match=match)
-                for t in tests}
+        defs = {}
+        for t in tests:
+            d = load_definition(t).with_acquisition(
+                averages=averages, record_s=record_s, overlap=overlap,
+                precision_db=precision_db, precision_deg=precision_deg)
+            if notes is None:
+                defs[t] = d.with_excitation(**excitation)
+            else:
+                defs[t], note = campaign_excitation(d, **excitation)
+                notes += [note] if note else []
         problem = next((p for d in defs.values() if (p := d.problem_at(fs_hz))), None)
         if problem:
             raise ValueError(problem)
@@ -378,9 +388,12 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
         console.print("[red]cannot run:[/red] the combined campaign measures with multisines: "
                       "drop --signal random")
         raise typer.Exit(2)
+    notes: list[str] = []
     definitions = _definitions(PROTOCOLS[protocol], averages, record_s, overlap, level,
                                "multisine" if combined else signal, lines, precision_db,
-                               precision_deg, match)
+                               precision_deg, match, notes=notes)
+    for note in notes:
+        console.print(f"[yellow]note:[/yellow] {note}")
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
                                 sim_transport)
     t0 = time.perf_counter()
@@ -391,7 +404,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
         result = run_campaign(runner, definitions, subject.model_dump(),
                               run_prefix=time.strftime("%Y%m%d-%H%M%S"),
                               on_test=lambda t: console.print(f"[bold cyan]{t.upper()}[/]"),
-                              protocol=protocol)
+                              protocol=protocol, notes=notes)
         rig_s = session.rig.clock.k / session.rig.clock.fs_hz
         exact = session.exact(grid)
     for t, r in result.runs.items():

@@ -153,6 +153,8 @@ def write_report(result, subject: dict[str, Any], path: Path,
         for name, b in cmp.bands.items())
     subj = ", ".join(f"{html.escape(str(k))}={html.escape(str(v))}" for k, v in subject.items())
     runs_html = _runs_table(runs)
+    notes = "".join(f'<p class="note">Note: {html.escape(n)}.</p>'
+                    for n in getattr(result, "notes", ()))
     distortion = distortion_png(runs)
     if distortion is not None:
         figures.append(("Nonlinear distortion (random-odd multisine)", distortion))
@@ -165,7 +167,7 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:.2em .6em}
 </head><body>
 <h1>Biodynamic feedthrough campaign</h1>
 <p>Subject: {subj}. Protocol: {result.protocol}
-({", ".join(t.upper() for t in runs)}).</p>{runs_html}
+({", ".join(t.upper() for t in runs)}).</p>{notes}{runs_html}
 <h2>Reconstructed against direct H_BDFT</h2>
 <table><tr><th>band</th><th>max |Δ| dB</th><th>rms dB</th><th>max |Δ| °</th><th>rms °</th>
 <th>low-coherence lines</th></tr>{rows}</table>

@@ -34,6 +34,7 @@ import numpy as np
 from analysis.decomposition import decompose
 from analysis.lever import LeverParams
 from bench.session import open_session
+from protocols.campaign import campaign_excitation
 from protocols.definition import TEST_NAMES, load_definition
 from protocols.runner import TestRunner
 from sim_hw.model.exact import exact_frfs
@@ -56,10 +57,9 @@ def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "
     defs = {}
     for t in tests:
         d = load_definition(t)
-        if precision_db is not None:
-            # CD at equal rms always: at its random test's peak the free lever passes 8°
-            d = d.with_excitation(signal="multisine", match="rms" if t == "cd" else match
-                                  ).with_acquisition(precision_db=precision_db)
+        if precision_db is not None:  # CD at equal rms always (its definition's peak_refused)
+            d, _ = campaign_excitation(d.with_acquisition(precision_db=precision_db),
+                                       signal="multisine", match=match)
         defs[t] = d
     frfs, pilots, pilot_s = {}, {}, 0.0
     with open_session(sim="fast", seed=seed, realism=True) as session:

@@ -12,13 +12,14 @@ Writes the runs (``<id>.mcap``, FRF JSON), ``decomposition.json`` (with its ``pr
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Any, Callable
 
 import numpy as np
 
+from analysis import strict_json
 from analysis.decomposition import (
     DEFAULT_BANDS_HZ,
     Comparison,
@@ -36,8 +37,8 @@ from protocols.definition import (
 from protocols.runner import RunResult, TestRunner
 from protocols.states import RunState
 
-__all__ = ["PROTOCOLS", "CampaignResult", "decompose_runs", "decomposition_document",
-           "run_campaign"]
+__all__ = ["PROTOCOLS", "CampaignResult", "campaign_excitation", "decompose_runs",
+           "decomposition_document", "run_campaign"]
 
 #: The tests each campaign protocol runs, in order.
 PROTOCOLS = CAMPAIGN_PROTOCOLS
@@ -65,6 +66,7 @@ class CampaignResult:
     protocol: str = "separate"
     decomposition: Decomposition | None = None
     comparison: Comparison | None = None
+    notes: list[str] = field(default_factory=list)  #: what the campaign changed, and why
     decomposition_path: Path | None = None
 
     @property
@@ -108,7 +110,19 @@ def decomposition_document(result: CampaignResult) -> dict[str, Any]:
                                       "rms_deg": b.rms_phase_deg}
                    for name, b in cmp.bands.items()},
         "runs": result.run_ids,
+        "notes": result.notes,
     }
+
+
+def campaign_excitation(d: TestDefinition, **excitation: Any) -> tuple[TestDefinition, str]:
+    """``d`` with a campaign's excitation options (as :meth:`TestDefinition.with_excitation`).
+    A test whose definition refuses the random test's peak (``peak_refused``: CD) plays at
+    equal rms instead; the note says so (empty when nothing was changed)."""
+    if excitation.get("match") == "peak" and d.excitation.peak_refused:
+        note = (f"{d.name}: multisine at the random test's rms, not its peak "
+                f"({d.excitation.peak_refused})")
+        return d.with_excitation(**{**excitation, "match": "rms"}), note
+    return d.with_excitation(**excitation), ""
 
 
 def decompose_runs(result: CampaignResult, lever: LeverParams = LeverParams()) -> None:
@@ -122,13 +136,13 @@ def decompose_runs(result: CampaignResult, lever: LeverParams = LeverParams()) -
 def run_campaign(runner: TestRunner, definitions: dict[str, TestDefinition],
                  subject: dict[str, Any], *, lever: LeverParams = LeverParams(),
                  run_prefix: str = "run", on_test: Callable[[str], None] | None = None,
-                 protocol: str = "separate") -> CampaignResult:
+                 protocol: str = "separate", notes: Sequence[str] = ()) -> CampaignResult:
     """Run the protocol's tests (:data:`PROTOCOLS`); stop at the first that does not finish;
     decompose and write ``decomposition.json``. The caller draws the report
     (:func:`bench.report.write_report`)."""
     if protocol not in PROTOCOLS:
         raise ValueError(f"unknown campaign protocol {protocol!r}: one of {', '.join(PROTOCOLS)}")
-    result = CampaignResult(protocol=protocol)
+    result = CampaignResult(protocol=protocol, notes=list(notes))
     out = runner.out_dir
     for test in PROTOCOLS[protocol]:
         if on_test:
@@ -139,5 +153,5 @@ def run_campaign(runner: TestRunner, definitions: dict[str, TestDefinition],
             return result
     decompose_runs(result, lever)
     result.decomposition_path = out / "decomposition.json"
-    result.decomposition_path.write_text(json.dumps(decomposition_document(result)))
+    result.decomposition_path.write_text(strict_json.dumps(decomposition_document(result)))
     return result

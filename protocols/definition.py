@@ -58,6 +58,9 @@ class Excitation(_Model):
     lines: Literal["all", "random-odd"] = Field(
         "all", description="multisine: every band line, or odd lines with one per group of "
                            "four left out (even and left-out lines measure distortion)")
+    peak_refused: str = Field(
+        "", description="why this test cannot play a multisine at the random test's peak "
+                        "(match = 'peak'); empty where it can")
 
 
 class Control(_Model):
@@ -174,6 +177,9 @@ class TestDefinition(_Model):
             raise ValueError("acquisition.precision_deg needs acquisition.precision_db")
         if self.excitation.signal == "random" and self.excitation.match != "rms":
             raise ValueError("excitation.match = 'peak' applies to a multisine")
+        if self.excitation.match == "peak" and self.excitation.peak_refused:
+            raise ValueError(f"{self.test.name}: excitation.match = 'peak' cannot run: "
+                             f"{self.excitation.peak_refused}; use match = 'rms'")
         if self.excitation.signal == "random" and self.excitation.lines != "all":
             raise ValueError("excitation.lines applies to a multisine: set excitation.signal "
                              "to 'multisine' or lines to 'all'")

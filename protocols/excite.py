@@ -16,7 +16,7 @@ from the step the rig has run: it is off within 0.3 s of rig time of the cause.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,9 +25,9 @@ from drivers.platform import PlatformError
 from drivers.shaker import ShakerError
 from drivers.streams import Block
 from protocols.aborts import Abort, data_problem, limit_problem
-from protocols.acquisition import (RunExcitation, ExcitedPart, acquisition_for, estimate_summary,
+from protocols.acquisition import (ExcitedPart, RunExcitation, acquisition_for, estimate_summary,
                                    stop_reason)
-from protocols.actuators import Actuator, actuator_for
+from protocols.actuators import actuator_for
 from protocols.control import ControlStatus
 from protocols.drives import drive_for
 from protocols.engine import RunContext

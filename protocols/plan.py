@@ -16,6 +16,7 @@ import json
 
 import numpy as np
 
+from analysis import strict_json
 from drivers.streams import Block
 from protocols.aborts import Abort, precondition_problem
 from protocols.definition import TestDefinition
@@ -117,11 +118,11 @@ def finish(ctx: RunContext) -> None:
         rec.write("/frf", ctx.rig.clock.k, frf_doc)
         path = ctx.out_dir / (f"{result.run_id}.{name}.frf.json" if several
                               else f"{result.run_id}.frf.json")
-        path.write_text(json.dumps(frf_doc))
+        path.write_text(strict_json.dumps(frf_doc))
         result.frf_paths[name] = path
     rec.metadata("outcome", {"state": result.state, "reason": result.reason})
     if ctx.trail is not None:
-        rec.metadata("audit", {"trail": json.dumps(ctx.trail())})
+        rec.metadata("audit", {"trail": strict_json.dumps(ctx.trail())})
     ctx.enter(result.state, result.reason)
     rec.close()
 

@@ -33,6 +33,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from analysis import strict_json
 from protocols.version import SOFTWARE_VERSION
 
 __all__ = ["RunRecorder", "recover", "TOPICS"]
@@ -80,7 +81,7 @@ def _json(message: dict[str, Any]) -> bytes:
             math.isfinite(v) for v in message.values() if isinstance(v, float)):
         return orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
     plain = {key: v.tolist() if isinstance(v, np.ndarray) else v for key, v in message.items()}
-    return json.dumps(plain, allow_nan=True).encode()
+    return strict_json.dumps(plain).encode()
 
 
 class RunRecorder:

@@ -25,6 +25,7 @@ from bench.service.catalog import Catalog
 from bench.service.config import ServiceConfig
 from bench.service.errors import MAX_BODY_BYTES, BodyLimit, install_error_handlers
 from bench.service.manager import RunManager
+from bench.service.responses import StrictJSONResponse
 from bench.service.routers import events, health, page, rig, runs, subjects
 from protocols.version import SOFTWARE_VERSION
 
@@ -43,7 +44,8 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
         yield
         await asyncio.to_thread(mgr.stop)
 
-    app = FastAPI(title="bdft-bench", version=SOFTWARE_VERSION, lifespan=lifespan)
+    app = FastAPI(title="bdft-bench", version=SOFTWARE_VERSION, lifespan=lifespan,
+                  default_response_class=StrictJSONResponse)
     app.add_middleware(BodyLimit, limit=MAX_BODY_BYTES)
     app.state.manager, app.state.catalog = mgr, catalog
     app.state.tokens = TokenStore(config.tokens_file)

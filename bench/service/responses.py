@@ -6,12 +6,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi.responses import Response
+from fastapi.responses import JSONResponse, Response
 
+from analysis import strict_json
 from bench.service.schemas import error_responses
 
 __all__ = ["ACT", "AUTH", "BODY", "BY_ID", "OPERATOR", "READY", "RUN_LINKS", "SUBJECT_LINKS",
-           "Unbound", "binary_file"]
+           "StrictJSONResponse", "Unbound", "binary_file"]
 
 AUTH = error_responses(401)
 OPERATOR = error_responses(401, 403)
@@ -19,6 +20,14 @@ BODY = error_responses(400, 413, 422)
 BY_ID = {**AUTH, **error_responses(404, 422)}  #: a route taking a subject or run id
 READY = {**BY_ID, **error_responses(409)}  #: … whose result may not be there yet
 ACT = {**OPERATOR, **error_responses(404, 409, 422)}  #: an operator's action on a run
+
+
+class StrictJSONResponse(JSONResponse):
+    """Every JSON body the service sends: strict JSON, a value that is not finite as ``null``
+    (:mod:`analysis.strict_json`), where FastAPI's own would fail the response."""
+
+    def render(self, content: Any) -> bytes:
+        return strict_json.dumps(content, ensure_ascii=False, separators=(",", ":")).encode()
 
 
 class Unbound(Response):

@@ -24,7 +24,7 @@ from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
 
 __all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "Confirmed", "Created", "Decomposition",
-           "ErrorItem", "ErrorOut", "EstopOut", "FrfName", "FrfOut", "Health", "Id", "RigStatus",
+           "ComplexLines", "ErrorItem", "ErrorOut", "EstopOut", "FrfName", "FrfOut", "GainBounds", "Health", "Id", "RigStatus",
            "RunIn", "RunOut", "SubjectIn", "SubjectOut", "error_responses"]
 
 MAX_ID = 2**53 - 1  # exact in every JSON parser (a float beyond it is ambiguous)
@@ -298,12 +298,31 @@ class RigStatus(_Out):
     current_run: int | None
 
 
+class GainBounds(BaseModel):
+    """The 95 % bounds on ``|hv|``, per line."""
+
+    lo: list[float] = Field(description="lower bound (0 where the circle holds the origin)")
+    hi: list[float | None] = Field(description="upper bound; null where it is not finite "
+                                   "(fewer than two effective averages, or no coherence)")
+
+
+class ComplexLines(BaseModel):
+    """A complex value per line, as real and imaginary parts."""
+
+    re: list[float | None] = Field(description="null where the value is not finite")
+    im: list[float | None] = Field(description="null where the value is not finite")
+
+
 class FrfOut(BaseModel):
-    """An FRF as ``FRF.to_json()`` writes it (README, "FRF results"), plus the run document."""
+    """An FRF as ``FRF.to_json()`` writes it (README, "FRF results"), plus the run document.
+    Strict JSON: a number that is not finite is null, in the fields that say so."""
 
     model_config = ConfigDict(extra="allow")
 
     freq_hz: list[float]
+    gain_ci95: GainBounds
+    h2: ComplexLines | None = Field(None, description="H2; null at a line where it is not "
+                                    "finite (no cross-spectrum there)")
     coherence: list[float]
     n_averages: int
     fs_hz: float

@@ -6,8 +6,10 @@ import json
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from typer.testing import CliRunner
 
+from analysis import strict_json
 from bench.cli import app
 
 
@@ -42,3 +44,20 @@ def test_reconstruction_matches_direct_within_1_db_and_5_deg(campaign_dir):
     # and H_ADM has the sign convention of science §1: negative real at low frequency
     adm = np.array(doc["h_adm"]["re"]) + 1j * np.array(doc["h_adm"]["im"])
     assert adm[0].real < 0
+
+
+def test_every_json_the_campaign_writes_is_strict(campaign_dir):
+    """FRF files, decomposition.json and every JSON message of every recording: no NaN or
+    Infinity (a strict parser raises on them)."""
+    files = sorted(campaign_dir.glob("*.json"))
+    assert len(files) == 5
+    for path in files:
+        strict_json.loads(path.read_text())
+    n = 0
+    for mcap in sorted(campaign_dir.glob("*.mcap")):
+        with open(mcap, "rb") as f:
+            for schema, _, message in make_reader(f).iter_messages():
+                if schema is not None and schema.encoding == "jsonschema":
+                    strict_json.loads(message.data)
+                    n += 1
+    assert n > 1000

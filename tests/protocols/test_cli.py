@@ -10,6 +10,8 @@ from mcap.reader import make_reader
 from typer.testing import CliRunner
 
 from bench.cli import app
+from protocols.campaign import campaign_excitation
+from protocols.definition import load_definition
 
 
 def test_help_texts_say_percent_once():
@@ -20,6 +22,17 @@ def test_help_texts_say_percent_once():
         helps = {p.name: p.help for p in commands[command].params}
         assert "95 % gain bound" in helps["precision_db"]
         assert "95 % phase bound" in helps["precision_deg"]
+
+
+def test_a_test_that_cannot_run_at_equal_peak_is_refused_and_a_campaign_runs_it_at_rms():
+    r = CliRunner().invoke(app, ["run", "cd", "--signal", "multisine", "--match", "peak"])
+    assert r.exit_code == 2 and "leaves its ±8° envelope" in " ".join(r.output.split())
+    cd, fdft = load_definition("cd"), load_definition("fdft")
+    d, note = campaign_excitation(cd, signal="multisine", match="peak")
+    assert d.excitation.match == "rms" and d.excitation.signal == "multisine"
+    assert note.startswith("cd: multisine at the random test's rms, not its peak")
+    d, note = campaign_excitation(fdft, signal="multisine", match="peak")
+    assert d.excitation.match == "peak" and note == ""
 
 
 def test_protocol_show_and_render(tmp_path):

@@ -8,6 +8,8 @@ import time
 import numpy as np
 from mcap.reader import make_reader
 
+from analysis import strict_json
+
 from protocols.states import EXCITING
 from tests.service.conftest import LiveServer
 
@@ -61,6 +63,11 @@ def test_health_and_auth(live):
         assert op.get("/subjects/99").status_code == 404
         assert op.post("/runs", json={"test": "cd", "subject_id": 99}).status_code == 404
         assert op.post("/runs", json={"test": "xyz", "subject_id": 1}).status_code == 422
+        # CD at the random test's peak would leave the lever's envelope: refused, nothing moves
+        peak = op.post("/runs", json={"test": "cd", "subject_id": 1, "signal": "multisine",
+                                      "match": "peak"})
+        assert peak.status_code == 422 and "±8° envelope" in peak.json()["detail"]
+        assert op.get("/runs").json() == []
     spec = live.client("viewer").get("/openapi.json").json()
     assert "/runs/{run_id}/frf" in spec["paths"]
 
@@ -68,26 +75,32 @@ def test_health_and_auth(live):
 def test_full_run_busy_live_stream_and_results(live):
     op = live.client("operator")
     sid = op.post("/subjects", json=SUBJECT).json()["id"]
-    r = op.post("/runs", json={"test": "cd", "subject_id": sid, **SHORT})
-    assert r.status_code == 202
-    run_id = r.json()["id"]
-    busy = op.post("/runs", json={"test": "fdft", "subject_id": sid, **SHORT})
-    assert busy.status_code == 409 and "busy" in busy.json()["detail"]
-    # a recording still being written is not sent (its length would not match the header)
-    growing = op.get(f"/runs/{run_id}/recording")
-    assert growing.status_code == 409 and "still recording" in growing.json()["detail"]
-    # live status: server-sent events with rig state and run progress
     seen = []
-    with live.client("viewer").stream("GET", "/events", params={"limit": 40}) as stream:
+    # live status: the whole run's server-sent events, each one strict JSON (no NaN, Infinity)
+    with live.client("viewer").stream("GET", "/events", params={"limit": 100000}) as stream:
+        r = op.post("/runs", json={"test": "cd", "subject_id": sid, **SHORT})
+        assert r.status_code == 202
+        run_id = r.json()["id"]
+        busy = op.post("/runs", json={"test": "fdft", "subject_id": sid, **SHORT})
+        assert busy.status_code == 409 and "busy" in busy.json()["detail"]
+        # a recording still being written is not sent (its length would not match the header)
+        growing = op.get(f"/runs/{run_id}/recording")
+        assert growing.status_code == 409 and "still recording" in growing.json()["detail"]
         for line in stream.iter_lines():
             if line.startswith("data: "):
-                seen.append(json.loads(line[6:]))
+                seen.append(strict_json.loads(line[6:]))
+                if seen[-1].get("type") == "run" and seen[-1].get("state") == "done":
+                    break
     assert any(e["type"] == "rig" for e in seen)
     assert any(e.get("run_id") == run_id for e in seen)
+    estimates = [e for e in seen if e.get("type") == "estimate"]
+    # the first estimates' upper gain bounds are not finite yet: they came as null
+    assert estimates and any(None in e["gain_hi"] for e in estimates)
+    assert estimates[-1]["n_averages"] == 3 and None not in estimates[-1]["gain_hi"]
     run = wait_state(op, run_id, {"done", "aborted", "failed"})
     assert run["state"] == "done", run["reason"]
     assert run["summary"]["n_averages"] == 3
-    frf = op.get(f"/runs/{run_id}/frf").json()
+    frf = strict_json.loads(op.get(f"/runs/{run_id}/frf").content)
     assert len(frf["freq_hz"]) == 71 and frf["run"]["test"] == "cd"
     rec = op.get(f"/runs/{run_id}/recording")
     assert rec.status_code == 200

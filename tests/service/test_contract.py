@@ -4,6 +4,7 @@ on 127.0.0.1, for an operator and for a viewer token. It must find nothing."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -16,12 +17,15 @@ ST = Path(sys.executable).with_name("st")
 
 @pytest.mark.skipif(not ST.exists(), reason="schemathesis is a test dependency")
 @pytest.mark.parametrize(("role", "examples"), [("operator", 20), ("viewer", 10)])
-def test_schemathesis_finds_nothing(live, role, examples):
+def test_schemathesis_finds_nothing(live, role, examples, tmp_path):
+    log = tmp_path / "strict-json.log"
+    env = {**os.environ, "SCHEMATHESIS_HOOKS": "tests.service.st_hooks",
+           "BENCH_STRICT_JSON_LOG": str(log)}
     out = subprocess.run(
         [str(ST), "run", f"{live.url}/openapi.json", "-H",
          f"Authorization: Bearer {live.tokens[role]}", "--checks", "all",
          "--max-examples", str(examples), "--seed", "20261213", "--no-color"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300)
+        cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
     summary = out.stdout[out.stdout.rfind("SUMMARY"):]
     print(summary)
     assert out.returncode == 0, out.stdout[-6000:] + out.stderr[-2000:]
@@ -30,6 +34,9 @@ def test_schemathesis_finds_nothing(live, role, examples):
     assert f"Tested: {n_operations}" in summary, summary  # every operation, none skipped
     for phase in ("Coverage", "Fuzzing", "Stateful"):
         assert f"✅ {phase}" in summary, summary
+    # the strict-JSON check ran on the responses and on the event stream's events
+    checked = log.read_text().splitlines()
+    assert len(checked) > 50 and any(c.startswith("text/event-stream") for c in checked)
 
 
 def test_openapi_declares_errors_media_types_and_bounds(live):

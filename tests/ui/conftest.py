@@ -41,6 +41,10 @@ def page_as(browser, server, tmp_path):
         ctx = browser.new_context(viewport={"width": width, "height": height})
         contexts.append(ctx)
         page = ctx.new_page()
+        # every console error and uncaught exception of the page, for the tests to assert on
+        page.console_errors = []
+        page.on("console", lambda m: m.type == "error" and page.console_errors.append(m.text))
+        page.on("pageerror", lambda exc: page.console_errors.append(f"uncaught: {exc}"))
         page.goto(server.url + "/")
         page.fill("input[name=token]", server.tokens[role])
         page.click("text=Sign in")

@@ -37,8 +37,11 @@ def test_operator_runs_a_cd_test_and_watches_it_live(page_as, server, tmp_path):
     page = page_as("operator")
     _add_subject(page, "S01")
     page.wait_for_selector("#checklist-cd >> text=Shaker stinger attached")
+    assert page.is_enabled("#start") and page.is_disabled("#abort")  # nothing runs yet
     _start(page, "S01", "cd", averages=8, record_s=5.0)
     page.wait_for_selector("#run-state.state-running", timeout=30_000)
+    page.wait_for_function("document.getElementById('abort').disabled === false")
+    assert page.is_disabled("#start")  # one run at a time
     seen = set()
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
@@ -53,6 +56,9 @@ def test_operator_runs_a_cd_test_and_watches_it_live(page_as, server, tmp_path):
     page.wait_for_function("document.getElementById('bode-panel').dataset.averages === '8'",
                            timeout=10_000)
     seen.add(8)
+    # the run is over: abort no longer applies, a new run may start
+    page.wait_for_function("document.getElementById('start').disabled === false")
+    assert page.is_disabled("#abort")
     page.screenshot(path=str(tmp_path / "run-done-1280.png"), full_page=True)
     assert page.inner_text("#run-averages") == "8/8"
     assert len(seen) >= 2, f"the Bode plot redrew for averages {seen} only"
@@ -74,6 +80,8 @@ def test_operator_runs_a_cd_test_and_watches_it_live(page_as, server, tmp_path):
     # the per-run plot draws the final FRF
     row.locator("button.plot-run").click()
     page.wait_for_function("document.getElementById('bode-title').textContent.includes('final')")
+    # from the first average to done, every event parsed and drawn: not one console error
+    assert page.console_errors == []
 
 
 def test_abort_from_the_page_turns_the_excitation_off(page_as, server, tmp_path):

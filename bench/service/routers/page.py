@@ -17,7 +17,7 @@ from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Form, HTTPException, Request
-from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
+from fastapi.responses import HTMLResponse, RedirectResponse, StreamingResponse
 from pydantic import BaseModel, ValidationError
 
 from analysis import strict_json
@@ -25,6 +25,7 @@ from bench.service.auth import SESSION_COOKIE, Principal
 from bench.service.deps import ActionsDep, CatalogDep, ManagerDep, Operator, TokensDep, Viewer
 from bench.service.manager import DROP
 from bench.service.page import PageViews, can_act, env, render, sse
+from bench.service.responses import StrictJSONResponse
 from bench.service.schemas import RunIn, SubjectIn
 from protocols.definition import ALL_TESTS, load_definition
 
@@ -143,12 +144,11 @@ def ui_estop(who: Viewer, actions: ActionsDep, views: Views) -> HTMLResponse:
 
 
 @router.get("/ui/subjects/{subject_id}/decomposition")
-def ui_decomposition(subject_id: int, who: Viewer, mgr: ManagerDep) -> Response:
+def ui_decomposition(subject_id: int, who: Viewer, mgr: ManagerDep) -> StrictJSONResponse:
     doc = mgr.decomposition_document(subject_id)
     if doc is None:
         raise HTTPException(409, "the subject does not have all four tests done")
-    return Response(strict_json.dumps({**doc, "exact": mgr.exact_decomposition(doc["freq_hz"])}),
-                    media_type="application/json")
+    return StrictJSONResponse({**doc, "exact": mgr.exact_decomposition(doc["freq_hz"])})
 
 
 def _snapshot(views: PageViews, who: Principal) -> list[str]:

@@ -22,6 +22,11 @@
   // gain (log), phase and coherence with 95 % bounds; extra traces (decomposition) optional
   function drawBode(title, f, gain, lo, hi, phase, phaseHw, coh, extra) {
     document.getElementById("bode-title").textContent = title;
+    // a bound that is not finite comes as null (strict JSON), and a lower bound of 0 has no
+    // place on a log axis: no band at those lines
+    const open = (i) => hi[i] === null || lo[i] === null || !(lo[i] > 0);
+    lo = lo.map((v, i) => (open(i) ? null : v));
+    hi = hi.map((v, i) => (open(i) ? null : v));
     const g = [f, gain, lo, hi], gs = [{ label: "f (Hz)" },
       { label: "|H|", stroke: "#1f77b4", width: 2 },
       Object.assign({ label: "95 % lo" }, band("#1f77b4")), Object.assign({ label: "95 % hi" }, band("#1f77b4"))];
@@ -153,10 +158,17 @@
     if (t.classList.contains("plot-run")) plotRun(t.dataset.run, t.dataset.frf);
     if (t.classList.contains("plot-decomp")) plotDecomposition(t.dataset.subject);
   });
-  if (!window.BENCH.canAct) {  // a viewer: every action disabled (the server refuses them too)
-    const disable = () => document.querySelectorAll("#start, #subject-add, #abort, #confirm")
-      .forEach((b) => { b.disabled = true; });
-    disable();
-    document.body.addEventListener("htmx:afterSwap", disable);
+  // each action enabled only when it applies: abort while a run is in progress, start while
+  // none is (the run fragment says which); a viewer has none (the server refuses them anyway)
+  function syncActions() {
+    const flag = document.getElementById("run-busy");
+    const busy = flag !== null && flag.dataset.busy === "true", can = !!window.BENCH.canAct;
+    const set = (sel, on) => document.querySelectorAll(sel).forEach((b) => { b.disabled = !on; });
+    set("#abort", can && busy);
+    set("#start", can && !busy);
+    set("#subject-add, #confirm", can);
   }
+  syncActions();
+  document.body.addEventListener("htmx:afterSwap", syncActions);
+  document.body.addEventListener("htmx:afterSettle", syncActions);
 })();
