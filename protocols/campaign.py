@@ -48,7 +48,7 @@ def _sources(protocol: str) -> dict[str, tuple[str, str]]:
     """Where each FRF of the decomposition (named by the separate test that defines it) comes
     from in ``protocol``: (test, FRF name in that run)."""
     defs = builtin_definitions()
-    frf_names = {t: [name for _, _, _, name in defs[t].parts] for t in PROTOCOLS[protocol]}
+    frf_names = {t: [p.frf_name for p in defs[t].parts] for t in PROTOCOLS[protocol]}
     return {role: next((t, name) for t, names in frf_names.items()
                        for name in names if name == defs[role].test.frf_name)
             for role in TEST_NAMES}

@@ -5,13 +5,13 @@ from __future__ import annotations
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from analysis.band import DEFAULT_BAND_HZ
 
-__all__ = ["ALL_TESTS", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TEST_NAMES", "TestDefinition",
+__all__ = ["ALL_TESTS", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TEST_NAMES", "Part", "TestDefinition",
            "builtin_definitions", "load_definition"]
 
 CampaignProtocol = Literal["separate", "combined"]
@@ -123,6 +123,15 @@ class SecondExcitation(_Model):
     frf: FrfChannels
 
 
+class Part(NamedTuple):
+    """One actuator's share of a test: its excitation, its control loop, the FRF it measures."""
+
+    excitation: Excitation
+    control: Control
+    frf: FrfChannels
+    frf_name: str
+
+
 class TestDefinition(_Model):
     """One experimental test: set-up, checks, steps, excitation, control, acquisition."""
 
@@ -140,13 +149,13 @@ class TestDefinition(_Model):
     second: SecondExcitation | None = None
 
     @property
-    def parts(self) -> tuple[tuple[Excitation, Control, FrfChannels, str], ...]:
-        """(excitation, control, FRF channels, FRF name) of each actuator, the first first."""
-        first = ((self.excitation, self.control, self.frf, self.test.frf_name),)
+    def parts(self) -> tuple[Part, ...]:
+        """What each actuator plays, controls and measures, the first first."""
+        first = (Part(self.excitation, self.control, self.frf, self.test.frf_name),)
         if self.second is None:
             return first
         s = self.second
-        return (*first, (s.excitation, s.control, s.frf, s.frf_name))
+        return (*first, Part(s.excitation, s.control, s.frf, s.frf_name))
 
     @model_validator(mode="after")
     def _consistent(self) -> TestDefinition:

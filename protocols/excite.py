@@ -59,7 +59,7 @@ def _excitation_parts(ctx: RunContext) -> RunExcitation:
         raise Abort("the excitations' control frames differ")  # definitions prevent it
     meta = [{"freq_hz": np.round(p.loop.freq_hz, 6).tolist(), "tolerance_db": ctl.tolerance_db,
              "abort_db": ctl.abort_db, "channel": ctl.channel}
-            for p, (_, ctl, _, _) in zip(parts, d.parts)]
+            for p, ctl in zip(parts, (part.control for part in d.parts))]
     return RunExcitation(parts, frame_n, meta)
 
 
@@ -170,7 +170,7 @@ def _converge(ctx: RunContext, excitation: RunExcitation, statuses: list[Control
         ctx.acquisition = acquisition_for(d, ctx.rig.config.fs_hz, parts, excitation.k_start,
                                           progress.frames_done, excitation.frame_n)
         ctx.enter(RunState.ACQUIRING, f"converged after {progress.frames_done} control frames")
-    elif progress.frames_done >= max(c.max_converge_frames for _, c, _, _ in d.parts) \
+    elif progress.frames_done >= max(p.control.max_converge_frames for p in d.parts) \
             + d.excitation.ramp_frames:
         worst = max(st.max_error_db for st in statuses)
         raise Abort(f"control did not converge in {progress.frames_done} frames "
@@ -215,7 +215,7 @@ def estimate(ctx: RunContext) -> None:
     """The final estimates of every FRF of the test, and the crest factors played."""
     result, parts = ctx.result, ctx.excitation.parts
     estimates = ctx.acquisition.result()
-    result.frfs = {name: frf for (_, _, _, name), frf in zip(ctx.definition.parts, estimates)}
+    result.frfs = {p.frf_name: frf for p, frf in zip(ctx.definition.parts, estimates)}
     result.crest_factors = {p.control_channel: p.crest.value for p in parts}
     ctx.enter(RunState.RAMPING_DOWN, f"acquisition complete: {result.stop_reason}")
 

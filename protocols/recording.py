@@ -19,7 +19,6 @@ a later call.
 from __future__ import annotations
 
 import json
-import math
 import queue
 import threading
 import time
@@ -71,17 +70,14 @@ TOPICS: dict[str, dict[str, Any]] = {
 
 
 def _json(message: dict[str, Any]) -> bytes:
-    """``message`` as JSON. orjson writes the same shortest round-trip numbers as json, ~15×
-    faster, but NaN as null: a message with a non-finite number goes through json, NaN kept
-    (numbers are checked at the top level and in its arrays; a message without arrays goes
-    to orjson only if it is flat)."""
-    arrays = [v for v in message.values() if isinstance(v, np.ndarray)]
-    flat = not any(isinstance(v, (list, tuple, dict)) for v in message.values())
-    if (arrays or flat) and all(np.isfinite(a).all() for a in arrays) and all(
-            math.isfinite(v) for v in message.values() if isinstance(v, float)):
+    """``message`` as strict JSON: a number that is not finite (a sample a node did not send)
+    is ``null`` in its place, which any MCAP reader and Foxglove parse (``NaN`` they do not).
+    orjson writes the same shortest round-trip numbers as json, ~15× faster, and null for
+    NaN and ±inf; what it cannot serialise goes through :func:`analysis.strict_json.dumps`."""
+    try:
         return orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
-    plain = {key: v.tolist() if isinstance(v, np.ndarray) else v for key, v in message.items()}
-    return strict_json.dumps(plain).encode()
+    except TypeError:
+        return strict_json.dumps(message).encode()
 
 
 class RunRecorder:
@@ -170,12 +166,7 @@ class RunRecorder:
         values = np.vstack([np.asarray(v, dtype=np.float64) for v in data.values()])
         rounded = np.round(values, 7)
         message = {"k0": k0, "n": values.shape[1], "channels": dict(zip(names, rounded))}
-        if np.isfinite(rounded).all():
-            self._add("/raw/block", k0,
-                      orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY))
-        else:  # NaN kept as NaN
-            self._add("/raw/block", k0, json.dumps({**message, "channels": {
-                name: v.tolist() for name, v in zip(names, rounded)}}, allow_nan=True).encode())
+        self._add("/raw/block", k0, _json(message))  # a missing sample: null in its place
         plotted = [(name, names.index(name)) for name in _PLOTTED if name in data]
         if plotted:
             means = values[[i for _, i in plotted]].mean(axis=1).tolist()
@@ -183,7 +174,7 @@ class RunRecorder:
                                                            zip(plotted, means)}}))
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
-        record = {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}
+        record = {k: v if isinstance(v, str) else strict_json.dumps(v) for k, v in data.items()}
         self._submit(lambda: self.writer.add_metadata(name, record))
 
     def attach(self, name: str, media_type: str, data: bytes) -> None:

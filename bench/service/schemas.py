@@ -33,7 +33,7 @@ Id = Annotated[int, Path(ge=1, le=MAX_ID)]
 TestName = Literal[ALL_TESTS]  # type: ignore[valid-type]
 #: FRF names a run can have (``h_<test>``; the combined fdbt: h_fdft and h_bdft).
 FrfName = Literal[tuple(dict.fromkeys(  # type: ignore[misc]
-    name for d in builtin_definitions().values() for _, _, _, name in d.parts))]
+    p.frf_name for d in builtin_definitions().values() for p in d.parts))]
 #: How an FRF was estimated (``analysis.frf_io.load_frf`` reads each).
 Estimator = Literal["welch", "periodic", "mimo-periodic"]
 
