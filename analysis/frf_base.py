@@ -123,7 +123,7 @@ def within_precision(frf: CircleBounds, gain_db: float, phase_deg: float | None 
 
 def frf_document(text: str | bytes) -> dict[str, Any]:
     """The top-level object of an FRF file. Files are written as strict JSON; ``NaN`` and
-    ``Infinity``, which files written before version 0.2 may hold, are still read."""
+    ``Infinity``, which files written before strict JSON may hold, are still read."""
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:

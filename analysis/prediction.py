@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from analysis.decomposition import decompose
-from analysis.frf_base import CircleBounds, complex_from_dict, complex_to_dict
+from analysis.frf_base import Channel, CircleBounds, complex_from_dict, complex_to_dict
 from analysis.lever import LeverParams
 from analysis.line_errors import LineErrors, propagate, radius95
 
@@ -32,6 +32,10 @@ __all__ = ["KAPPA_FLAG", "LeverChange", "McIntervals", "PredictedFRF", "Predicti
 
 #: Lines whose amplification 1/|1 + F₀ΔZ| exceeds this are flagged.
 KAPPA_FLAG = 10.0
+
+#: the measured channels of each predicted FRF (input, (output,))
+_CHANNELS = {"h_bdft": (Channel("seat_accel", "m/s²"), (Channel("theta_cd", "rad"),)),
+             "h_fdft": (Channel("stinger_torque", "N m"), (Channel("theta_cd", "rad"),))}
 
 #: What a lever change may not touch: the pilot's posture (it would change the pilot's FRFs).
 _POSTURE = {"theta0_deg": "θ0", "length_m": "the lever length"}
@@ -136,6 +140,8 @@ class PredictedFRF(CircleBounds):
     cov: NDArray[np.float64]
     dof: NDArray[np.float64]
     name: str = ""
+    input: Channel = field(default_factory=lambda: Channel("x"))
+    output: tuple[Channel, ...] = field(default_factory=lambda: (Channel("y"),))
 
     estimator = "prediction"
 
@@ -149,7 +155,8 @@ class PredictedFRF(CircleBounds):
                 "gain_ci95": {"lo": lo.tolist(), "hi": hi.tolist()},
                 "phase_ci95_deg": self.phase_ci95_deg.tolist(),
                 "ci95_radius": self.ci95_radius().tolist(),
-                "cov": self.cov.reshape(-1, 4).tolist(), "dof": self.dof.tolist()}
+                "cov": self.cov.reshape(-1, 4).tolist(), "dof": self.dof.tolist(),
+                "input": self.input.to_dict(), "output": self.output[0].to_dict()}
 
     @classmethod
     def from_dict(cls, doc: dict[str, Any]) -> PredictedFRF:
@@ -162,7 +169,9 @@ class PredictedFRF(CircleBounds):
         hv = complex_from_dict(doc.get("hv", {}), "hv")
         if not (hv.shape == freq.shape == dof.shape) or cov.shape[0] != freq.size:
             raise ValueError("prediction JSON: 'hv', 'cov' and 'dof' must have one entry a line")
-        return cls(freq, hv, cov, dof, str(doc.get("name", "")))
+        return cls(freq, hv, cov, dof, str(doc.get("name", "")),
+                   Channel(**doc.get("input", {"name": "x"})),
+                   (Channel(**doc.get("output", {"name": "y"})),))
 
 
 @dataclass(frozen=True)
@@ -232,9 +241,9 @@ def predict(g0: LineErrors | ArrayLike, f0: LineErrors | ArrayLike, change: Leve
     cov_g, dof_g = propagate([1.0 / den, (dd - g0.value * dz.value) / den**2,
                               -f0.value * g1 / den], [g0, f0, dz], joint)
     cov_f, dof_f = propagate([1.0 / den**2, -(f0.value / den) ** 2], [f0, dz])
-    return Prediction(f, PredictedFRF(f, g1, cov_g, dof_g, "h_bdft"),
-                      PredictedFRF(f, f1, cov_f, dof_f, "h_fdft"), 1.0 / np.abs(den), change,
-                      "direct")
+    return Prediction(f, PredictedFRF(f, g1, cov_g, dof_g, "h_bdft", *_CHANNELS["h_bdft"]),
+                      PredictedFRF(f, f1, cov_f, dof_f, "h_fdft", *_CHANNELS["h_fdft"]),
+                      1.0 / np.abs(den), change, "direct")
 
 
 def predict_via_decomposition(h_cd0: ArrayLike, f0: LineErrors | ArrayLike,
@@ -256,9 +265,9 @@ def predict_via_decomposition(h_cd0: ArrayLike, f0: LineErrors | ArrayLike,
     cov_f, dof_f = propagate([1.0 / den**2, -(f0.value / den) ** 2], [f0, dz])
     cov_g, dof_g = propagate([(b2.value + d1) / den**2, f1, -f1**2 * (b2.value + d1)],
                              [f0, b2, dz])
-    return Prediction(f, PredictedFRF(f, g1, cov_g, dof_g, "h_bdft"),
-                      PredictedFRF(f, f1, cov_f, dof_f, "h_fdft"), 1.0 / np.abs(den), change,
-                      "decomposition")
+    return Prediction(f, PredictedFRF(f, g1, cov_g, dof_g, "h_bdft", *_CHANNELS["h_bdft"]),
+                      PredictedFRF(f, f1, cov_f, dof_f, "h_fdft", *_CHANNELS["h_fdft"]),
+                      1.0 / np.abs(den), change, "decomposition")
 
 
 def _draw(x: LineErrors, n: int, rng: np.random.Generator) -> NDArray[np.complex128]:

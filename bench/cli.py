@@ -210,8 +210,10 @@ def _prestart_rig(sim: str, transport: str, can_url: str | None, config: str | N
         spawn.prestart()
 
 
-def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport="thread"):
+def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport="thread",
+             sim_lever=None):
     from bench.session import open_session
+    from drivers.config import RigConfigError, load_lever
     from sim_hw.model.params import Subject
 
     try:
@@ -225,9 +227,19 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport
     if transport not in ("thread", "process"):
         raise typer.BadParameter("--sim-transport is thread or process",
                                  param_hint="--sim-transport")
-    return open_session(sim=None if _external(can_url, config) else sim, can_url=can_url,
+    external = _external(can_url, config)
+    if sim_lever and external:
+        raise typer.BadParameter("the lever of an external rig is its configuration's "
+                                 "[rig.lever]", param_hint="--sim-lever")
+    try:
+        lever = load_lever(sim_lever) if sim_lever else None
+    except RigConfigError as exc:
+        console.print(f"[red]bad --sim-lever:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    return open_session(sim=None if external else sim, can_url=can_url,
                         mavlink_url=mavlink, config_path=config, subject=subject, seed=seed,
-                        realism=realism == "on", yes=yes, transport=transport), subject
+                        realism=realism == "on", yes=yes, transport=transport,
+                        lever=lever), subject
 
 
 def _definitions(tests, averages, record_s, overlap, level, signal=None, lines=None,
@@ -320,6 +332,8 @@ _SEED = typer.Option(0, "--seed", help="random seed (excitation and simulated ri
 _REAL = typer.Option("off", "--realism", help="simulated pilot remnant/variability/friction")
 _YES = typer.Option(False, "--yes", help="external rig: confirm every operator step")
 _OUT = typer.Option("out", "--out", help="output folder")
+_SIM_LEVER = typer.Option(None, "--sim-lever", help="the simulated rig's lever: a TOML file "
+                          "with a [lever] table (a prototype to measure)")
 
 
 @app.command("run")
@@ -330,7 +344,7 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
              overlap: float = _OVL, level: float = _LEVEL, signal: str = _SIGNAL,
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
-             yes: bool = _YES, out: str = _OUT) -> None:
+             yes: bool = _YES, out: str = _OUT, sim_lever: str = _SIM_LEVER) -> None:
     """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json (the combined fdbt:
     OUT/<run id>.h_fdft.frf.json and OUT/<run id>.h_bdft.frf.json)."""
     _prestart_rig(sim, sim_transport, can_url, config)
@@ -343,7 +357,7 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
     definition = _definitions([test], averages, record_s, overlap, level, signal, lines,
                               precision_db, precision_deg, match)[test]
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
-                                sim_transport)
+                                sim_transport, sim_lever)
     run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{test}"
     with session:
         runner = TestRunner(session.rig, session.operator, out, seed=seed,
@@ -369,7 +383,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
              overlap: float = _OVL, level: float = _LEVEL, signal: str = _SIGNAL,
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
-             yes: bool = _YES, out: str = _OUT,
+             yes: bool = _YES, out: str = _OUT, sim_lever: str = _SIM_LEVER,
              combined: bool = typer.Option(False, "--combined", help="CD, B2FOL and fdbt (FDFT "
                                            "and BDFT in one run, multisines) instead of the "
                                            "four separate tests")) -> None:
@@ -395,7 +409,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
     for note in notes:
         console.print(f"[yellow]note:[/yellow] {note}")
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
-                                sim_transport)
+                                sim_transport, sim_lever)
     t0 = time.perf_counter()
     with session:
         runner = TestRunner(session.rig, session.operator, out, seed=seed,
@@ -492,6 +506,91 @@ def serve(
         console.print(f"[red]bad service configuration:[/red] {exc}")
         raise typer.Exit(2) from exc
     uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="warning")
+
+
+@app.command("predict")
+def predict_cmd(
+    campaign: str = typer.Option(None, "--campaign", help="a campaign's folder (its newest "
+                                 "H_BDFT, H_FDFT and H_CD files)"),
+    bdft: str = typer.Option(None, "--bdft", help="H_BDFT FRF file (instead of --campaign)"),
+    fdft: str = typer.Option(None, "--fdft", help="H_FDFT FRF file (instead of --campaign)"),
+    lever: str = typer.Option(None, "--lever", help="the new lever: TOML with a [lever] table"),
+    d_inertia: float = typer.Option(None, "--delta-inertia-kgm2", help="ΔJ about the pivot"),
+    d_damping: float = typer.Option(None, "--delta-damping-nms", help="Δc, N m s/rad"),
+    d_stiffness: float = typer.Option(None, "--delta-stiffness-nm",
+                                      help="ΔK of the net stiffness, N m/rad"),
+    d_static: float = typer.Option(None, "--delta-static-moment-kgm",
+                                   help="ΔS, kg m (enters H_CDFT only)"),
+    cd: str = typer.Option(None, "--cd", help="the prototype's measured H_CD: ΔJ, Δc, ΔK "
+                           "fitted against the campaign's (needs --delta-static-moment-kgm)"),
+    compare: str = typer.Option(None, "--compare", help="a direct H_BDFT measurement on the "
+                                "new lever, to compare with"),
+    out: str = _OUT, name: str = typer.Option("lever", "--name", help="output file stem"),
+    draws: int = typer.Option(10_000, "--mc-draws", min=0, help="Monte Carlo draws (0: none)"),
+) -> None:
+    """Predict H_BDFT and H_FDFT on a new lever for the same pilot, with 95 % bands."""
+    from analysis.prediction import LeverChange
+    from bench.predict import (PredictionInputs, campaign_inputs, change_from_cd, read_input,
+                               run_prediction, write_prediction)
+    from drivers.config import RigConfigError, load_lever
+
+    deltas = {"d_inertia_kgm2": d_inertia, "d_damping_nms": d_damping,
+              "d_stiffness_nm": d_stiffness, "d_static_moment_kgm": d_static}
+    ways = [w for w, given in (("--lever", lever), ("--cd", cd),
+                               ("--delta-…", any(v is not None for k, v in deltas.items()
+                                                 if k != "d_static_moment_kgm")))
+            if given]
+    try:
+        if (campaign is None) == (bdft is None and fdft is None) or \
+                (campaign is None and (bdft is None or fdft is None)):
+            raise ValueError("give --campaign DIR, or both --bdft FILE and --fdft FILE")
+        if len(ways) > 1 or (not ways and d_static is None):
+            raise ValueError("give the lever change one way: --lever FILE, --delta-… options, "
+                             "or --cd FILE with --delta-static-moment-kgm")
+        found = campaign_inputs(campaign) if campaign else {
+            "h_bdft": read_input("h_bdft", bdft), "h_fdft": read_input("h_fdft", fdft)}
+        inputs = PredictionInputs(found["h_bdft"], found["h_fdft"])
+        old = inputs.bdft.lever
+        if lever:
+            change = LeverChange.between(old, load_lever(lever))
+        elif cd:
+            if d_static is None:
+                raise ValueError("--cd: a CD test never sees the static moment: give "
+                                 "--delta-static-moment-kgm too (0 if unchanged)")
+            if "h_cd" not in found:
+                raise ValueError("--cd needs the old lever's H_CD: give --campaign")
+            change = change_from_cd(found["h_cd"], read_input("h_cd", cd), d_static,
+                                    old.theta0_deg)
+        else:
+            change = LeverChange(**{k: v or 0.0 for k, v in deltas.items()},
+                                 theta0_deg=old.theta0_deg)
+        direct = read_input("h_bdft", compare).frf if compare else None
+        prediction = run_prediction(inputs, change, mc_draws=draws)
+        if direct is not None:
+            inputs.check()  # the comparison's grid is checked by agreement()
+    except (ValueError, RigConfigError) as exc:
+        console.print(f"[red]cannot predict:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    try:
+        doc, page, comparison = write_prediction(prediction, inputs, Path(out), name, direct)
+    except ValueError as exc:
+        console.print(f"[red]cannot compare:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    flagged = prediction.freq_hz[prediction.flagged]
+    console.print(f"κ = 1/|1 + F₀ΔZ|: max {prediction.kappa.max():.2f}"
+                  + (f"; above 10 at {', '.join(f'{x:.1f}' for x in flagged)} Hz"
+                     if flagged.size else ""))
+    if comparison:
+        table = Table(title="predicted against direct H_BDFT on the new lever")
+        for col in ("band", "max |Δ| dB", "median dB", "max |Δ| °", "median °",
+                    "within 95 % radii"):
+            table.add_column(col, justify="right")
+        for band, a in comparison.items():
+            table.add_row(band, f"{a['max_db']:.2f}", f"{a['median_db']:.2f}",
+                          f"{a['max_deg']:.1f}", f"{a['median_deg']:.1f}",
+                          f"{100 * a['inside_share']:.0f} %")
+        console.print(table)
+    console.print(f"prediction: {doc}\nreport: {page}")
 
 
 @app.command("export")

@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from analysis.lever import LeverParams
 from drivers.config import RigConfig, load_rig_config
 from drivers.rig import RigConnection
 from protocols.operator import AutoConfirmOperator, Operator, SimulatedOperator, TerminalOperator
@@ -66,12 +67,14 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
                  can_url: str | None = None, mavlink_url: str | None = None,
                  config_path: str | None = None, subject: Subject = Subject(),
                  seed: int = 0, realism: bool | RealismParams = False, yes: bool = False,
-                 ask=None, transport: Literal["process", "thread"] = "thread") -> Session:
+                 ask=None, transport: Literal["process", "thread"] = "thread",
+                 lever: LeverParams | None = None) -> Session:
     """Open the embedded simulated rig (``sim``) or connect to an external one.
 
     ``realism``: ``True`` for :data:`REALISM_ON`, or the simulated rig's own realism settings.
     ``transport``: the simulated rig in a thread of this process on the in-process bus (the
-    default), or in a process of its own over shared-memory rings.
+    default), or in a process of its own over shared-memory rings. ``lever``: the simulated
+    rig's lever (a prototype "built"), which its configuration then names as the nameplate.
     """
     # the service's arrays are small: a pool of BLAS threads would only spin after each call,
     # on the cores the host shares with the simulated rig (≈ 15 % of the host's CPU)
@@ -82,8 +85,9 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
         rig = RigConnection.open(cfg, simulated_time=False)
         operator: Operator = AutoConfirmOperator() if yes else TerminalOperator(ask)
         return Session(rig, operator, subject)
-    physics = RigPhysics(subject=subject, realism=(realism if isinstance(realism, RealismParams)
-                                                 else REALISM_ON if realism else RealismParams()))
+    physics = RigPhysics(subject=subject, lever=lever or LeverParams(),
+                         realism=(realism if isinstance(realism, RealismParams)
+                                  else REALISM_ON if realism else RealismParams()))
     channel = f"bench-sim-{next(_channels)}"
     port = free_loopback_port()
     mode = "virtual" if sim == "fast" else "realtime"
@@ -98,7 +102,8 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
         embedded.__enter__()
         can_url = f"inproc://{channel}"
     try:
-        cfg = cfg.model_copy(update={"can": can_url, "mavlink": f"udpout:127.0.0.1:{port}"})
+        cfg = cfg.model_copy(update={"can": can_url, "mavlink": f"udpout:127.0.0.1:{port}",
+                                     "lever": physics.lever})
         rig = RigConnection.open(cfg, simulated_time=sim == "fast")
     except BaseException:
         embedded.close()

@@ -14,10 +14,11 @@ from urllib.parse import urlparse
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from icd import HOST_WATCHDOG_S
+from analysis.lever import LeverParams
 from icd.calibration import Calibration
 from icd.defaults import DEFAULT_MAVLINK_URL, FS_HZ
 
-__all__ = ["RigConfig", "RigConfigError", "SafetyLimits", "load_rig_config"]
+__all__ = ["RigConfig", "RigConfigError", "SafetyLimits", "load_lever", "load_rig_config"]
 
 CAN_SCHEMES = ("socketcan", "virtual", "inproc", "socketcand")
 
@@ -73,6 +74,8 @@ class RigConfig(BaseModel):
     mavlink: str = Field(DEFAULT_MAVLINK_URL, description="pymavlink connection string")
     fs_hz: int = Field(FS_HZ, ge=64, le=4096, description="rig sample rate the host expects")
     calibration: Calibration = Calibration()
+    lever: LeverParams = Field(LeverParams(), description="the lever's nameplate parameters: "
+                               "recorded with every run, and where a prediction starts from")
     limits: SafetyLimits = SafetyLimits()
     ack_timeout_s: float = Field(0.5, gt=0, le=10.0)
     setpoints: SetpointStreamConfig = SetpointStreamConfig()
@@ -113,6 +116,24 @@ def _describe(exc: ValidationError, source: str) -> str:
         key = ".".join(str(p) for p in err["loc"]) or "(top level)"
         lines.append(f"{source}: {key}: {err['msg']}")
     return "\n".join(lines)
+
+
+def load_lever(path: str | Path) -> LeverParams:
+    """A lever file: a ``[lever]`` table of :class:`~analysis.lever.LeverParams` in TOML
+    (a prototype's parameters, or a simulated rig's lever). Errors name the file and key."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise RigConfigError(f"{p}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise RigConfigError(f"{p}: not valid TOML: {exc}") from exc
+    if not isinstance(data.get("lever"), dict):
+        raise RigConfigError(f"{p}: a lever file has a [lever] table")
+    try:
+        return LeverParams.model_validate(data["lever"])
+    except ValidationError as exc:
+        raise RigConfigError(_describe(exc, f"{p}: lever")) from exc
 
 
 def load_rig_config(path: str | Path) -> RigConfig:

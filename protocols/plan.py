@@ -59,6 +59,7 @@ def describe(ctx: RunContext) -> None:
     rec.metadata("subject", {k: str(v) for k, v in ctx.subject.items()})
     rec.metadata("protocol", {"title": d.test.title, "definition": d.model_dump_json()})
     rec.metadata("calibration", json.loads(ctx.rig.config.calibration.model_dump_json()))
+    rec.metadata("lever", json.loads(ctx.rig.config.lever.model_dump_json()))
     rec.attach(f"{d.name}.toml", "application/toml", d.model_dump_json().encode())
     rec.attach("rig.json", "application/json", ctx.rig.config.model_dump_json().encode())
 
@@ -108,7 +109,7 @@ def finish(ctx: RunContext) -> None:
     """The FRF files, the outcome and audit trail, the final state; the recording closed."""
     rec, result = ctx.recorder, ctx.result
     _drain(ctx)
-    doc = result.run_doc(ctx.subject)
+    doc = result.run_doc(ctx.subject, ctx.rig.config.lever.model_dump())
     several = len(result.frfs) > 1
     for name, frf in result.frfs.items():
         frf_doc = frf.to_dict() | {

@@ -50,7 +50,8 @@ class RunResult:
         """Of the first controlled channel."""
         return next(iter(self.crest_factors.values()), None)
 
-    def run_doc(self, subject: dict[str, Any]) -> dict[str, Any]:
+    def run_doc(self, subject: dict[str, Any], lever: dict[str, Any]) -> dict[str, Any]:
+        """What an FRF file says of its run: which, whose, how it ended, on which lever."""
         return {"id": self.run_id, "test": self.test, "subject": subject,
                 "started_at": self.started_at, "outcome": self.state, "reason": self.reason,
-                "software": SOFTWARE_VERSION}
+                "software": SOFTWARE_VERSION, "lever": lever}

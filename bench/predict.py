@@ -1,0 +1,228 @@
+"""``bench predict``: the FRFs a pilot would give on a lever not yet built, from the FRF files
+of a campaign on the lever that exists (science.md §7, :mod:`analysis.prediction`).
+
+The inputs are checked before anything is written: each file must hold the FRF its role needs
+(H_BDFT: seat acceleration → lever angle; H_FDFT and H_CD: stinger torque → lever angle), all
+on one grid, each with the lever its run recorded. The outputs are
+``<name>.prediction.json`` (``h_bdft`` and ``h_fdft`` in the FRF JSON layout, estimator
+``"prediction"``, readable by :func:`analysis.frf_io.load_frf`; κ, the Monte Carlo intervals,
+the lever change and every input's file and run) and ``<name>.prediction.html``.
+"""
+
+from __future__ import annotations
+
+import html
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis import strict_json
+from analysis.decomposition import DEFAULT_BANDS_HZ
+from analysis.frf_base import frf_document
+from analysis.frf_io import AnyFRF, load_frf
+from analysis.lever import LeverParams
+from analysis.line_errors import joint_pair_covariance, line_errors
+from analysis.prediction import KAPPA_FLAG, LeverChange, Prediction, fit_impedance, monte_carlo, \
+    predict
+
+__all__ = ["PredictionInputs", "agreement", "campaign_inputs", "change_from_cd",
+           "read_input", "run_prediction", "write_prediction"]
+
+#: the FRF each role needs: (input channel, output channel)
+ROLES = {"h_bdft": ("seat_accel", "theta_cd"), "h_fdft": ("stinger_torque", "theta_cd"),
+         "h_cd": ("stinger_torque", "theta_cd")}
+
+
+@dataclass(frozen=True)
+class Input:
+    """One FRF file read for a role, with the lever its run recorded."""
+
+    role: str
+    path: Path
+    frf: AnyFRF
+    run: dict[str, Any]
+
+    @property
+    def lever(self) -> LeverParams:
+        doc = self.run.get("lever")
+        if not isinstance(doc, dict):
+            raise ValueError(f"{self.path}: its run recorded no lever (written before runs "
+                             "recorded theirs): the old lever is unknown")
+        return LeverParams.model_validate(doc)
+
+
+def read_input(role: str, path: str | Path) -> Input:
+    """The FRF in ``path`` for ``role`` (h_bdft, h_fdft, h_cd); ``ValueError`` names the file
+    and what is wrong with it."""
+    p = Path(path)
+    try:
+        doc = frf_document(p.read_bytes())
+    except OSError as exc:
+        raise ValueError(f"{p}: {exc.strerror or exc}") from None
+    frf = load_frf(p)
+    want = ROLES[role]
+    got = (frf.input.name, frf.output[0].name)
+    if got != want:
+        raise ValueError(f"{p}: holds {got[1]} / {got[0]} ({doc.get('name', '?')}), not "
+                         f"the {want[1]} / {want[0]} of {role}")
+    return Input(role, p, frf, doc.get("run") or {})
+
+
+def campaign_inputs(folder: str | Path) -> dict[str, Input]:
+    """H_BDFT, H_FDFT and H_CD of the newest campaign in ``folder`` (separate tests, or the
+    combined test's two FRFs)."""
+    d = Path(folder)
+    if not d.is_dir():
+        raise ValueError(f"{d}: no such campaign folder")
+
+    def newest(pattern: str) -> Path | None:
+        files = sorted(d.glob(pattern))
+        return files[-1] if files else None
+
+    found = {"h_bdft": newest("*-fdbt.h_bdft.frf.json") or newest("*-bdft.frf.json"),
+             "h_fdft": newest("*-fdbt.h_fdft.frf.json") or newest("*-fdft.frf.json"),
+             "h_cd": newest("*-cd.frf.json")}
+    missing = [role for role in ("h_bdft", "h_fdft") if found[role] is None]
+    if missing:
+        raise ValueError(f"{d}: no FRF file for {', '.join(missing)} (a campaign's "
+                         "<run>-bdft.frf.json / <run>-fdft.frf.json, or the combined test's)")
+    return {role: read_input(role, p) for role, p in found.items() if p is not None}
+
+
+def change_from_cd(old_cd: Input, new_cd: Input, d_static_moment_kgm: float,
+                   theta0_deg: float) -> LeverChange:
+    """ΔJ, Δc, ΔK from the impedance fits of the old and the new lever's H_CD (a CD run of
+    the prototype), with their covariance; ΔS is given (a CD test never sees it)."""
+    fits = [fit_impedance(line_errors(x.frf), x.frf.freq_hz) for x in (old_cd, new_cd)]
+    (t_old, c_old), (t_new, c_new) = fits
+    d = t_new - t_old
+    return LeverChange(float(d[0]), float(d[1]), float(d[2]), d_static_moment_kgm, theta0_deg,
+                       cov=c_old + c_new)
+
+
+@dataclass(frozen=True)
+class PredictionInputs:
+    bdft: Input
+    fdft: Input
+
+    def check(self) -> np.ndarray:
+        f_b, f_f = self.bdft.frf.freq_hz, self.fdft.frf.freq_hz
+        if f_b.shape != f_f.shape or not np.allclose(f_b, f_f, rtol=1e-9, atol=1e-9):
+            raise ValueError(f"{self.bdft.path} and {self.fdft.path} are on different "
+                             f"frequency grids ({f_b.size} and {f_f.size} lines)")
+        old_b, old_f = self.bdft.lever, self.fdft.lever
+        if old_b != old_f:
+            raise ValueError(f"{self.bdft.path} and {self.fdft.path} were measured on "
+                             "different levers")
+        return f_b
+
+
+def _joint(inputs: PredictionInputs) -> np.ndarray | None:
+    """The cross-covariance of H_BDFT and H_FDFT when one combined run measured both."""
+    b, f = inputs.bdft.frf, inputs.fdft.frf
+    same_run = inputs.bdft.run.get("id") is not None and \
+        inputs.bdft.run.get("id") == inputs.fdft.run.get("id")
+    if same_run and b.estimator == f.estimator == "mimo-periodic" and \
+            b.h_pairs.shape == f.h_pairs.shape:
+        return joint_pair_covariance(b.h_pairs, f.h_pairs)[:, :2, 2:]
+    return None
+
+
+def run_prediction(inputs: PredictionInputs, change: LeverChange, *, mc_draws: int = 10_000,
+                   seed: int = 0) -> Prediction:
+    """Check the inputs and the change, then predict with first-order errors and Monte Carlo."""
+    freq = inputs.check()
+    change.check_stable(inputs.bdft.lever)
+    g0, f0 = line_errors(inputs.bdft.frf), line_errors(inputs.fdft.frf)
+    p = predict(g0, f0, change, freq, joint_g0_f0=_joint(inputs))
+    mc = monte_carlo(g0, f0, change, freq, n=mc_draws, seed=seed) if mc_draws else {}
+    return Prediction(p.freq_hz, p.h_bdft, p.h_fdft, p.kappa, p.change, p.route, mc)
+
+
+def agreement(p: Prediction, direct: AnyFRF) -> dict[str, Any]:
+    """Per band: max and median |Δ| of gain (dB) and phase (°) between the predicted and a
+    directly measured H_BDFT, and the share of lines where |predicted − direct| is within the
+    sum of the two 95 % radii."""
+    if direct.freq_hz.shape != p.freq_hz.shape or not np.allclose(direct.freq_hz, p.freq_hz):
+        raise ValueError("the direct measurement is on another frequency grid")
+    pred, meas = p.h_bdft.hv, direct.hv
+    d_db = 20 * np.log10(np.abs(pred) / np.abs(meas))
+    d_deg = np.degrees(np.angle(pred / meas))
+    inside = np.abs(pred - meas) <= p.h_bdft.ci95_radius() + direct.ci95_radius()
+    out = {}
+    for name, lo, hi in DEFAULT_BANDS_HZ:
+        m = (p.freq_hz >= lo - 1e-9) & (p.freq_hz <= hi + 1e-9)
+        out[name] = {"max_db": float(np.max(np.abs(d_db[m]))),
+                     "median_db": float(np.median(np.abs(d_db[m]))),
+                     "max_deg": float(np.max(np.abs(d_deg[m]))),
+                     "median_deg": float(np.median(np.abs(d_deg[m]))),
+                     "inside_share": float(np.mean(inside[m])), "n_lines": int(m.sum())}
+    return out
+
+
+def prediction_document(p: Prediction, inputs: PredictionInputs,
+                        comparison: dict[str, Any] | None) -> dict[str, Any]:
+    return {
+        "estimator": "prediction", "route": p.route, "freq_hz": p.freq_hz.tolist(),
+        "h_bdft": p.h_bdft.to_dict(), "h_fdft": p.h_fdft.to_dict(),
+        "kappa": p.kappa.tolist(), "kappa_flag": KAPPA_FLAG,
+        "flagged_hz": p.freq_hz[p.flagged].tolist(),
+        "mc": {name: mc.to_dict() for name, mc in p.mc.items()},
+        "change": p.change.to_dict(), "old_lever": inputs.bdft.lever.model_dump(),
+        "inputs": {x.role: {"file": str(x.path), "run": x.run.get("id"),
+                            "estimator": x.frf.estimator}
+                   for x in (inputs.bdft, inputs.fdft)},
+        "comparison": comparison,
+    }
+
+
+def write_prediction(p: Prediction, inputs: PredictionInputs, out: Path, name: str,
+                     direct: AnyFRF | None = None) -> tuple[Path, Path, dict[str, Any] | None]:
+    """``<name>.prediction.json`` and ``<name>.prediction.html`` in ``out``."""
+    from bench.report import bode_png
+
+    comparison = agreement(p, direct) if direct is not None else None
+    out.mkdir(parents=True, exist_ok=True)
+    doc_path = out / f"{name}.prediction.json"
+    doc_path.write_text(strict_json.dumps(prediction_document(p, inputs, comparison)))
+    old = inputs.bdft.frf
+    lo, hi = old.gain_ci95
+    curves = [{"label": "old lever, measured", "h": old.hv, "lo": lo, "hi": hi,
+               "phase_hw_deg": old.phase_ci95_deg, "coherence": old.coherence}]
+    lo1, hi1 = p.h_bdft.gain_ci95
+    curves.append({"label": "new lever, predicted", "h": p.h_bdft.hv, "lo": lo1, "hi": hi1,
+                   "phase_hw_deg": p.h_bdft.phase_ci95_deg, "style": "--"})
+    if direct is not None:
+        curves.append({"label": "new lever, measured", "h": direct.hv, "style": ":",
+                       "coherence": direct.coherence})
+    png = bode_png("H_BDFT — old lever, new lever predicted", p.freq_hz, curves, "rad/(m/s²)")
+    rows = "".join(f"<tr><td>{html.escape(b)}</td><td>{a['max_db']:.2f}</td>"
+                   f"<td>{a['median_db']:.2f}</td><td>{a['max_deg']:.1f}</td>"
+                   f"<td>{a['median_deg']:.1f}</td><td>{100 * a['inside_share']:.0f} %</td></tr>"
+                   for b, a in (comparison or {}).items())
+    table = ("<h2>Predicted against measured on the new lever</h2><table><tr><th>band</th>"
+             "<th>max |Δ| dB</th><th>median dB</th><th>max |Δ| °</th><th>median °</th>"
+             f"<th>within both 95 % radii</th></tr>{rows}</table>") if rows else ""
+    flagged = p.freq_hz[p.flagged]
+    kappa = (f"<p>κ = 1/|1 + F₀ΔZ| above {KAPPA_FLAG:g} (errors amplified there, at the new "
+             f"coupled resonance): {', '.join(f'{x:.1f}' for x in flagged)} Hz.</p>"
+             if flagged.size else f"<p>κ stays below {KAPPA_FLAG:g} on every line "
+             f"(largest {p.kappa.max():.2f}).</p>")
+    change = ", ".join(f"{k} = {v:.4g}" for k, v in p.change.to_dict().items()
+                       if isinstance(v, float))
+    html_path = out / f"{name}.prediction.html"
+    html_path.write_text(f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>Lever prediction {html.escape(name)}</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:.2em .6em}}</style>
+</head><body><h1>What the new lever does to this pilot</h1>
+<p>Lever change: {html.escape(change)}. From {html.escape(str(inputs.bdft.path.name))} and
+{html.escape(str(inputs.fdft.path.name))} ({p.route} route; 95 % bands first order).</p>
+{kappa}{table}
+<img alt="H_BDFT prediction" src="data:image/png;base64,{png}">
+</body></html>
+""", encoding="utf-8")
+    return doc_path, html_path, comparison
+
