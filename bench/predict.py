@@ -12,6 +12,7 @@ the lever change and every input's file and run) and ``<name>.prediction.html``.
 from __future__ import annotations
 
 import html
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,8 @@ from analysis.prediction import KAPPA_FLAG, LeverChange, Prediction, fit_impedan
     predict
 
 __all__ = ["PredictionInputs", "agreement", "campaign_inputs", "change_from_cd",
-           "read_input", "run_prediction", "write_prediction"]
+           "input_from_document", "prediction_document", "read_input", "run_prediction",
+           "write_prediction"]
 
 #: the FRF each role needs: (input channel, output channel)
 ROLES = {"h_bdft": ("seat_accel", "theta_cd"), "h_fdft": ("stinger_torque", "theta_cd"),
@@ -61,7 +63,16 @@ def read_input(role: str, path: str | Path) -> Input:
         doc = frf_document(p.read_bytes())
     except OSError as exc:
         raise ValueError(f"{p}: {exc.strerror or exc}") from None
-    frf = load_frf(p)
+    return input_from_document(role, doc, p)
+
+
+def input_from_document(role: str, doc: dict[str, Any], where: Path) -> Input:
+    """The FRF document ``doc`` (read from ``where``) for ``role``, checked like a file."""
+    try:
+        frf = load_frf(json.dumps(doc))
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    p = where
     want = ROLES[role]
     got = (frf.input.name, frf.output[0].name)
     if got != want:

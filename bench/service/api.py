@@ -26,7 +26,8 @@ from bench.service.config import ServiceConfig
 from bench.service.errors import MAX_BODY_BYTES, BodyLimit, install_error_handlers
 from bench.service.manager import RunManager
 from bench.service.responses import StrictJSONResponse
-from bench.service.routers import events, health, page, rig, runs, subjects
+from bench.service.predictions import PredictionStore
+from bench.service.routers import events, health, page, predictions, rig, runs, subjects
 from protocols.version import SOFTWARE_VERSION
 
 __all__ = ["create_app"]
@@ -50,8 +51,9 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
     app.state.manager, app.state.catalog = mgr, catalog
     app.state.tokens = TokenStore(config.tokens_file)
     app.state.actions = Actions(catalog, mgr)
+    app.state.predictions = PredictionStore(config.data_dir / "predictions", app.state.actions)
     install_error_handlers(app)
-    for module in (health, rig, subjects, runs, events, page):
+    for module in (health, rig, subjects, runs, predictions, events, page):
         app.include_router(module.router)
     static = resources.files("bench.service") / "static"
     app.mount("/static", StaticFiles(directory=str(static)), name="static")

@@ -12,7 +12,7 @@ from analysis import strict_json
 from bench.service.schemas import error_responses
 
 __all__ = ["ACT", "AUTH", "BODY", "BY_ID", "OPERATOR", "READY", "RUN_LINKS", "SUBJECT_LINKS",
-           "StrictJSONResponse", "Unbound", "binary_file"]
+           "StrictJSONResponse", "Unbound", "binary_file", "link"]
 
 AUTH = error_responses(401)
 OPERATOR = error_responses(401, 403)
@@ -43,19 +43,19 @@ def binary_file(media_type: str, description: str) -> dict[int | str, dict[str, 
                   "description": description}}
 
 
-def _link(operation_id: str, **parameters: str) -> dict[str, Any]:
+def link(operation_id: str, **parameters: str) -> dict[str, Any]:
     return {"operationId": operation_id, "parameters": parameters}
 
 
 SUBJECT_LINKS = {
-    "GetSubject": _link("get_subject", subject_id="$response.body#/id"),
-    "GetDecomposition": _link("decomposition", subject_id="$response.body#/id"),
-    "GetReport": _link("report", subject_id="$response.body#/id"),
+    "GetSubject": link("get_subject", subject_id="$response.body#/id"),
+    "GetDecomposition": link("decomposition", subject_id="$response.body#/id"),
+    "GetReport": link("report", subject_id="$response.body#/id"),
     "StartRun": {"operationId": "start_run",
                  "requestBody": {"test": "cd", "subject_id": "$response.body#/id",
                                  "averages": 2, "record_s": 2.0}},
 }
-RUN_LINKS = {name: _link(op, run_id="$response.body#/id") for name, op in (
+RUN_LINKS = {name: link(op, run_id="$response.body#/id") for name, op in (
     ("GetRun", "get_run"), ("GetFrf", "run_frf"), ("GetRecording", "recording"),
     ("GetUff", "run_frf_uff"),
     ("Confirm", "confirm"), ("Abort", "abort"))}

@@ -24,7 +24,8 @@ from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
 
 __all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "Confirmed", "Created", "Decomposition",
-           "ComplexLines", "ErrorItem", "ErrorOut", "EstopOut", "FrfName", "FrfOut", "GainBounds", "Health", "Id", "RigStatus",
+           "ComplexLines", "ErrorItem", "ErrorOut", "EstopOut", "FrfName", "FrfOut", "GainBounds",
+           "LeverDeltasIn", "NewLeverIn", "PredictionIn", "PredictionOut", "PrototypeCdIn", "Health", "Id", "RigStatus",
            "RunIn", "RunOut", "SubjectIn", "SubjectOut", "error_responses"]
 
 MAX_ID = 2**53 - 1  # exact in every JSON parser (a float beyond it is ambiguous)
@@ -339,3 +340,68 @@ class Decomposition(BaseModel):
     """``decomposition.json``: H_ADM, reconstructed and direct H_BDFT, errors per band."""
 
     model_config = ConfigDict(extra="allow")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class NewLeverIn(_Strict):
+    """The new lever by its own terms; a term left out keeps the old lever's value. θ0 and the
+    length are not here: a prediction keeps the pilot's posture."""
+
+    kind: Literal["lever"]
+    mass_kg: float | None = Field(None, gt=0, le=50)
+    x_cg_m: float | None = Field(None, gt=0, le=2)
+    j_cg_kgm2: float | None = Field(None, ge=0, le=20)
+    spring_k_n_per_m: float | None = Field(None, ge=0, le=1e6)
+    spring_r_m: float | None = Field(None, ge=0, le=1)
+    damping_nms_per_rad: float | None = Field(None, ge=0, le=1e3)
+    k_lever_nm_per_rad: float | None = Field(None, ge=0, le=1e5)
+
+
+class LeverDeltasIn(_Strict):
+    """The change of the lever model's own terms (adding a mass changes all of them)."""
+
+    kind: Literal["deltas"]
+    d_inertia_kgm2: float = Field(0.0, ge=-20, le=20, description="ΔJ about the pivot")
+    d_damping_nms: float = Field(0.0, ge=-1e3, le=1e3, description="Δc, N m s/rad")
+    d_stiffness_nm: float = Field(0.0, ge=-1e5, le=1e5, description="ΔK of the net stiffness")
+    d_static_moment_kgm: float = Field(0.0, ge=-20, le=20, description="ΔS, kg m")
+
+
+class PrototypeCdIn(_Strict):
+    """A CD run measured on the prototype: ΔJ, Δc, ΔK fitted against the old lever's CD run."""
+
+    kind: Literal["cd"]
+    old_cd_run: json_int(1, MAX_ID)  # type: ignore[valid-type]
+    new_cd_run: json_int(1, MAX_ID)  # type: ignore[valid-type]
+    d_static_moment_kgm: float = Field(ge=-20, le=20, description="ΔS: a CD test never sees it")
+
+
+class PredictionIn(_Strict):
+    """What a new lever would do to the pilot of two runs: H_BDFT from ``bdft_run`` (a BDFT
+    or combined run) and H_FDFT from ``fdft_run`` (an FDFT or combined run)."""
+
+    bdft_run: json_int(1, MAX_ID)  # type: ignore[valid-type]
+    fdft_run: json_int(1, MAX_ID)  # type: ignore[valid-type]
+    change: Annotated[NewLeverIn | LeverDeltasIn | PrototypeCdIn, Field(discriminator="kind")]
+    compare_run: json_int(1, MAX_ID) | None = Field(  # type: ignore[valid-type]
+        None, description="a BDFT run on the new lever, to compare with")
+    mc_draws: json_int(0, 20000) = 2000  # type: ignore[valid-type]
+
+
+class PredictionOut(BaseModel):
+    """A prediction: ``h_bdft`` and ``h_fdft`` in the FRF JSON layout (estimator
+    ``prediction``), κ per line, Monte Carlo intervals, the change and its inputs."""
+
+    model_config = ConfigDict(extra="allow")
+
+    id: int
+    created: str
+    freq_hz: list[float]
+    kappa: list[float]
+    flagged_hz: list[float]
+    change: dict[str, Any]
+    inputs: dict[str, Any]
+    comparison: dict[str, Any] | None = None

@@ -9,6 +9,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from analysis import strict_json
+from analysis.frf_io import load_frf
 
 from protocols.states import EXCITING
 from tests.service.conftest import LiveServer
@@ -194,3 +195,34 @@ def test_the_combined_test_through_the_api_gives_both_frfs(live):
     assert first["input"]["name"] == "stinger_torque" and bdft["input"]["name"] == "seat_accel"
     assert bdft["estimator"] == "mimo-periodic" and bdft["n_averages"] == 2
     assert op.get(f"/runs/{run['id']}/frf", params={"name": "h_cd"}).status_code == 409
+
+
+def test_a_prediction_from_the_runs_of_a_campaign(live):
+    op = live.client("operator")
+    sid = op.post("/subjects", json={**SUBJECT, "code": "P01"}).json()["id"]
+    ids = {}
+    for test in ("fdft", "bdft"):
+        ids[test] = op.post("/runs", json={"test": test, "subject_id": sid, **SHORT}).json()["id"]
+        assert wait_state(op, ids[test], {"done", "aborted", "failed"})["state"] == "done"
+    body = {"bdft_run": ids["bdft"], "fdft_run": ids["fdft"], "mc_draws": 500,
+            "change": {"kind": "deltas", "d_inertia_kgm2": 0.1, "d_static_moment_kgm": 0.05}}
+    r = op.post("/predictions", json=body)
+    assert r.status_code == 201, r.text
+    doc = strict_json.loads(op.get(f"/predictions/{r.json()['id']}").content)
+    frf = load_frf(json.dumps(doc["h_bdft"]))
+    assert frf.estimator == "prediction" and frf.hv.size == len(doc["freq_hz"]) == 71
+    assert doc["inputs"]["h_bdft"]["run"] == ids["bdft"] and len(doc["kappa"]) == 71
+    assert [p["id"] for p in live.client("viewer").get("/predictions").json()] == [doc["id"]]
+    # the runs swapped: neither holds what its role needs
+    swapped = op.post("/predictions", json={**body, "bdft_run": ids["fdft"],
+                                            "fdft_run": ids["bdft"]})
+    assert swapped.status_code == 409 and "h_bdft" in swapped.json()["detail"]
+    assert op.post("/predictions", json={**body, "bdft_run": 9999}).status_code == 404
+    unstable = op.post("/predictions", json={**body, "change": {"kind": "deltas",
+                                                                "d_stiffness_nm": -50.0}})
+    assert unstable.status_code == 409 and "statically unstable" in unstable.json()["detail"]
+    posture = op.post("/predictions", json={**body, "change": {"kind": "lever",
+                                                               "theta0_deg": 30.0}})
+    assert posture.status_code == 422 and "theta0_deg" in posture.text
+    assert live.client("viewer").post("/predictions", json=body).status_code == 403
+    assert op.get("/predictions/77").status_code == 404
