@@ -77,6 +77,9 @@ class PageViews:
         runs = [r.to_dict() for r in reversed(self.catalog.runs()[-50:])]
         return render("_runs.html", runs=runs, subjects=subjects)
 
+    def predictions(self, store) -> str:
+        return render("_predictions.html", predictions=list(reversed(store.all()))[:50])
+
     def subjects(self, who: Principal) -> str:
         subjects = [s.to_dict() for s in self.catalog.subjects()]
         done = {s["id"]: self.mgr.decomposition_ready(s["id"]) for s in subjects}

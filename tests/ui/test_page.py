@@ -186,3 +186,28 @@ def test_the_combined_run_shows_both_controls_and_both_frfs(page_as, server, tmp
     doc = frf.json()
     assert doc["name"] == "h_bdft" and doc["estimator"] == "mimo-periodic"
     assert n_lines == len(doc["freq_hz"]) == 35  # 0.6 … 7.4 Hz at 0.2 Hz: the seat's FRF drawn
+
+
+def test_a_lever_prediction_is_listed_and_drawn_like_a_run(page_as, server, tmp_path):
+    op = server.client("operator")
+    sid = op.post("/subjects", json={"code": "P09", "sex": "male", "age_years": 40,
+                                     "mass_kg": 80, "height_m": 1.80}).json()["id"]
+    ids = {}
+    for test in ("fdft", "bdft"):
+        ids[test] = op.post("/runs", json={"test": test, "subject_id": sid, "averages": 3,
+                                           "record_s": 10.0}).json()["id"]
+        assert wait_state(op, ids[test], {"done", "aborted", "failed"})["state"] == "done"
+    r = op.post("/predictions", json={"bdft_run": ids["bdft"], "fdft_run": ids["fdft"],
+                                      "mc_draws": 200, "change": {
+                                          "kind": "deltas", "d_inertia_kgm2": 0.2}})
+    assert r.status_code == 201, r.text
+    pid = r.json()["id"]
+    page = page_as("viewer")  # reading and plotting need no operator
+    page.wait_for_selector(f"#prediction-row-{pid}", timeout=15_000)
+    assert "d_inertia_kgm2 +0.2" in page.inner_text(f"#prediction-row-{pid}")
+    page.click(f"#prediction-row-{pid} button.plot-prediction")
+    page.wait_for_function(
+        "document.getElementById('bode-title').textContent.startsWith('prediction')")
+    assert page.evaluate("window.BENCH.plots['bode-gain'].data[0].length") == 71
+    page.screenshot(path=str(tmp_path / "prediction-1280.png"), full_page=True)
+    assert page.console_errors == []

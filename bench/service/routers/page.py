@@ -63,6 +63,7 @@ def page(request: Request, tokens: TokensDep, views: Views) -> HTMLResponse:
     return HTMLResponse(render(
         "index.html", who=who, can_act=can_act(who), busy=views.mgr.busy, tests=ALL_TESTS,
         subjects=subjects, rig=views.rig(), run=views.run(who), runs=views.runs(),
+        predictions=views.predictions(request.app.state.predictions),
         subject_panel=views.subjects(who), simulated=views.mgr.session.sim is not None))
 
 
@@ -97,6 +98,11 @@ def ui_add_subject(who: Operator, actions: ActionsDep, views: Views,
                              "mass_kg": mass_kg, "height_m": height_m})
     actions.add_subject(body, who)
     return HTMLResponse(views.subjects(who))
+
+
+@router.get("/ui/predictions")
+def ui_predictions(request: Request, who: Viewer, views: Views) -> HTMLResponse:
+    return HTMLResponse(views.predictions(request.app.state.predictions))
 
 
 @router.get("/ui/subject-options")

@@ -105,6 +105,17 @@
       d.freq_hz, mag(h), d.gain_ci95.lo, d.gain_ci95.hi, deg(h), d.phase_ci95_deg.map((v) => (v === null ? 180 : v)), d.coherence);
   }
 
+  // a lever prediction, drawn like a run's final FRF: the predicted H_BDFT and its 95 % bands
+  async function plotPrediction(id) {
+    const r = await fetch("/predictions/" + id, { credentials: "same-origin" });
+    if (!r.ok) { showError((await r.json()).detail); return; }
+    const d = await r.json(), p = d.h_bdft, h = cplx(p.hv);
+    window.BENCH.unit = "rad/(m/s²)";
+    drawBode("prediction #" + id + ": H_BDFT on the new lever (runs " + d.inputs.h_bdft.run +
+      ", " + d.inputs.h_fdft.run + ")", p.freq_hz, mag(h), p.gain_ci95.lo, p.gain_ci95.hi, deg(h),
+      p.phase_ci95_deg.map((v) => (v === null ? 180 : v)), null);
+  }
+
   async function plotDecomposition(id) {
     const r = await fetch("/ui/subjects/" + id + "/decomposition", { credentials: "same-origin" });
     if (!r.ok) { showError((await r.json()).detail); return; }
@@ -157,6 +168,7 @@
     const t = evt.target;
     if (t.classList.contains("plot-run")) plotRun(t.dataset.run, t.dataset.frf);
     if (t.classList.contains("plot-decomp")) plotDecomposition(t.dataset.subject);
+    if (t.classList.contains("plot-prediction")) plotPrediction(t.dataset.prediction);
   });
   // each action enabled only when it applies: abort while a run is in progress, start while
   // none is (the run fragment says which); a viewer has none (the server refuses them anyway)
