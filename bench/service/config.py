@@ -24,6 +24,8 @@ class ServiceConfig(BaseModel):
         "thread", description="the embedded rig in a thread (starts faster; the default), or "
         "in a process of its own (faster on an idle machine)")
     rig_config: Path | None = Field(None, description="rig TOML; set to use an external rig")
+    sim_lever: Path | None = Field(None, description="the embedded simulated rig's lever: a "
+                                   "TOML file with a [lever] table (a prototype to measure)")
     seed: int = 0
 
     @property

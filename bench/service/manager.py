@@ -23,6 +23,7 @@ from analysis.frf_io import load_frf
 from bench.service.catalog import Catalog, RunRow, RunRowState
 from bench.service.config import ServiceConfig
 from bench.session import Session, open_session
+from drivers.config import load_lever
 from protocols.campaign import (
     PROTOCOLS,
     CampaignResult,
@@ -122,8 +123,9 @@ class RunManager:
         if self.config.rig_config is not None:
             self.session = open_session(sim=None, config_path=str(self.config.rig_config))
         else:
+            lever = load_lever(self.config.sim_lever) if self.config.sim_lever else None
             self.session = open_session(sim=self.config.sim, seed=self.config.seed,
-                                        transport=self.config.sim_transport)
+                                        transport=self.config.sim_transport, lever=lever)
             if self.config.sim == "fast":  # virtual time: let the nodes report once
                 clock = self.session.rig.clock
                 with RIG_LOCK:

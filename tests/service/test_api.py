@@ -226,3 +226,18 @@ def test_a_prediction_from_the_runs_of_a_campaign(live):
     assert posture.status_code == 422 and "theta0_deg" in posture.text
     assert live.client("viewer").post("/predictions", json=body).status_code == 403
     assert op.get("/predictions/77").status_code == 404
+
+
+def test_the_service_measures_a_prototype_lever_on_its_simulated_rig(tmp_path):
+    lever = tmp_path / "proto.toml"
+    lever.write_text("[lever]\ndamping_nms_per_rad = 0.35\nmass_kg = 4.0\n")
+    server = LiveServer(tmp_path, sim_lever=lever).start()
+    try:
+        op = server.client("operator")
+        sid = op.post("/subjects", json=SUBJECT).json()["id"]
+        run_id = op.post("/runs", json={"test": "cd", "subject_id": sid, **SHORT}).json()["id"]
+        assert wait_state(op, run_id, {"done", "aborted", "failed"})["state"] == "done"
+        recorded = op.get(f"/runs/{run_id}/frf").json()["run"]["lever"]
+        assert recorded["damping_nms_per_rad"] == 0.35 and recorded["mass_kg"] == 4.0
+    finally:
+        server.stop()
