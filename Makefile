@@ -40,6 +40,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.drivers --check-s 60
 	$(BIN)/python -m benchmarks.campaign
 	$(BIN)/python -m benchmarks.api
+	$(BIN)/python -m benchmarks.prediction_coverage
 
 clean:
 	rm -rf $(VENV) build *.egg-info
