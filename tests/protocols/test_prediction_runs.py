@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from analysis.decomposition import decompose
 from analysis.frf_io import load_frf
 from analysis.line_errors import line_errors
 from analysis.prediction import LeverChange, monte_carlo, predict, predict_via_decomposition
@@ -39,7 +40,7 @@ def _run(out, test, *, lever=None, seed=0, signal=None, averages=AVERAGES):
 def measured(tmp_path_factory):
     out = tmp_path_factory.mktemp("predict")
     old = {t: _run(out / "old", t, seed=s)[f"h_{t}"]
-           for t, s in (("fdft", 1), ("bdft", 2), ("cd", 3))}
+           for t, s in (("fdft", 1), ("bdft", 2), ("cd", 3), ("b2fol", 9))}
     fdbt = _run(out / "old", "fdbt", seed=4, signal="multisine", averages=6)
     new = {name: _run(out / name.replace(" ", "_"), "bdft", lever=redesign(**kw), seed=5)
            ["h_bdft"] for name, kw in REDESIGNS.items()}
@@ -70,17 +71,23 @@ def test_each_redesign_predicted_then_measured_agrees_within_both_bands(measured
         assert np.all(np.abs(ratio - 1) < 0.10), (frf, ratio.min(), ratio.max())
 
 
-def test_the_two_routes_agree_on_measured_frfs_through_the_reconstruction(measured):
-    cd = load_frf(measured["old"]["cd"])
-    b2 = _inputs(measured)  # B2FOL is not needed by the direct route; build it from the model
-    f0, g0 = b2.fdft.frf, b2.bdft.frf
+def test_the_two_routes_on_measured_frfs_differ_by_the_reconstruction_error(measured):
+    cd, b2 = load_frf(measured["old"]["cd"]), load_frf(measured["old"]["b2fol"])
+    inputs = _inputs(measured)
+    f0, g0 = inputs.fdft.frf, inputs.bdft.frf
     change = LeverChange.between(OLD, redesign(**REDESIGNS["all four"]))
-    # a measured B2FOL is H_BDFT/H_FDFT − H_CDFT for the reconstruction to equal H_BDFT
-    h_b2fol = g0.hv / f0.hv - OLD.h_cdft
-    via = predict_via_decomposition(cd.hv, line_errors(f0), h_b2fol, OLD, change, f0.freq_hz)
+    via = predict_via_decomposition(cd.hv, line_errors(f0), line_errors(b2), OLD, change,
+                                    f0.freq_hz)
+    g0_rec = decompose(cd, f0, b2, OLD.h_cdft).h_bdft  # the reconstructed H_BDFT
+    rec = predict(g0_rec, line_errors(f0), change, f0.freq_hz)
+    np.testing.assert_allclose(via.h_bdft.hv, rec.h_bdft.hv, rtol=1e-12)
+    np.testing.assert_allclose(via.h_fdft.hv, rec.h_fdft.hv, rtol=1e-12)
+    # with the direct H_BDFT, the prediction moves by the reconstruction error / (1 + F₀ΔZ)
     direct = predict(line_errors(g0), line_errors(f0), change, f0.freq_hz)
-    np.testing.assert_allclose(via.h_bdft.hv, direct.h_bdft.hv, rtol=1e-12)
-    np.testing.assert_allclose(via.h_fdft.hv, direct.h_fdft.hv, rtol=1e-12)
+    den = 1 + f0.hv * change.delta_z(f0.freq_hz)
+    np.testing.assert_allclose(direct.h_bdft.hv - via.h_bdft.hv, (g0.hv - g0_rec) / den,
+                               rtol=1e-9, atol=1e-15)
+    assert np.max(np.abs(g0.hv / g0_rec - 1)) > 1e-4  # a real difference, not a tautology
 
 
 def test_from_the_combined_tests_two_frfs_with_their_cross_covariance(measured):
