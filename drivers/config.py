@@ -118,16 +118,20 @@ def _describe(exc: ValidationError, source: str) -> str:
     return "\n".join(lines)
 
 
+def _read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise RigConfigError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise RigConfigError(f"{path}: not valid TOML: {exc}") from exc
+
+
 def load_lever(path: str | Path) -> LeverParams:
     """A lever file: a ``[lever]`` table of :class:`~analysis.lever.LeverParams` in TOML
     (a prototype's parameters, or a simulated rig's lever). Errors name the file and key."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise RigConfigError(f"{p}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RigConfigError(f"{p}: not valid TOML: {exc}") from exc
+    data = _read_toml(p)
     if not isinstance(data.get("lever"), dict):
         raise RigConfigError(f"{p}: a lever file has a [lever] table")
     try:
@@ -139,12 +143,7 @@ def load_lever(path: str | Path) -> LeverParams:
 def load_rig_config(path: str | Path) -> RigConfig:
     """Read and validate a rig configuration TOML file."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise RigConfigError(f"{p}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RigConfigError(f"{p}: not valid TOML: {exc}") from exc
+    data = _read_toml(p)
     try:
         return RigConfig.model_validate(data.get("rig", data))
     except ValidationError as exc:

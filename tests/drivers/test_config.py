@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from drivers.config import RigConfig, RigConfigError, load_rig_config
+from drivers.config import RigConfig, RigConfigError, load_lever, load_rig_config
 from drivers.transport import open_can
 
 EXAMPLE = Path(__file__).parents[2] / "deploy" / "rig.example.toml"
@@ -92,3 +92,16 @@ def test_rig_check_keeps_the_files_mavlink_url_when_can_is_given(tmp_path, monke
     assert result.exit_code == 1, result.output
     assert seen["cfg"].can == "virtual://elsewhere"
     assert seen["cfg"].mavlink == "udpout:127.0.0.1:14999"
+
+
+@pytest.mark.parametrize("body, match", [
+    ("[lever]\nmass_kg = -1\n", r"lever: mass_kg: Input should be greater than 0"),
+    ("mass_kg = 4\n", r"a lever file has a \[lever\] table"),
+    ("[lever]\nk_lever_nm_per_rad = 0.1\n", r"not positive: the lever would fall over"),
+])
+def test_bad_lever_files_name_file_key_and_reason(tmp_path, body, match):
+    path = tmp_path / "lever.toml"
+    path.write_text(body)
+    with pytest.raises(RigConfigError, match=match) as info:
+        load_lever(path)
+    assert str(path) in str(info.value)
