@@ -7,6 +7,7 @@ the clock, and nowhere else.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 from drivers.can_layer import CanLayer
@@ -30,6 +31,8 @@ class RigConnection:
     shaker: ShakerDriver
     platform: PlatformDriver | None
     _heartbeats: HeartbeatThread | None = field(default=None, repr=False)
+    #: one run at a time on this rig (two rigs in one process do not refuse each other)
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     @classmethod
     def open(cls, config: RigConfig, *, simulated_time: bool,

@@ -34,10 +34,7 @@ from protocols.recording import RunRecorder
 from protocols.result import RunResult
 from protocols.states import RunState
 
-__all__ = ["RIG_LOCK", "Abort", "RunResult", "TestRunner", "estimate_summary"]
-
-#: One run at a time on the rig.
-RIG_LOCK = threading.Lock()
+__all__ = ["Abort", "RunResult", "TestRunner", "estimate_summary"]
 
 
 class TestRunner:
@@ -67,7 +64,7 @@ class TestRunner:
         if problem is not None:  # refused before anything moves
             result.reason = problem
             return result
-        if not RIG_LOCK.acquire(blocking=False):
+        if not self.rig.lock.acquire(blocking=False):
             result.reason = "rig busy: another run holds it"
             return result
         try:
@@ -79,4 +76,4 @@ class TestRunner:
                              trail=trail)
             return RunEngine().execute(plan_for(definition), ctx)
         finally:
-            RIG_LOCK.release()
+            self.rig.lock.release()

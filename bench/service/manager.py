@@ -34,7 +34,7 @@ from protocols.definition import load_definition
 from protocols.operator import ConfirmedOperator
 from protocols.recording import recover
 from protocols.result import RunResult
-from protocols.runner import RIG_LOCK, TestRunner
+from protocols.runner import TestRunner
 from protocols.states import RunState
 from sim_hw.model.params import Subject
 
@@ -128,7 +128,7 @@ class RunManager:
                                         transport=self.config.sim_transport, lever=lever)
             if self.config.sim == "fast":  # virtual time: let the nodes report once
                 clock = self.session.rig.clock
-                with RIG_LOCK:
+                with self.session.rig.lock:
                     clock.advance(clock.seconds(0.3))
 
     def stop(self) -> None:
@@ -168,7 +168,7 @@ class RunManager:
         if subject is None:
             raise KeyError(f"no subject {subject_id}")
         with self._lock:
-            if self.busy or RIG_LOCK.locked():
+            if self.busy or self.session.rig.lock.locked():
                 raise Busy("the rig is busy with another run")
             safety = self.session.rig.layer.safety
             if safety is not None and safety.estop:
