@@ -598,6 +598,89 @@ def predict_cmd(
     console.print(f"prediction: {doc}\nreport: {page}")
 
 
+@app.command("sweep")
+def sweep_cmd(
+    target: str = typer.Argument(..., help="a sweep file (TOML), or `report`"),
+    folder: str = typer.Argument(None, help="with `report`: the sweep's --out folder"),
+    out: str = typer.Option("sweep", "--out", help="where rows and results.parquet go"),
+    scheduler: str = typer.Option(None, "--scheduler", help="a dask scheduler, e.g. "
+                                  "tcp://HOST:8786 [default: DASK_SCHEDULER_ADDRESS, else a "
+                                  "LocalCluster]"),
+    workers: int = typer.Option(None, "--workers", min=1, help="LocalCluster workers "
+                                "[default: the cores]"),
+    resume: bool = typer.Option(False, "--resume", help="run only the keys without a row"),
+    serial: bool = typer.Option(False, "--serial", help="no cluster: one task after another"),
+    dashboard: bool = typer.Option(False, "--dashboard", help="the LocalCluster's dashboard"),
+    target_db: float = typer.Option(0.5, "--target-db", help="report: the error (p90 dB of "
+                                    "H_BDFT over the band) 95 % of pilots must stay within"),
+) -> None:
+    """Plan a study: run a sweep of virtual tests or campaigns on dask.distributed, or
+    `bench sweep report DIR` to draw error against pilot time and name the best design."""
+    if target == "report":
+        from bench.sweep.report import write_report as sweep_report
+
+        try:
+            path, best = sweep_report(Path(folder or out), target_db)
+        except (ValueError, OSError) as exc:
+            console.print(f"[red]cannot report:[/red] {exc}")
+            raise typer.Exit(2) from exc
+        console.print(best)
+        console.print(f"report: {path}")
+        return
+    _run_sweep(target, Path(out), scheduler, workers, resume, serial, dashboard)
+
+
+def _run_sweep(file: str, out: Path, scheduler, workers, resume, serial, dashboard) -> None:
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeRemainingColumn)
+
+    from bench.sweep.design import SweepError, design, load_sweep
+    from bench.sweep.engine import connect, run_serially, run_sweep
+
+    try:
+        sweep = load_sweep(file)
+        tasks = design(sweep, file)
+        client = None if serial else connect(scheduler, n_workers=workers,
+                                             dashboard=dashboard)
+    except SweepError as exc:
+        console.print(f"[red]cannot sweep:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    counts = {"failed": 0}
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("failed {task.fields[failed]}"), TimeRemainingColumn())
+    try:
+        if client is not None and client.dashboard_link and dashboard:
+            console.print(f"dashboard: {client.dashboard_link}")
+        with Progress(*columns, console=console) as progress:
+            bar = progress.add_task(sweep.name, total=len(tasks), failed=0)
+
+            def on_event(event, task, detail):
+                if event == "failed":
+                    counts["failed"] += 1
+                    console.print(f"[red]failed[/red] {task.key} {task.params()}: {detail}")
+                progress.update(bar, advance=1, failed=counts["failed"])
+
+            run = (lambda **kw: run_serially(sweep, tasks, out, **kw)) if client is None else \
+                (lambda **kw: run_sweep(sweep, tasks, out, client, **kw))
+            try:
+                outcome = run(resume=resume, on_event=on_event)
+            except SweepError as exc:
+                console.print(f"[red]cannot sweep:[/red] {exc}")
+                raise typer.Exit(2) from exc
+            progress.update(bar, completed=len(outcome.done) + len(outcome.skipped)
+                            + len(outcome.failed))
+    finally:
+        if client is not None:
+            cluster = client.cluster
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    console.print(f"{len(outcome.done)} run, {len(outcome.skipped)} filed before, "
+                  f"{len(outcome.failed)} failed; results: {outcome.results}")
+    if outcome.failed:
+        raise typer.Exit(1)
+
+
 @app.command("export")
 def export(frf_json: str = typer.Argument(..., help="an FRF JSON file (<run>.frf.json)"),
            uff: str = typer.Option(None, "--uff", help="write a UFF 58 file here "

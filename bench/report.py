@@ -15,7 +15,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["bode_png", "distortion_png", "write_report"]
+__all__ = ["bode_png", "distortion_png", "png_base64", "write_report"]
+
+
+def png_base64(fig) -> str:
+    """``fig`` laid out, as a base64 PNG for an ``<img>`` of a self-contained page; closed."""
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode()
 
 
 def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit: str) -> str:
@@ -58,11 +67,7 @@ def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit
     ax_c.set_ylim(0, 1.05)
     ax_c.set_xlabel("frequency [Hz]")
     ax_c.grid(True, alpha=0.3)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    return base64.b64encode(buf.getvalue()).decode()
+    return png_base64(fig)
 
 
 def distortion_png(runs: dict[str, Any]) -> str | None:
@@ -84,11 +89,7 @@ def distortion_png(runs: dict[str, Any]) -> str | None:
         ax.legend(fontsize=7, loc="lower left")
     axes[0, 0].set_title("Output per line: nonlinear distortion and noise on unexcited lines")
     axes[-1, 0].set_xlabel("frequency [Hz]")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    return base64.b64encode(buf.getvalue()).decode()
+    return png_base64(fig)
 
 
 def _runs_table(runs: dict[str, Any]) -> str:
