@@ -41,6 +41,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.campaign
 	$(BIN)/python -m benchmarks.api
 	$(BIN)/python -m benchmarks.prediction_coverage
+	$(BIN)/python -m benchmarks.sweep
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -74,7 +74,8 @@ def _todo(tasks: list[Task], out: Path, resume: bool) -> tuple[list[Task], list[
 
 
 def run_sweep(sweep: SweepFile, tasks: list[Task], out: Path, client, *, resume: bool = False,
-              on_event: Callable[[str, Task, Any], None] | None = None) -> SweepOutcome:
+              on_event: Callable[[str, Task, Any], None] | None = None,
+              transport: str = "thread") -> SweepOutcome:
     """Every task not yet filed, on ``client``; rows filed as their futures complete."""
     from distributed import as_completed
 
@@ -82,7 +83,7 @@ def run_sweep(sweep: SweepFile, tasks: list[Task], out: Path, client, *, resume:
     outcome = SweepOutcome(skipped=skipped)
     (out / "failed").mkdir(parents=True, exist_ok=True)
     by_key = {t.key: t for t in todo}
-    futures = [client.submit(run_task, t, key=f"bdft-sweep-{t.key}", pure=False)
+    futures = [client.submit(run_task, t, transport, key=f"bdft-sweep-{t.key}", pure=False)
                for t in todo]
     for fut in as_completed(futures):
         task = by_key[fut.key.removeprefix("bdft-sweep-")]

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from analysis.decomposition import DEFAULT_BANDS_HZ
+from analysis.decomposition import DEFAULT_BANDS_HZ, decompose
 from bench.session import open_session
 from bench.sweep.design import OPTIONS, Task, definitions_for
 from protocols.runner import TestRunner
@@ -39,18 +39,20 @@ def error_columns(name: str, freq_hz: np.ndarray, estimate: np.ndarray, exact: n
     return out
 
 
-def run_task(task: Task) -> dict[str, Any]:
-    """Run ``task`` and return its row (raises if a run does not finish)."""
+def run_task(task: Task, transport: str = "thread") -> dict[str, Any]:
+    """Run ``task`` and return its row (raises if a run does not finish). ``transport``: the
+    simulated rig in a thread of the worker, or in a process of its own; the row does not
+    depend on it."""
     definitions = definitions_for(dict(task.options), task.test)
     row: dict[str, Any] = {"key": task.key, "software": SOFTWARE_VERSION, "test": task.test,
                            "pilot_seed": task.pilot_seed, "realism": task.realism,
                            "seed": task.seed}
     row.update({k: dict(task.options).get(k) for k in OPTIONS})
     pilot_s = rig_s = 0.0
-    stops, errors = {}, {}
+    stops, errors, frfs, pilots = {}, {}, {}, {}
     with tempfile.TemporaryDirectory(prefix="bdft-sweep-") as out, \
             open_session(sim="fast", seed=task.pilot_seed, realism=task.realism == "on",
-                         transport="thread") as session:
+                         transport=transport) as session:
         runner = TestRunner(session.rig, session.operator, out, seed=task.seed)
         fs = session.rig.config.fs_hz
         for test, d in definitions.items():
@@ -66,6 +68,13 @@ def run_task(task: Task) -> dict[str, Any]:
             for name, frf in run.frfs.items():
                 exact = exact_frfs(frf.freq_hz, session.physics, pilot)[name]
                 errors.update(error_columns(name, frf.freq_hz, frf.hv, exact))
+                frfs[test], pilots[test] = frf, pilot
+        if task.test == "campaign":  # H_ADM from CD and FDFT, against the FDFT pilot's
+            f = frfs["fdft"].freq_hz
+            adm = decompose(frfs["cd"], frfs["fdft"], frfs["b2fol"],
+                            session.physics.lever.h_cdft).h_adm
+            exact = exact_frfs(f, session.physics, pilots["fdft"])["h_adm"]
+            errors.update(error_columns("h_adm", f, adm, exact))
     row.update({"pilot_s": pilot_s, "rig_s": rig_s,
                 "stop_reasons": "; ".join(f"{t}: {s}" for t, s in stops.items())})
     row.update(errors)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import configparser
 import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 from typer.testing import CliRunner
@@ -39,6 +41,16 @@ def test_units_run_real_bench_commands():
         options = [a for a in argv[2:] if a.startswith("--")]
         for opt in options:
             assert opt in result.output, f"{unit}: {opt} is not an option of bench {argv[1]}"
+    for unit, command in (("bdft-dask-scheduler.service", "scheduler"),
+                          ("bdft-dask-worker.service", "worker")):
+        argv = _exec_start(DEPLOY / unit)
+        assert argv[0].endswith("/dask") and argv[1] == command
+        # every option exists in the installed distributed's own command line
+        cli = subprocess.run([sys.executable, "-m", f"distributed.cli.dask_{command}",
+                              "--help"], capture_output=True, text=True, timeout=60)
+        for opt in (a for a in argv[2:] if a.startswith("--")):
+            assert opt in cli.stdout, f"{unit}: {opt} is not an option of dask {command}"
+        assert any(a.startswith("tls://") for a in argv) or "tls" in argv  # never plain tcp
     can_unit = _exec_start(DEPLOY / "bdft-can0.service")
     script = DEPLOY / Path(can_unit[0]).name
     assert script.exists() and "bitrate 1000000" in script.read_text()
