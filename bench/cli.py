@@ -611,8 +611,8 @@ def sweep_cmd(
     resume: bool = typer.Option(False, "--resume", help="run only the keys without a row"),
     serial: bool = typer.Option(False, "--serial", help="no cluster: one task after another"),
     dashboard: bool = typer.Option(False, "--dashboard", help="the LocalCluster's dashboard"),
-    target_db: float = typer.Option(0.5, "--target-db", help="report: the error (p90 dB of "
-                                    "H_BDFT over the band) 95 % of pilots must stay within"),
+    target_db: float = typer.Option(0.5, "--target-db", help="report: the error (every FRF's "
+                                    "p90 dB over the band) 95 % of pilots must stay within"),
 ) -> None:
     """Plan a study: run a sweep of virtual tests or campaigns on dask.distributed, or
     `bench sweep report DIR` to draw error against pilot time and name the best design."""
@@ -647,18 +647,24 @@ def _run_sweep(file: str, out: Path, scheduler, workers, resume, serial, dashboa
         raise typer.Exit(2) from exc
     counts = {"failed": 0}
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("running {task.fields[running]}"),
                TextColumn("failed {task.fields[failed]}"), TimeRemainingColumn())
+
+    def running() -> int:
+        if client is None:
+            return 1
+        return sum(len(tasks) for tasks in client.processing().values())
     try:
         if client is not None and client.dashboard_link and dashboard:
             console.print(f"dashboard: {client.dashboard_link}")
         with Progress(*columns, console=console) as progress:
-            bar = progress.add_task(sweep.name, total=len(tasks), failed=0)
+            bar = progress.add_task(sweep.name, total=len(tasks), failed=0, running=0)
 
             def on_event(event, task, detail):
                 if event == "failed":
                     counts["failed"] += 1
                     console.print(f"[red]failed[/red] {task.key} {task.params()}: {detail}")
-                progress.update(bar, advance=1, failed=counts["failed"])
+                progress.update(bar, advance=1, failed=counts["failed"], running=running())
 
             run = (lambda **kw: run_serially(sweep, tasks, out, **kw)) if client is None else \
                 (lambda **kw: run_sweep(sweep, tasks, out, client, **kw))

@@ -28,7 +28,9 @@ __all__ = ["OPTIONS", "SweepError", "SweepFile", "Task", "definitions_for", "des
 #: The campaign options a sweep may vary, spelled as the command line's (``--record-s`` …).
 OPTIONS = ("signal", "averages", "record_s", "precision_db", "match", "level", "lines")
 
-RUNNABLE = (*ALL_TESTS, "campaign")
+#: what a task runs: one test, the separate campaign, or the combined one (CD, B2FOL, fdbt)
+CAMPAIGNS = {"campaign": "separate", "combined": "combined"}
+RUNNABLE = (*ALL_TESTS, *CAMPAIGNS)
 
 
 class SweepError(ValueError):
@@ -158,7 +160,8 @@ def design(sweep: SweepFile, source: str = "sweep") -> list[Task]:
 def definitions_for(options: dict[str, Any], test: str) -> dict[str, TestDefinition]:
     """The definitions a task runs (one test, or a campaign's four), with its options;
     ``ValueError`` when a combination cannot run."""
-    tests = PROTOCOLS["separate"] if test == "campaign" else (test,)
+    campaign = test in CAMPAIGNS
+    tests = PROTOCOLS[CAMPAIGNS[test]] if campaign else (test,)
     acquisition = {k: options.get(k) for k in ("averages", "record_s", "precision_db")}
     excitation = {"signal": options.get("signal"), "match": options.get("match"),
                   "lines": options.get("lines"), "level_rms": options.get("level")}
@@ -167,7 +170,9 @@ def definitions_for(options: dict[str, Any], test: str) -> dict[str, TestDefinit
     out = {}
     for t in tests:
         d = load_definition(t).with_acquisition(**acquisition)
-        out[t] = campaign_excitation(d, **excitation)[0] if test == "campaign" \
+        if campaign and t == "fdbt" and excitation["signal"] is None:
+            excitation = {**excitation, "signal": "multisine"}  # it measures with multisines
+        out[t] = campaign_excitation(d, **excitation)[0] if campaign \
             else d.with_excitation(**excitation)
         problem = out[t].problem_at(FS_HZ)
         if problem:

@@ -2,8 +2,9 @@
 design that meets a target at the least pilot time.
 
 A design is one combination of the options (and test); its pilot time is the mean over its
-virtual pilots, its error the 95th percentile over them of each row's p90 error of H_BDFT
-over the whole band (of H_ADM too, for campaigns): "within ±X dB for 95 % of the pilots".
+virtual pilots, its error the 95th percentile over them of each row's largest p90 error over
+the whole band among the FRFs it measured (H_BDFT, and H_ADM for a campaign, …): "every FRF
+within ±X dB for 95 % of the pilots".
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from bench.sweep.design import OPTIONS
 
 __all__ = ["designs", "pareto", "write_report"]
 
-_ERRORS = ("h_bdft_0.5-7.5_p90_db", "h_adm_0.5-7.5_p90_db")
+_WHOLE_BAND_P90 = "_0.5-7.5_p90_db"
 
 
 def designs(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -29,8 +30,8 @@ def designs(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                           []).append(r)
     out = []
     for key, members in groups.items():
-        errs = [max(r[c] for c in _ERRORS if r.get(c) is not None) for r in members
-                if any(r.get(c) is not None for c in _ERRORS)]
+        errs = [max(v for c, v in r.items() if c.endswith(_WHOLE_BAND_P90) and v is not None)
+                for r in members]
         out.append({"design": {k: v for k, v in key if v is not None},
                     "n": len(members), "pilot_s": float(np.mean([r["pilot_s"] for r in members])),
                     "error_db": float(np.percentile(errs, 95)) if errs else float("nan")})

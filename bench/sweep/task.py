@@ -14,7 +14,7 @@ import numpy as np
 
 from analysis.decomposition import DEFAULT_BANDS_HZ, decompose
 from bench.session import open_session
-from bench.sweep.design import OPTIONS, Task, definitions_for
+from bench.sweep.design import CAMPAIGNS, OPTIONS, Task, definitions_for
 from protocols.runner import TestRunner
 from protocols.version import SOFTWARE_VERSION
 from sim_hw.model.exact import exact_frfs
@@ -68,12 +68,12 @@ def run_task(task: Task, transport: str = "thread") -> dict[str, Any]:
             for name, frf in run.frfs.items():
                 exact = exact_frfs(frf.freq_hz, session.physics, pilot)[name]
                 errors.update(error_columns(name, frf.freq_hz, frf.hv, exact))
-                frfs[test], pilots[test] = frf, pilot
-        if task.test == "campaign":  # H_ADM from CD and FDFT, against the FDFT pilot's
-            f = frfs["fdft"].freq_hz
-            adm = decompose(frfs["cd"], frfs["fdft"], frfs["b2fol"],
+                frfs[name], pilots[name] = frf, pilot
+        if task.test in CAMPAIGNS:  # H_ADM from CD and FDFT, against the FDFT pilot's
+            f = frfs["h_fdft"].freq_hz
+            adm = decompose(frfs["h_cd"], frfs["h_fdft"], frfs["h_b2fol"],
                             session.physics.lever.h_cdft).h_adm
-            exact = exact_frfs(f, session.physics, pilots["fdft"])["h_adm"]
+            exact = exact_frfs(f, session.physics, pilots["h_fdft"])["h_adm"]
             errors.update(error_columns("h_adm", f, adm, exact))
     row.update({"pilot_s": pilot_s, "rig_s": rig_s,
                 "stop_reasons": "; ".join(f"{t}: {s}" for t, s in stops.items())})

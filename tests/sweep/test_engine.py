@@ -21,6 +21,13 @@ from bench.sweep.design import SweepError, design, load_sweep
 from bench.sweep.engine import connect, run_serially, run_sweep
 from tests.sim.host import free_port
 
+_SERIAL_OUT: list[Path] = []
+
+
+def serial_rows_out() -> Path:
+    return _SERIAL_OUT[-1]
+
+
 SWEEP = """name = "engine-test"
 seed = 3
 [grid]
@@ -46,6 +53,7 @@ def serial_rows(sweep, tmp_path_factory):
     out = tmp_path_factory.mktemp("serial")
     outcome = run_serially(s, tasks, out)
     assert not outcome.failed and len(outcome.done) == 4
+    _SERIAL_OUT.append(out)
     return pq.read_table(outcome.results).to_pylist()
 
 
@@ -159,3 +167,17 @@ def test_a_wrong_scheduler_address_fails_within_seconds_naming_it(tmp_path):
     assert time.monotonic() - t0 < 5.0
     assert r.exit_code == 2 and address in " ".join(r.output.split())
     assert not (tmp_path / "o").exists()
+
+
+def test_the_report_names_the_least_pilot_time_meeting_the_target(serial_rows):
+    out = serial_rows_dir = serial_rows_out()
+    r = CliRunner().invoke(app, ["sweep", "report", str(out), "--target-db", "5"])
+    assert r.exit_code == 0, r.output
+    text = " ".join(r.output.split())
+    # two designs (2 and 3 averages), two pilots each: the shorter one meets ±5 dB
+    assert "least pilot time within ±5 dB for 95 % of pilots: averages=2" in text
+    assert "N = 2" in text
+    page = (serial_rows_dir / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 1 and "Pareto" in page
+    r = CliRunner().invoke(app, ["sweep", "report", str(out), "--target-db", "0.0001"])
+    assert r.exit_code == 0 and "no design stays within" in r.output
