@@ -26,7 +26,7 @@ from bench.sweep.task import run_task
 
 __all__ = ["SweepOutcome", "assemble", "connect", "rows", "run_serially", "run_sweep"]
 
-CONNECT_TIMEOUT_S = 4.0
+CONNECT_TIMEOUT_S = 2.0  # a scheduler answers within milliseconds; retries fill the rest
 #: the rows' leading columns; the others follow in name order
 _FIRST = ("key", "software", "test", "pilot_seed", "realism", "seed")
 
