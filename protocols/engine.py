@@ -33,7 +33,6 @@ from protocols.recording import RunRecorder
 from protocols.result import RunResult
 from protocols.states import EXCITING, RunState, RunStateMachine
 
-
 __all__ = ["RUN_ENDING_ERRORS", "Plan", "RunContext", "RunEngine", "Step"]
 
 #: What ends a run as aborted or failed (anything else is a bug: it is raised after clean-up).
