@@ -772,7 +772,7 @@ def demo(out: str = _OUT) -> None:
     campaign(sim="fast", sim_transport="process", can_url=None, mavlink=None, config=None,
              pilot="", averages=None, record_s=None, overlap=None, level=None, signal=None,
              lines=None, match=None, precision_db=None, precision_deg=None, seed=0,
-             realism="off", yes=False, out=out, combined=False)
+             realism="off", yes=False, out=out, sim_lever=None, combined=False)
 
 
 if __name__ == "__main__":

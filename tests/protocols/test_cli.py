@@ -77,3 +77,27 @@ def _messages(path):
     with open(path, "rb") as f:
         return [(channel.topic, message.data)
                 for _, channel, message in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def test_demo_gives_the_campaign_a_value_for_every_option(monkeypatch, tmp_path):
+    """`bench demo` calls the campaign command as a function: an option it leaves out would
+    arrive as typer's OptionInfo, not its default (it did, once: --sim-lever)."""
+    import inspect
+
+    import bench.cli as cli
+
+    seen = {}
+
+    def stop(*args):
+        seen["args"] = args
+        raise typer.Exit(0)
+
+    monkeypatch.setattr(cli, "_prestart_rig", lambda *a: None)
+    monkeypatch.setattr(cli, "_session", stop)
+    r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    assert seen["args"] and not any(isinstance(a, typer.models.OptionInfo)
+                                    for a in seen["args"])
+    campaign_params = set(inspect.signature(cli.campaign).parameters)
+    source = inspect.getsource(cli.demo)
+    assert all(f"{name}=" in source for name in campaign_params), campaign_params
