@@ -33,6 +33,9 @@ class LeverParams(BaseModel):
     mass_kg: float = Field(3.776, gt=0)
     x_cg_m: float = Field(0.320, gt=0, description="centre of gravity from the pivot")
     j_cg_kgm2: float = Field(0.092, ge=0, description="inertia about the centre of gravity")
+    # the lever's own reference angle; the host's calibration (icd.defaults.THETA0_DEG) starts
+    # from the same paper value, deliberately a second instance: the two leaves never import
+    # each other, and a calibration may be wrong about a lever
     theta0_deg: float = Field(22.0, gt=-90, lt=90, description="reference angle above horizontal")
     spring_k_n_per_m: float = Field(1500.0, ge=0, description="balancing spring stiffness")
     spring_r_m: float = Field(0.065, ge=0, description="spring lever arm at the pivot")
