@@ -20,7 +20,7 @@ def test_example_configuration_loads_with_icd_defaults():
     assert cfg.limits.heave_m <= 0.15
 
 
-@pytest.mark.parametrize("body, match", [
+@pytest.mark.parametrize("load, body, match", [(load_rig_config, *case) for case in [
     ("[rig]\ncan = 'udp_multicast://x'\n", r"can: .*scheme"),
     ("[rig]\ncan = 'socketcand://127.0.0.1/can0'\n", r"can: .*HOST:PORT/CHANNEL"),
     ("[rig.limits]\ndrive_v = -1\n", r"limits\.drive_v: Input should be greater than 0"),
@@ -30,12 +30,16 @@ def test_example_configuration_loads_with_icd_defaults():
     ("[rig\n", r"not valid TOML"),
     ("[rig]\nmavlink = 'serial:/dev/ttyS0'\n", r"mavlink: .*udpout"),
     ("[rig.virtual_time]\nstep_s = 0.25\n", r"virtual_time\.step_s: Input should be less than 0\.25"),
-])
-def test_bad_files_name_key_and_reason(tmp_path, body, match):
-    path = tmp_path / "rig.toml"
+]] + [(load_lever, *case) for case in [  # a lever file: a prototype's, or the simulated rig's
+    ("[lever]\nmass_kg = -1\n", r"lever: mass_kg: Input should be greater than 0"),
+    ("mass_kg = 4\n", r"a lever file has a \[lever\] table"),
+    ("[lever]\nk_lever_nm_per_rad = 0.1\n", r"not positive: the lever would fall over"),
+]])
+def test_bad_files_name_key_and_reason(tmp_path, load, body, match):
+    path = tmp_path / "config.toml"
     path.write_text(body)
     with pytest.raises(RigConfigError, match=match) as info:
-        load_rig_config(path)
+        load(path)
     assert str(path) in str(info.value)
 
 
@@ -92,16 +96,3 @@ def test_rig_check_keeps_the_files_mavlink_url_when_can_is_given(tmp_path, monke
     assert result.exit_code == 1, result.output
     assert seen["cfg"].can == "virtual://elsewhere"
     assert seen["cfg"].mavlink == "udpout:127.0.0.1:14999"
-
-
-@pytest.mark.parametrize("body, match", [
-    ("[lever]\nmass_kg = -1\n", r"lever: mass_kg: Input should be greater than 0"),
-    ("mass_kg = 4\n", r"a lever file has a \[lever\] table"),
-    ("[lever]\nk_lever_nm_per_rad = 0.1\n", r"not positive: the lever would fall over"),
-])
-def test_bad_lever_files_name_file_key_and_reason(tmp_path, body, match):
-    path = tmp_path / "lever.toml"
-    path.write_text(body)
-    with pytest.raises(RigConfigError, match=match) as info:
-        load_lever(path)
-    assert str(path) in str(info.value)
