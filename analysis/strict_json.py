@@ -38,10 +38,9 @@ def strict(obj: Any) -> Any:
 
 def dumps(obj: Any, *, default: Callable[[Any], Any] | None = None, **kwargs: Any) -> str:
     """``obj`` as strict JSON text (non-finite numbers as ``null``); ``default`` as in
-    :func:`json.dumps`, applied before the non-finite check."""
-    if default is not None:
-        obj = json.loads(json.dumps(obj, default=default, allow_nan=True))
-    return json.dumps(strict(obj), allow_nan=False, **kwargs)
+    :func:`json.dumps`, for what is neither a JSON type nor numpy (it must not return a
+    non-finite number: that is refused)."""
+    return json.dumps(strict(obj), default=default, allow_nan=False, **kwargs)
 
 
 def _refuse_constant(name: str) -> float:

@@ -570,9 +570,7 @@ def predict_cmd(
             change = LeverChange(**{k: v or 0.0 for k, v in deltas.items()},
                                  theta0_deg=old.theta0_deg)
         direct = read_input("h_bdft", compare).frf if compare else None
-        prediction = run_prediction(inputs, change, mc_draws=draws)
-        if direct is not None:
-            inputs.check()  # the comparison's grid is checked by agreement()
+        prediction = run_prediction(inputs, change, mc_draws=draws)  # checks the inputs
     except (ValueError, RigConfigError) as exc:
         console.print(f"[red]cannot predict:[/red] {exc}")
         raise typer.Exit(2) from exc
