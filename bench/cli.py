@@ -41,10 +41,12 @@ def sim_rig(
     can_port: int = typer.Option(SOCKETCAND_PORT, min=0, max=65535, help="socketcand TCP port"),
     mavlink_port: int = typer.Option(MAVLINK_PORT, min=1, max=65535, help="MAVLink UDP port"),
     control_port: int = typer.Option(CONTROL_PORT, min=0, max=65535, help="control HTTP port"),
-    pilot: str = typer.Option("", help="e.g. sex=female,age=26,mass_kg=53,height_m=1.72,task=relaxed"),
+    pilot: str = typer.Option("", help="e.g. sex=female,age=26,mass_kg=53,height_m=1.72"),
     setup: str = typer.Option("cd", help="initial physical set-up, as a test's: "
                               + ", ".join(ALL_TESTS)),
     seed: int = typer.Option(0, help="random seed of noise and variability"),
+    task: str = typer.Option("relax", help="the task the pilot holds until a run's operator "
+                             "step (POST /setup with a task) says another"),
 ) -> None:
     """Run the simulated rig as its own process until SIGINT/SIGTERM."""
     from sim_hw.model.linear import PhysicalSetup
@@ -59,7 +61,7 @@ def sim_rig(
         initial = PhysicalSetup.for_test(setup)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc
-    config = SimRigConfig(physics=RigPhysics(subject=subject), seed=seed)
+    config = SimRigConfig(physics=RigPhysics(subject=subject, task=_task(task)), seed=seed)
     serve(config, mode="realtime" if realtime else "virtual", can_port=can_port,
           mavlink_port=mavlink_port, control_port=control_port, setup=initial)
 
@@ -242,6 +244,16 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport
                         lever=lever), subject
 
 
+def _task(task: str):
+    from analysis.pilot_model import PilotTask
+
+    try:
+        return PilotTask(task)
+    except ValueError:
+        raise typer.BadParameter(f"unknown task {task!r}: one of {', '.join(PilotTask)}",
+                                 param_hint="--task") from None
+
+
 def _definitions(tests, averages, record_s, overlap, level, signal=None, lines=None,
                  precision_db=None, precision_deg=None, match=None, fs_hz: float = FS_HZ,
                  notes: list[str] | None = None):
@@ -313,7 +325,9 @@ _TRANSPORT = typer.Option("process", "--sim-transport",
 _CAN = typer.Option(None, "--can", help="external rig: CAN URL")
 _MAV = typer.Option(None, "--mavlink", help="external rig: MAVLink URL")
 _CFG = typer.Option(None, "--config", help="external rig: configuration TOML")
-_PILOT = typer.Option("", "--pilot", help="simulated pilot, e.g. sex=female,mass_kg=53,task=relaxed")
+_PILOT = typer.Option("", "--pilot", help="simulated pilot, e.g. sex=female,mass_kg=53")
+_TASK = typer.Option("relax", "--task", help="what the pilot is told to do in the pilot tests: "
+                     "position (resist), relax or force (yield)")
 _AVG = typer.Option(None, "--averages", min=2, help="Welch averages (default 60)")
 _REC = typer.Option(None, "--record-s", min=1.0, help="record length, s (default 10)")
 _OVL = typer.Option(None, "--overlap", min=0.0, max=0.9, help="segment overlap (default 0)")
@@ -344,7 +358,8 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
              overlap: float = _OVL, level: float = _LEVEL, signal: str = _SIGNAL,
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
-             yes: bool = _YES, out: str = _OUT, sim_lever: str = _SIM_LEVER) -> None:
+             yes: bool = _YES, out: str = _OUT, sim_lever: str = _SIM_LEVER,
+             task: str = _TASK) -> None:
     """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json (the combined fdbt:
     OUT/<run id>.h_fdft.frf.json and OUT/<run id>.h_bdft.frf.json)."""
     _prestart_rig(sim, sim_transport, can_url, config)
@@ -354,6 +369,7 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
 
     if test not in ALL_TESTS:
         raise typer.BadParameter(f"one of {', '.join(ALL_TESTS)}", param_hint="TEST")
+    pilot_task = _task(task)
     definition = _definitions([test], averages, record_s, overlap, level, signal, lines,
                               precision_db, precision_deg, match)[test]
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
@@ -362,7 +378,7 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
     with session:
         runner = TestRunner(session.rig, session.operator, out, seed=seed,
                             on_event=_progress_printer())
-        result = runner.run(definition, subject.model_dump(), run_id)
+        result = runner.run(definition, subject.model_dump(), run_id, task=pilot_task)
     console.print(f"{test}: {result.state} {result.reason}".rstrip())
     if result.frf is not None:
         crests = ", ".join(f"{ch} {'-' if c is None else f'{c:.2f}'}"
@@ -384,7 +400,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
              yes: bool = _YES, out: str = _OUT, sim_lever: str = _SIM_LEVER,
-             combined: bool = typer.Option(False, "--combined", help="CD, B2FOL and fdbt (FDFT "
+             task: str = _TASK, combined: bool = typer.Option(False, "--combined", help="CD, B2FOL and fdbt (FDFT "
                                            "and BDFT in one run, multisines) instead of the "
                                            "four separate tests")) -> None:
     """Run CD, FDFT, B2FOL and BDFT (or, --combined, CD, B2FOL and fdbt), decompose H_BDFT,
@@ -398,6 +414,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
     from protocols.runner import TestRunner
 
     protocol = "combined" if combined else "separate"
+    pilot_task = _task(task)
     if combined and signal == "random":
         console.print("[red]cannot run:[/red] the combined campaign measures with multisines: "
                       "drop --signal random")
@@ -418,9 +435,9 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
         result = run_campaign(runner, definitions, subject.model_dump(),
                               run_prefix=time.strftime("%Y%m%d-%H%M%S"),
                               on_test=lambda t: console.print(f"[bold cyan]{t.upper()}[/]"),
-                              protocol=protocol, notes=notes)
+                              protocol=protocol, notes=notes, task=pilot_task)
         rig_s = session.rig.clock.k / session.rig.clock.fs_hz
-        exact = session.exact(grid)
+        exact = session.exact(grid, pilot_task)
     for t, r in result.runs.items():
         console.print(f"{t}: {r.state} {r.reason}".rstrip())
     if not result.complete:
@@ -770,7 +787,7 @@ def demo(out: str = _OUT) -> None:
     campaign(sim="fast", sim_transport="process", can_url=None, mavlink=None, config=None,
              pilot="", averages=None, record_s=None, overlap=None, level=None, signal=None,
              lines=None, match=None, precision_db=None, precision_deg=None, seed=0,
-             realism="off", yes=False, out=out, sim_lever=None, combined=False)
+             realism="off", yes=False, out=out, sim_lever=None, task="relax", combined=False)
 
 
 if __name__ == "__main__":

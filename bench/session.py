@@ -16,6 +16,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from analysis.lever import LeverParams
+from analysis.pilot_model import PilotTask
 from drivers.config import RigConfig, load_rig_config
 from drivers.rig import RigConnection
 from protocols.operator import AutoConfirmOperator, Operator, SimulatedOperator, TerminalOperator
@@ -47,9 +48,13 @@ class Session:
     sim: RigProcess | EmbeddedSimRig | None = None
     physics: RigPhysics | None = None
 
-    def exact(self, freq_hz: np.ndarray) -> dict[str, np.ndarray] | None:
-        """The simulated rig's exact FRFs (None on a real rig)."""
-        return exact_frfs(freq_hz, self.physics) if self.physics is not None else None
+    def exact(self, freq_hz: np.ndarray, task: PilotTask | None = None
+              ) -> dict[str, np.ndarray] | None:
+        """The simulated rig's exact FRFs for the pilot holding ``task`` (None on a real
+        rig)."""
+        if self.physics is None:
+            return None
+        return exact_frfs(freq_hz, self.physics, self.physics.pilot_for(task))
 
     def close(self) -> None:
         self.rig.close()

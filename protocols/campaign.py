@@ -28,13 +28,14 @@ from analysis.decomposition import (
     decompose,
 )
 from analysis.lever import LeverParams
+from analysis.pilot_model import PilotTask
 from protocols.definition import (
     CAMPAIGN_PROTOCOLS,
     TEST_NAMES,
     TestDefinition,
     builtin_definitions,
 )
-from protocols.runner import RunResult, TestRunner
+from protocols.runner import DEFAULT_TASK, RunResult, TestRunner
 from protocols.states import RunState
 
 __all__ = ["PROTOCOLS", "CampaignResult", "campaign_excitation", "decompose_runs",
@@ -136,10 +137,12 @@ def decompose_runs(result: CampaignResult, lever: LeverParams = LeverParams()) -
 def run_campaign(runner: TestRunner, definitions: dict[str, TestDefinition],
                  subject: dict[str, Any], *, lever: LeverParams = LeverParams(),
                  run_prefix: str = "run", on_test: Callable[[str], None] | None = None,
-                 protocol: str = "separate", notes: Sequence[str] = ()) -> CampaignResult:
+                 protocol: str = "separate", notes: Sequence[str] = (),
+                 task: PilotTask = DEFAULT_TASK, context: dict[str, Any] | None = None
+                 ) -> CampaignResult:
     """Run the protocol's tests (:data:`PROTOCOLS`); stop at the first that does not finish;
-    decompose and write ``decomposition.json``. The caller draws the report
-    (:func:`bench.report.write_report`)."""
+    decompose and write ``decomposition.json``. The pilot tests run with ``task``; every run
+    is filed with ``context``. The caller draws the report (:func:`bench.report.write_report`)."""
     if protocol not in PROTOCOLS:
         raise ValueError(f"unknown campaign protocol {protocol!r}: one of {', '.join(PROTOCOLS)}")
     result = CampaignResult(protocol=protocol, notes=list(notes))
@@ -147,7 +150,8 @@ def run_campaign(runner: TestRunner, definitions: dict[str, TestDefinition],
     for test in PROTOCOLS[protocol]:
         if on_test:
             on_test(test)
-        run = runner.run(definitions[test], subject, f"{run_prefix}-{test}")
+        run = runner.run(definitions[test], subject, f"{run_prefix}-{test}", task=task,
+                         context=context)
         result.runs[test] = run
         if run.state != "done":
             return result

@@ -10,12 +10,22 @@ from typing import Literal, NamedTuple
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from analysis.band import DEFAULT_BAND_HZ
+from analysis.pilot_model import PilotTask
 
-__all__ = ["ALL_TESTS", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TEST_NAMES", "Part", "TestDefinition",
-           "builtin_definitions", "load_definition"]
+__all__ = ["ALL_TESTS", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TASK_INSTRUCTIONS", "TEST_NAMES",
+           "Part", "TestDefinition", "builtin_definitions", "load_definition"]
 
 CampaignProtocol = Literal["separate", "combined"]
 
+
+#: What the operator tells the pilot for each task (Venrooij et al. 2011); a pilot test's steps
+#: say it where they hold ``{instruction}``.
+TASK_INSTRUCTIONS: dict[PilotTask, str] = {
+    PilotTask.POSITION: "keep the lever at the reference position, resist its motion",
+    PilotTask.RELAX: "relax the arm and hold the grip loosely, do not correct the lever",
+    PilotTask.FORCE: "keep the force on the grip at zero, yield to the lever's motion",
+}
+_INSTRUCTION = "{instruction}"
 
 #: The channel each kind of excitation controls.
 CONTROLLED_CHANNEL = {"shaker": "stinger_force", "platform": "seat_accel"}
@@ -157,8 +167,30 @@ class TestDefinition(_Model):
         s = self.second
         return (*first, Part(s.excitation, s.control, s.frf, s.frf_name))
 
+    @property
+    def needs_task(self) -> bool:
+        """A pilot test (the hand on the grip) is run with a task; a hands-off one without."""
+        return self.setup.hand_on_grip
+
+    def step_texts(self, task: PilotTask | None) -> tuple[str, ...]:
+        """The physical steps as the operator reads them, the task's instruction filled in.
+        Raises ``ValueError`` when a pilot test has no task or a hands-off test has one."""
+        if self.needs_task and task is None:
+            raise ValueError(f"{self.name} is a pilot test: give the task the pilot holds "
+                             f"({', '.join(PilotTask)})")
+        if not self.needs_task and task is not None:
+            raise ValueError(f"{self.name} has no task: the pilot's hands are off the grip")
+        text = TASK_INSTRUCTIONS[PilotTask(task)] if task is not None else ""
+        return tuple(st.text.replace(_INSTRUCTION, text) for st in self.steps)
+
     @model_validator(mode="after")
     def _consistent(self) -> TestDefinition:
+        says = any(_INSTRUCTION in st.text for st in self.steps)
+        if self.needs_task and not says:
+            raise ValueError("a pilot test (setup.hand_on_grip) must tell the pilot the task: "
+                             f"put {_INSTRUCTION} in one of its steps")
+        if not self.needs_task and says:
+            raise ValueError(f"steps say {_INSTRUCTION} but the pilot's hands are off the grip")
         for exc, ctl, _, _ in self.parts:
             if ctl.channel != CONTROLLED_CHANNEL[exc.kind]:
                 raise ValueError("a shaker excitation controls stinger_force, a platform one "

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from analysis.pilot_model import PilotTask
 from drivers.can_layer import RigLinkLost
 from drivers.platform import PlatformError
 from drivers.rig import RigConnection
@@ -68,6 +69,7 @@ class RunContext:
     result: RunResult
     subject: dict[str, Any]
     out_dir: Path
+    task: PilotTask | None = None  #: what the pilot was told to do (None: hands off)
     seed: int = 0
     on_event: Callable[[dict], None] = lambda e: None
     abort_event: threading.Event = field(default_factory=threading.Event)
@@ -96,7 +98,7 @@ class RunContext:
 
     def perform(self, step: str, setup: Setup) -> None:
         """Have the operator carry out ``step``; declining it stops the run."""
-        if not self.operator.perform(step, setup):
+        if not self.operator.perform(step, setup, self.task):
             raise Abort(f"operator declined step: {step}")
         k = self.rig.clock.k
         self.recorder.write("/operator", k, {"k": k, "step": step,

@@ -8,6 +8,7 @@ import threading
 import time
 from typing import Protocol
 
+from analysis.pilot_model import PilotTask
 from protocols.definition import Setup
 
 __all__ = ["AutoConfirmOperator", "ConfirmedOperator", "Operator", "SimulatedOperator",
@@ -17,8 +18,9 @@ __all__ = ["AutoConfirmOperator", "ConfirmedOperator", "Operator", "SimulatedOpe
 class Operator(Protocol):
     name: str
 
-    def perform(self, step: str, setup: Setup) -> bool:
-        """Carry out (or confirm) ``step`` toward ``setup``; False means the operator declined."""
+    def perform(self, step: str, setup: Setup, task: PilotTask | None = None) -> bool:
+        """Carry out (or confirm) ``step`` toward ``setup`` with the pilot instructed to hold
+        ``task`` (None: hands off, or no instruction); False means the operator declined."""
 
 
 class AutoConfirmOperator:
@@ -26,7 +28,7 @@ class AutoConfirmOperator:
 
     name = "auto-confirm (--yes)"
 
-    def perform(self, step: str, setup: Setup) -> bool:
+    def perform(self, step: str, setup: Setup, task: PilotTask | None = None) -> bool:
         return True
 
 
@@ -38,7 +40,7 @@ class TerminalOperator:
     def __init__(self, ask=None) -> None:
         self._ask = ask or (lambda text: input(f"{text} — done? [y/N] ").strip().lower() == "y")
 
-    def perform(self, step: str, setup: Setup) -> bool:
+    def perform(self, step: str, setup: Setup, task: PilotTask | None = None) -> bool:
         return bool(self._ask(step))
 
 
@@ -58,7 +60,7 @@ class ConfirmedOperator:
         self._changed = threading.Condition()
         self._confirmed = False
 
-    def perform(self, step: str, setup: Setup) -> bool:
+    def perform(self, step: str, setup: Setup, task: PilotTask | None = None) -> bool:
         deadline = time.monotonic() + self.timeout_s
         with self._changed:
             self.pending, self._confirmed = step, False
@@ -79,15 +81,17 @@ class ConfirmedOperator:
 
 
 class SimulatedOperator:
-    """Performs every step on the simulated rig by setting its physical set-up."""
+    """Performs every step on the simulated rig by setting its physical set-up; the simulated
+    pilot hears the task's instruction."""
 
     name = "simulated operator"
 
     def __init__(self, sim_rig) -> None:
         self.sim_rig = sim_rig
 
-    def perform(self, step: str, setup: Setup) -> bool:
+    def perform(self, step: str, setup: Setup, task: PilotTask | None = None) -> bool:
         self.sim_rig.set_setup(hand_on_grip=setup.hand_on_grip,
                                lever_locked=setup.lever_locked,
-                               shaker_attached=setup.shaker_attached)
+                               shaker_attached=setup.shaker_attached,
+                               task=None if task is None else str(task))
         return True

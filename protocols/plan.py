@@ -55,7 +55,9 @@ def describe(ctx: RunContext) -> None:
     """The run, subject, protocol, calibration and configuration, into the recording."""
     d, rec, result = ctx.definition, ctx.recorder, ctx.result
     rec.metadata("run", {"id": result.run_id, "test": d.name, "software": SOFTWARE_VERSION,
-                         "started_at": result.started_at})
+                         "started_at": result.started_at,
+                         "task": "" if ctx.task is None else str(ctx.task),
+                         **{k: str(v) for k, v in result.context.items()}})
     rec.metadata("subject", {k: str(v) for k, v in ctx.subject.items()})
     rec.metadata("protocol", {"title": d.test.title, "definition": d.model_dump_json()})
     rec.metadata("calibration", json.loads(ctx.rig.config.calibration.model_dump_json()))
@@ -92,8 +94,8 @@ def tare_grip(ctx: RunContext) -> None:
 
 def set_up(ctx: RunContext) -> None:
     """The definition's physical steps, each carried out (or confirmed) by the operator."""
-    for step in ctx.definition.steps:
-        ctx.perform(step.text, ctx.definition.setup)
+    for text in ctx.definition.step_texts(ctx.task):
+        ctx.perform(text, ctx.definition.setup)
 
 
 def check_preconditions(ctx: RunContext) -> None:

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.frf_io import AnyFRF
+from analysis.pilot_model import PilotTask
 from protocols.states import RunState
 from protocols.version import SOFTWARE_VERSION
 
@@ -24,6 +25,9 @@ class RunResult:
     test: str
     state: RunState  #: done / aborted / failed
     reason: str = ""
+    task: PilotTask | None = None  #: what the pilot was told to do (None: hands off)
+    #: where the run is filed beyond its subject: study name, session number …
+    context: dict[str, Any] = field(default_factory=dict)
     control: list[dict] = field(default_factory=list)
     recording: Path | None = None
     started_at: str = ""
@@ -51,7 +55,9 @@ class RunResult:
         return next(iter(self.crest_factors.values()), None)
 
     def run_doc(self, subject: dict[str, Any], lever: dict[str, Any]) -> dict[str, Any]:
-        """What an FRF file says of its run: which, whose, how it ended, on which lever."""
+        """What an FRF file says of its run: which, whose, in which task and study, how it
+        ended, on which lever."""
         return {"id": self.run_id, "test": self.test, "subject": subject,
-                "started_at": self.started_at, "outcome": self.state, "reason": self.reason,
+                "task": None if self.task is None else str(self.task),
+                "context": self.context, "started_at": self.started_at, "outcome": self.state, "reason": self.reason,
                 "software": SOFTWARE_VERSION, "lever": lever}

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from analysis.pilot_model import PilotTask
 from drivers.rig import RigConnection
 from protocols.aborts import Abort
 from protocols.acquisition import estimate_summary
@@ -34,7 +35,10 @@ from protocols.recording import RunRecorder
 from protocols.result import RunResult
 from protocols.states import RunState
 
-__all__ = ["Abort", "RunResult", "TestRunner", "estimate_summary"]
+__all__ = ["DEFAULT_TASK", "Abort", "RunResult", "TestRunner", "estimate_summary"]
+
+#: The task of a pilot test when the caller names none.
+DEFAULT_TASK = PilotTask.RELAX
 
 
 class TestRunner:
@@ -54,13 +58,21 @@ class TestRunner:
 
     def run(self, definition: TestDefinition, subject: dict[str, Any], run_id: str,
             extra_checks: Callable[[], str | None] | None = None,
-            trail: Callable[[], list[dict[str, Any]]] | None = None) -> RunResult:
+            trail: Callable[[], list[dict[str, Any]]] | None = None, *,
+            task: PilotTask | str | None = DEFAULT_TASK,
+            context: dict[str, Any] | None = None) -> RunResult:
         """Run one test; ``trail()`` (who started, confirmed, stopped it) is written into the
-        recording's metadata when it closes."""
+        recording's metadata when it closes. ``task``: what the pilot is told to do in a
+        pilot test (ignored for a hands-off test); ``context``: where the run is filed (study,
+        session …), recorded with it."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        result = RunResult(run_id, definition.name, RunState.FAILED,
+        task = PilotTask(task) if definition.needs_task and task is not None else None
+        result = RunResult(run_id, definition.name, RunState.FAILED, task=task,
+                           context=dict(context or {}),
                            started_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
         problem = definition.problem_at(self.rig.config.fs_hz)
+        if problem is None and definition.needs_task and task is None:
+            problem = f"{definition.name} is a pilot test: it needs a task"
         if problem is not None:  # refused before anything moves
             result.reason = problem
             return result
@@ -71,7 +83,7 @@ class TestRunner:
             rec = RunRecorder(self.out_dir / f"{run_id}.mcap", self.rig.config.fs_hz)
             result.recording = rec.path
             ctx = RunContext(self.rig, self.operator, definition, rec, result, subject,
-                             self.out_dir, seed=self.seed, on_event=self.on_event,
+                             self.out_dir, task=task, seed=self.seed, on_event=self.on_event,
                              abort_event=self.abort_event, extra_checks=extra_checks,
                              trail=trail)
             return RunEngine().execute(plan_for(definition), ctx)

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from analysis.pilot_model import PilotTask
 from sim_hw.platform import arrival_gaps_s
 
 from sim_hw.rig import FaultRequest, SimRig
@@ -37,6 +38,7 @@ class SetupRequest(BaseModel):
     hand_on_grip: bool | None = None
     lever_locked: bool | None = None
     shaker_attached: bool | None = None
+    task: PilotTask | None = None
 
 
 class EstopRequest(BaseModel):

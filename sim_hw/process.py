@@ -136,7 +136,7 @@ class RigProxy:
     def __init__(self, owner: RigProcess) -> None:
         self._owner = owner
 
-    def set_setup(self, **kwargs: bool | None) -> None:
+    def set_setup(self, **kwargs: bool | str | None) -> None:
         self._owner.request("call", "set_setup", **kwargs)
 
     def set_estop(self, pressed: bool) -> None:

@@ -30,6 +30,7 @@ from icd.calibration import Calibration
 from icd.defaults import FS_HZ
 from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_FRAME_DTYPE, CAN_RTR_FLAG,
                             concat_frames, frames_array, messages_from_frames)
+from analysis.pilot_model import PilotTask
 from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
 from sim_hw.model.params import RigPhysics
 from sim_hw.model.plant import DiscretePlant
@@ -137,7 +138,8 @@ class SimRig:
         self.faults = RigFaults()
         self.shaker = ShakerModule(self.fs_hz, config.shaker_module)
         self.platform = PlatformSim(self.fs_hz, platform_mav or NullMavlink(), config.platform)
-        self.pilot = config.physics.pilot
+        self.task = config.physics.task
+        self.pilot = config.physics.pilot_for(self.task)
         self.plant = DiscretePlant(self._model(), self.fs_hz)
         self.plant.x[self.plant.model.states.index("heave")] = config.platform.parked_heave_m
         self.counters = {"malformed": 0, "unknown": 0, "host_frames": 0}
@@ -179,25 +181,31 @@ class SimRig:
         return build_model(self.config.physics, self.setup, self.pilot)
 
     def set_setup(self, *, hand_on_grip: bool | None = None, lever_locked: bool | None = None,
-                  shaker_attached: bool | None = None) -> None:
-        """Change the physical set-up; the state carries over, the SAFETY frame follows."""
+                  shaker_attached: bool | None = None, task: str | None = None) -> None:
+        """Change the physical set-up; the state carries over, the SAFETY frame follows.
+        ``task``: the instruction the pilot was just given (position, relax, force); the
+        pilot's neuromuscular state follows it from the moment the hand is on the grip."""
         with self.lock:
             new = PhysicalSetup(
                 self.setup.hand_on_grip if hand_on_grip is None else hand_on_grip,
                 self.setup.lever_locked if lever_locked is None else lever_locked,
                 self.setup.shaker_attached if shaker_attached is None else shaker_attached,
             )
-            if new == self.setup:
+            new_task = PilotTask(task) if task is not None else self.task
+            if new == self.setup and new_task == self.task:
                 return
-            if new.hand_on_grip and not self.setup.hand_on_grip:
+            redraw = new.hand_on_grip and (not self.setup.hand_on_grip or new_task != self.task)
+            self.task = new_task
+            if redraw:
                 self._draw_pilot()
             self.setup = new
             self.plant = self.plant.reconfigured(self._model())
             self._safety_changed = True
 
     def _draw_pilot(self) -> None:
+        """The session's pilot for the current task, with a fresh per-test draw on top."""
         sigma = self.config.physics.realism.variability
-        base = self.config.physics.pilot
+        base = self.config.physics.pilot_for(self.task)
         if sigma > 0:
             names = ("k_a_n_per_m", "b_a_ns_per_m", "k_p_n_per_m", "k_v_ns_per_m")
             factors = dict(zip(names, np.exp(sigma * self.rng.standard_normal(len(names)))))

@@ -34,7 +34,7 @@ from protocols.definition import load_definition
 from protocols.operator import ConfirmedOperator
 from protocols.recording import recover
 from protocols.result import RunResult
-from protocols.runner import TestRunner
+from protocols.runner import DEFAULT_TASK, TestRunner
 from protocols.states import RunState
 from sim_hw.model.params import Subject
 
@@ -193,7 +193,8 @@ class RunManager:
                         else ConfirmedOperator(abort))
             thread = threading.Thread(
                 target=self._work, args=(row.id, run_key, definition, subject.to_dict(),
-                                         operator, abort, trail), daemon=True,
+                                         operator, abort, trail,
+                                         params.get("task") or DEFAULT_TASK), daemon=True,
                 name=f"run-{row.id}")
             self._current = {"id": row.id, "abort": abort, "thread": thread,
                              "operator": operator}
@@ -203,7 +204,8 @@ class RunManager:
 
     def _work(self, run_id: int, run_key: str, definition, subject: dict, operator,
               abort: threading.Event,
-              trail: Callable[[int], list[dict[str, Any]]] | None = None) -> None:
+              trail: Callable[[int], list[dict[str, Any]]] | None = None,
+              task: str | None = None) -> None:
         self.catalog.update_run(run_id, state=RunRowState.RUNNING)
         self.hub.publish({"type": "run", "id": run_id, "state": RunRowState.RUNNING})
         progress: dict[str, Any] = {}
@@ -228,7 +230,8 @@ class RunManager:
                             abort_event=abort)
         try:
             result = runner.run(definition, subject, run_key,
-                                trail=(lambda: trail(run_id)) if trail else None)
+                                trail=(lambda: trail(run_id)) if trail else None,
+                                task=task)
         except Exception as exc:  # noqa: BLE001 - the run fails, the service stays up
             self.catalog.update_run(run_id, state=RunRowState.FAILED,
                                     reason=f"internal error: {exc}", finished=_now())

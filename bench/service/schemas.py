@@ -20,6 +20,7 @@ from pydantic import (
     model_validator,
 )
 
+from analysis.pilot_model import PilotTask
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
 
@@ -119,6 +120,8 @@ class SubjectOut(_Out):
 
 #: Tests that excite with multisines only (those with a second, simultaneous excitation).
 _MULTISINE_ONLY = tuple(t for t, d in builtin_definitions().items() if d.second is not None)
+#: Tests run with the pilot's hands off the grip: they have no task.
+_HANDS_OFF = tuple(t for t, d in builtin_definitions().items() if not d.needs_task)
 
 
 def _given(**fields: Any) -> dict[str, Any]:
@@ -135,6 +138,8 @@ _EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
     (_given(signal={"const": "random"}, test={"enum": list(_MULTISINE_ONLY)}),
      f"the combined test ({', '.join(_MULTISINE_ONLY)}) excites with multisines only: set "
      "signal to 'multisine' or leave it out"),
+    (_given(test={"enum": list(_HANDS_OFF)}, task={"type": "string"}),
+     f"{', '.join(_HANDS_OFF)} has no task: the pilot's hands are off the grip"),
     ({**_given(precision_deg={"type": "number"}),
       "not": _given(precision_db={"type": "number"})},
      "precision_deg needs precision_db"),
@@ -165,6 +170,9 @@ class RunIn(BaseModel):
         "stop once every line's 95 % gain bound is within ±dB; averages is the ceiling"))
     precision_deg: float | None = Field(None, ge=0.01, le=90.0, description=(
         "and its 95 % phase bound within ±degrees (needs precision_db)"))
+    task: PilotTask | None = Field(None, description=(
+        "what the pilot is told to do in a pilot test: position (resist), relax or force "
+        "(yield); relax if left out. A hands-off test (cd) has none"))
 
     @model_validator(mode="after")
     def _compatible(self) -> RunIn:
@@ -185,6 +193,7 @@ class RunParams(_Out):
     match: str | None = None
     precision_db: float | None = None
     precision_deg: float | None = None
+    task: str | None = None
 
 
 class RunProgress(BaseModel):

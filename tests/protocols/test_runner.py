@@ -11,7 +11,8 @@ import pytest
 from mcap.reader import make_reader
 
 from bench.session import open_session
-from protocols.definition import load_definition
+from analysis.pilot_model import PilotTask
+from protocols.definition import TASK_INSTRUCTIONS, load_definition
 from protocols.recording import recover
 from protocols.runner import TestRunner
 from sim_hw.model.exact import exact_frf
@@ -69,7 +70,7 @@ def test_failed_precondition_stops_before_excitation(session, tmp_path):
     class StubbornOperator:
         name = "stubborn"
 
-        def perform(self, step, setup):
+        def perform(self, step, setup, task=None):
             return True  # says yes, does nothing: the SAFETY frame disagrees
 
     runner = TestRunner(session.rig, StubbornOperator(), tmp_path)
@@ -91,6 +92,7 @@ def test_recording_reads_back_and_recovers_after_truncation(session, tmp_path):
         assert schemas == {"jsonschema"}
         counts = reader.get_summary().statistics.channel_message_counts
         meta = {m.name for m in reader.iter_metadata()}
+        run_meta = next(m.metadata for m in reader.iter_metadata() if m.name == "run")
         attachments = {a.name for a in reader.iter_attachments()}
     assert sum(counts.values()) == sum(len(v) for v in by_topic.values())
     # every sample once and in order, from the first block to the last
@@ -107,8 +109,10 @@ def test_recording_reads_back_and_recovers_after_truncation(session, tmp_path):
     assert len(by_topic["/control"]) == len(result.control) >= 3
     assert [c["frame"] for c in by_topic["/control"]] == list(range(1, len(result.control) + 1))
     assert len(by_topic["/frf"]) == 1 and by_topic["/frf"][0]["n_averages"] == 8
-    steps = load_definition("fdft").steps
-    assert [o["step"] for o in by_topic["/operator"]][1:] == [s.text for s in steps]
+    # the steps as the operator read them: the default task's instruction filled in
+    steps = [o["step"] for o in by_topic["/operator"]][1:]
+    assert steps == list(load_definition("fdft").step_texts(PilotTask.RELAX))
+    assert "{" not in steps[0] and TASK_INSTRUCTIONS[PilotTask.RELAX] in steps[0]
     # the states recorded are the states the run announced, in order, ending done
     recorded = [s["state"] for s in by_topic["/state"]]
     announced = [e["state"] for e in events if e["type"] == "state"]
@@ -117,6 +121,7 @@ def test_recording_reads_back_and_recovers_after_truncation(session, tmp_path):
     assert {"tared", "ramping", "acquiring", "ramping_down"} <= set(recorded)
     assert [e["n_averages"] for e in events if e["type"] == "estimate"] == list(range(1, 9))
     assert {"run", "subject", "protocol", "calibration", "outcome"} <= meta
+    assert run_meta["task"] == "relax" and result.task == PilotTask.RELAX
     assert attachments == {"fdft.toml", "rig.json"}
     data = result.recording.read_bytes()
     cut = random.Random(7).randrange(len(data) // 3, len(data) - 100)

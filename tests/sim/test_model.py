@@ -41,9 +41,9 @@ def test_exact_frfs_obey_the_decomposition_identities():
 
 
 @pytest.mark.parametrize("task, f_peak, gain", [
-    ("stiff", 2.9, 0.032), ("relaxed", 1.5, 0.056), ("compliant", 0.8, 0.145)])
+    ("position", 2.9, 0.032), ("relax", 1.5, 0.056), ("force", 0.8, 0.145)])
 def test_reference_male_reproduces_the_task_table(task, f_peak, gain):
-    physics = RigPhysics(subject=Subject(task=task, **REF_MALE))
+    physics = RigPhysics(subject=Subject(**REF_MALE), task=task)
     f = np.arange(0.2, 8.0, 0.01)
     h = np.abs(exact_frfs(f, physics)["h_bdft"])
     assert f[np.argmax(h)] == pytest.approx(f_peak, abs=0.1)
@@ -51,24 +51,26 @@ def test_reference_male_reproduces_the_task_table(task, f_peak, gain):
 
 
 def test_biometric_scaling():
-    ref = PilotParams.from_subject(Subject(task="relaxed", **REF_MALE))
+    ref = PilotParams.reference(Subject(**REF_MALE), "relax")
     assert ref.m_t_kg == pytest.approx(36.4, abs=0.05)
     assert ref.k_t_n_per_m == pytest.approx(43.5e3, rel=0.01)
     assert ref.c_t_ns_per_m == pytest.approx(831, rel=0.01)
     assert ref.m_a_kg == pytest.approx(1.94)
     assert (ref.k_a_n_per_m, ref.b_a_ns_per_m) == pytest.approx((300.0, 20.0))
-    paper = PilotParams.from_subject(Subject())  # female, 53 kg
+    paper = PilotParams.reference(Subject())  # female, 53 kg
     # m_t = 53·(0.0668 + 0.1545 + 0.1465 + 0.0255 + 0.0138 + 0.0056 + 0.0255/2)
     assert paper.m_t_kg == pytest.approx(53 * 0.42545, rel=1e-9)
     arm = (0.0255 + 0.0138 + 0.0056) * 53 / ((0.0271 + 0.0162 + 0.0061) * 80)
     assert paper.k_a_n_per_m == pytest.approx(300 * arm)
     assert Subject(age_years=70).model_dump() != Subject().model_dump()
-    assert PilotParams.from_subject(Subject(age_years=70)) == paper  # age: documented no-op
+    assert PilotParams.reference(Subject(age_years=70)) == paper  # age: documented no-op
 
 
 def test_subject_spec_parsing():
-    s = Subject.parse_spec("sex=male,age=40,mass_kg=90,height_m=1.85,task=stiff")
-    assert (s.sex, s.age_years, s.mass_kg, s.task) == ("male", 40, 90, "stiff")
+    s = Subject.parse_spec("sex=male,age=40,mass_kg=90,height_m=1.85")
+    assert (s.sex, s.age_years, s.mass_kg) == ("male", 40, 90)
+    with pytest.raises(ValueError, match="--task"):
+        Subject.parse_spec("sex=male,task=position")
     with pytest.raises(ValueError, match="key=value"):
         Subject.parse_spec("male")
     with pytest.raises(ValueError, match="mass_kg"):

@@ -33,7 +33,8 @@ def test_standalone_rig_speaks_socketcand_and_mavlink_and_exits_cleanly(mode):
     proc = subprocess.Popen(
         [sys.executable, "-m", "bench.cli", "sim-rig", mode, "--can-port", str(can_port),
          "--mavlink-port", str(mav_port), "--control-port", str(ctl_port),
-         "--pilot", "sex=male,mass_kg=80,height_m=1.78,task=stiff", "--setup", "fdft"],
+         "--pilot", "sex=male,mass_kg=80,height_m=1.78", "--task", "position",
+         "--setup", "fdft"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
