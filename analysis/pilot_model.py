@@ -97,9 +97,11 @@ class PilotParams(BaseModel):
     m_a_kg: float = Field(ge=0, description="hand effective mass at the grip")
     k_a_n_per_m: float = Field(ge=0, description="intrinsic arm stiffness")
     b_a_ns_per_m: float = Field(ge=0, description="intrinsic arm damping")
-    k_p_n_per_m: float = Field(ge=0, description="reflex position gain")
-    k_v_ns_per_m: float = Field(ge=0, description="reflex velocity gain")
-    tau_s: float = Field(0.030, ge=0, description="reflex delay")
+    # the reflex gains may be fitted below zero where the data cannot tell them from zero
+    k_p_n_per_m: float = Field(description="reflex position gain")
+    k_v_ns_per_m: float = Field(description="reflex velocity gain")
+    tau_s: float = Field(0.030, description="reflex delay (a fit of a pilot without reflex "
+                         "cannot pin it down; it is then reported as not identified)")
     reflex_lag_s: float = Field(0.030, gt=0, description="reflex first-order lag")
 
     @property

@@ -73,13 +73,16 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
                  config_path: str | None = None, subject: Subject = Subject(),
                  seed: int = 0, realism: bool | RealismParams = False, yes: bool = False,
                  ask=None, transport: Literal["process", "thread"] = "thread",
-                 lever: LeverParams | None = None) -> Session:
+                 lever: LeverParams | None = None,
+                 neuromuscular: dict[str, float] | None = None) -> Session:
     """Open the embedded simulated rig (``sim``) or connect to an external one.
 
     ``realism``: ``True`` for :data:`REALISM_ON`, or the simulated rig's own realism settings.
     ``transport``: the simulated rig in a thread of this process on the in-process bus (the
     default), or in a process of its own over shared-memory rings. ``lever``: the simulated
     rig's lever (a prototype "built"), which its configuration then names as the nameplate.
+    ``neuromuscular``: the simulated pilot's factors on the reference parameters (a virtual
+    subject in one session, :func:`sim_hw.model.population.session_physics`).
     """
     # the service's arrays are small: a pool of BLAS threads would only spin after each call,
     # on the cores the host shares with the simulated rig (≈ 15 % of the host's CPU)
@@ -91,6 +94,7 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
         operator: Operator = AutoConfirmOperator() if yes else TerminalOperator(ask)
         return Session(rig, operator, subject)
     physics = RigPhysics(subject=subject, lever=lever or LeverParams(),
+                         neuromuscular=neuromuscular or {},
                          realism=(realism if isinstance(realism, RealismParams)
                                   else REALISM_ON if realism else RealismParams()))
     channel = f"bench-sim-{next(_channels)}"

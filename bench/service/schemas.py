@@ -170,7 +170,7 @@ class RunIn(BaseModel):
         "stop once every line's 95 % gain bound is within ±dB; averages is the ceiling"))
     precision_deg: float | None = Field(None, ge=0.01, le=90.0, description=(
         "and its 95 % phase bound within ±degrees (needs precision_db)"))
-    task: PilotTask | None = Field(None, description=(
+    task: PilotTask | None = Field(None, strict=False, description=(
         "what the pilot is told to do in a pilot test: position (resist), relax or force "
         "(yield); relax if left out. A hands-off test (cd) has none"))
 

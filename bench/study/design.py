@@ -1,0 +1,159 @@
+"""A study file: its protocol, its subjects (virtual or listed), tasks and sessions.
+
+::
+
+    name = "collective-2027"
+    [protocol]            # the campaign options every campaign of the study runs with
+    signal = "multisine"
+    precision_db = 0.5
+    averages = 30
+    [population]          # simulated rig only: virtual pilots
+    size = 20
+    seed = 1
+    [design]
+    tasks = ["position", "relax", "force"]
+    sessions = 2
+
+Subjects measured on a real rig are listed instead (``[[subjects]]`` with ``code``, ``sex``,
+``age_years``, ``mass_kg``, ``height_m``). A session runs CD once (it does not depend on the
+pilot), then the pilot tests of every task, in an order counterbalanced across subjects
+(:func:`task_order`).
+"""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from analysis.pilot_model import PilotTask
+from analysis.subject import AgeYears, HeightM, MassKg, Sex
+from bench.sweep.design import definitions_for
+from protocols.definition import TestDefinition
+
+__all__ = ["PILOT_TESTS", "StudyError", "StudyFile", "load_study", "study_definitions",
+           "task_order"]
+
+#: The tests a session runs per task, in order; CD runs once before them.
+PILOT_TESTS = ("fdft", "b2fol", "bdft")
+
+
+class StudyError(ValueError):
+    """A study file, or a campaign filed under it, that cannot run: said before anything moves."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Protocol(_Strict):
+    """The campaign options, spelled as the command line's; left out: the definition's own."""
+
+    signal: Literal["random", "multisine"] | None = None
+    averages: int | None = Field(None, ge=2, le=600)
+    record_s: float | None = Field(None, ge=2.0, le=100.0)
+    precision_db: float | None = Field(None, ge=0.01, le=20.0)
+    match: Literal["rms", "peak"] | None = None
+    level: float | None = Field(None, gt=0.0, le=20.0)
+    lines: Literal["all", "random-odd"] | None = None
+    realism: Literal["on", "off"] = Field("off", description="simulated rig only")
+
+    def options(self) -> dict[str, Any]:
+        return {k: v for k, v in self.model_dump().items() if k != "realism"}
+
+
+class Population(_Strict):
+    size: int = Field(ge=1, le=1000)
+    seed: int = 0
+
+
+class ListedSubject(_Strict):
+    code: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_.-]+$")
+    sex: Sex
+    age_years: AgeYears
+    mass_kg: MassKg
+    height_m: HeightM
+
+
+class Design(_Strict):
+    tasks: tuple[PilotTask, ...] = Field(min_length=1)
+    sessions: int = Field(1, ge=1, le=20)
+
+    @model_validator(mode="after")
+    def _distinct(self) -> Design:
+        if len(set(self.tasks)) != len(self.tasks):
+            raise ValueError("tasks: each task once")
+        return self
+
+
+class StudyFile(_Strict):
+    name: str = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.-]+$")
+    protocol: Protocol = Protocol()
+    population: Population | None = None
+    subjects: tuple[ListedSubject, ...] = ()
+    design: Design
+
+    @model_validator(mode="after")
+    def _who(self) -> StudyFile:
+        if self.population is None and not self.subjects:
+            raise ValueError("a study needs [population] (virtual pilots) or [[subjects]]")
+        codes = [s.code for s in self.subjects]
+        twice = sorted({c for c in codes if codes.count(c) > 1})
+        if twice:
+            raise ValueError(f"subjects: duplicate subject code(s) {', '.join(twice)}")
+        return self
+
+
+def _errors(source: str, exc: ValidationError) -> str:
+    return "\n".join(f"{source}: {'.'.join(map(str, e['loc'])) or '(top level)'}: "
+                     f"{e['msg'].removeprefix('Value error, ')}"
+                     for e in exc.errors(include_url=False))
+
+
+def load_study(path: str | Path) -> StudyFile:
+    """Read and check a study file; :class:`StudyError` names the file and the key, and says
+    when the protocol cannot run."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise StudyError(f"{p}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise StudyError(f"{p}: not valid TOML: {exc}") from None
+    try:
+        study = StudyFile.model_validate(data)
+    except ValidationError as exc:
+        raise StudyError(_errors(str(p), exc)) from None
+    try:
+        study_definitions(study)
+    except ValueError as exc:
+        raise StudyError(f"{p}: protocol: {exc}") from None
+    return study
+
+
+def study_definitions(study: StudyFile) -> dict[str, TestDefinition]:
+    """CD and the pilot tests with the study's protocol (``ValueError`` if it cannot run)."""
+    return definitions_for(study.protocol.options(), "campaign")
+
+
+def task_order(subject_index: int, session: int, tasks: tuple[PilotTask, ...]
+               ) -> tuple[PilotTask, ...]:
+    """The order of the tasks for a subject's session: the permutations of the tasks taken in
+    turn across subjects (each order equally often when the number of subjects is a multiple
+    of their number: 6 for three tasks), shifted by one per session."""
+    orders = list(itertools.permutations(tasks))
+    return orders[(subject_index + session - 1) % len(orders)]
+
+
+def check_protocol(study: StudyFile, given: dict[str, Any], source: str) -> None:
+    """A campaign filed under ``study`` runs its protocol: any option ``given`` (not None)
+    that differs from it is refused, naming the option and both values."""
+    want = study.protocol.options()
+    wrong = [f"{k} = {v!r} (the study's protocol says {want.get(k)!r})"
+             for k, v in given.items() if v is not None and want.get(k) != v]
+    if wrong:
+        raise StudyError(f"{source}: a campaign of study {study.name!r} runs its protocol: "
+                         + "; ".join(wrong))

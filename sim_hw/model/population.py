@@ -1,0 +1,93 @@
+"""Virtual pilots: variability at three levels, seeded.
+
+- **subject**: drawn from a population: anthropometry (sex, body mass, height, age) and a
+  factor on each neuromuscular parameter (log-normal, :attr:`Spread.subject`);
+- **session**: day-to-day, a further factor per parameter for each session of a subject,
+  the same for every task of that session (:attr:`Spread.session`);
+- **test**: what the simulated rig already draws at each hand-on (realism's ``variability``).
+
+A subject's *true* pilot in a session and task is
+``PilotParams.reference(anthropometry, task)`` times the subject's and the session's factors:
+:func:`session_physics` puts exactly that into the rig's physics, and the study writes it
+with the runs so that fits can be scored. Every draw comes from a generator seeded by
+(population seed, subject index[, session]): a subject and its sessions do not change when the
+population grows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from analysis.pilot_model import NEUROMUSCULAR
+from analysis.subject import Anthropometry
+from sim_hw.model.params import RigPhysics, Subject
+
+__all__ = ["Spread", "VirtualPilot", "draw_population", "session_factors", "session_physics"]
+
+
+class Spread(BaseModel):
+    """σ of the natural log of each neuromuscular factor, per level."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    subject: dict[str, float] = Field(default_factory=lambda: {
+        "k_a_n_per_m": 0.30, "b_a_ns_per_m": 0.25, "m_a_kg": 0.15, "spine_hz": 0.10,
+        "spine_zeta": 0.15, "k_p_n_per_m": 0.35, "k_v_ns_per_m": 0.35})
+    session: dict[str, float] = Field(default_factory=lambda: {
+        "k_a_n_per_m": 0.12, "b_a_ns_per_m": 0.10, "m_a_kg": 0.05, "spine_hz": 0.03,
+        "spine_zeta": 0.05, "k_p_n_per_m": 0.15, "k_v_ns_per_m": 0.15})
+
+
+class VirtualPilot(BaseModel):
+    """One subject of a virtual population."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    index: int = Field(ge=0)
+    code: str
+    anthropometry: Anthropometry
+    factors: dict[str, float]  #: subject-level factors on the reference pilot's parameters
+
+
+#: (mean, sd) of body mass kg and height m by sex; ages uniform in this range, years
+_BODY = {"male": ((80.0, 10.0), (1.78, 0.07)), "female": ((64.0, 9.0), (1.65, 0.065))}
+_AGE_YEARS = (22.0, 55.0)
+
+
+def _log_normal(rng: np.random.Generator, sigma: dict[str, float]) -> dict[str, float]:
+    z = rng.standard_normal(len(NEUROMUSCULAR))
+    return {n: float(np.exp(sigma.get(n, 0.0) * zi)) for n, zi in zip(NEUROMUSCULAR, z)}
+
+
+def draw_population(size: int, seed: int, spread: Spread = Spread()) -> tuple[VirtualPilot, ...]:
+    """``size`` virtual pilots, coded ``V001`` …, each from its own seeded generator."""
+    pilots = []
+    for i in range(size):
+        rng = np.random.default_rng([seed, i])
+        sex = "male" if rng.random() < 0.5 else "female"
+        (m_mu, m_sd), (h_mu, h_sd) = _BODY[sex]
+        anthro = Anthropometry(
+            sex=sex, age_years=round(float(rng.uniform(*_AGE_YEARS)), 1),
+            mass_kg=round(float(np.clip(rng.normal(m_mu, m_sd), 45.0, 130.0)), 1),
+            height_m=round(float(np.clip(rng.normal(h_mu, h_sd), 1.50, 2.00)), 3))
+        pilots.append(VirtualPilot(index=i, code=f"V{i + 1:03d}", anthropometry=anthro,
+                                   factors=_log_normal(rng, spread.subject)))
+    return tuple(pilots)
+
+
+def session_factors(pilot: VirtualPilot, session: int, seed: int,
+                    spread: Spread = Spread()) -> dict[str, float]:
+    """The subject's factors times this session's (sessions count from 1)."""
+    rng = np.random.default_rng([seed, pilot.index, session, 1])
+    day = _log_normal(rng, spread.session)
+    return {n: pilot.factors[n] * day[n] for n in NEUROMUSCULAR}
+
+
+def session_physics(base: RigPhysics, pilot: VirtualPilot, session: int, seed: int,
+                    spread: Spread = Spread()) -> RigPhysics:
+    """``base`` with this subject's anthropometry and this session's true neuromuscular
+    factors: its :meth:`~sim_hw.model.params.RigPhysics.pilot_for` is the session's truth."""
+    return base.model_copy(update={
+        "subject": Subject(**pilot.anthropometry.model_dump()),
+        "neuromuscular": session_factors(pilot, session, seed, spread)})
