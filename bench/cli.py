@@ -8,6 +8,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from bench.study.commands import study_app
 from icd.defaults import (CONTROL_PORT, DEFAULT_CAN_URL, DEFAULT_MAVLINK_URL, FS_HZ,
                           MAVLINK_PORT, SOCKETCAND_PORT)
 from protocols.definition import ALL_TESTS
@@ -726,6 +727,7 @@ def export(frf_json: str = typer.Argument(..., help="an FRF JSON file (<run>.frf
 
 token_app = typer.Typer(help="API tokens.", no_args_is_help=True)
 app.add_typer(token_app, name="token")
+app.add_typer(study_app, name="study")
 
 
 _TOKENS = typer.Option("tokens.json", "--tokens", help="tokens file")
