@@ -509,6 +509,8 @@ def serve(
     tokens: str = typer.Option(None, "--tokens", help="tokens file [default: tokens.json]"),
     database_url: str = typer.Option(None, "--database-url", help="SQLAlchemy URL"),
     sim_lever: str = _SIM_LEVER,
+    study: list[str] = typer.Option(None, "--study", help="a study file runs may be filed "
+                                    "under (repeat for several)"),
 ) -> None:
     """Serve the REST API (uvicorn) on loopback unless told otherwise."""
     import uvicorn
@@ -520,11 +522,15 @@ def serve(
         base = load_service_config(service_config) if service_config else ServiceConfig()
         cfg = with_overrides(base, host=host, port=port, data_dir=data, tokens_file=tokens,
                              database_url=database_url, sim=sim, sim_transport=sim_transport,
-                             rig_config=config, sim_lever=sim_lever)
+                             rig_config=config, sim_lever=sim_lever,
+                             studies=tuple(study) if study else None)
         if cfg.sim_lever is not None:
             from drivers.config import load_lever
 
             load_lever(cfg.sim_lever)  # a bad file is said now, not when the service starts
+        from bench.study.design import load_studies
+
+        load_studies(cfg.studies)
     except ValueError as exc:
         console.print(f"[red]bad service configuration:[/red] {exc}")
         raise typer.Exit(2) from exc

@@ -16,13 +16,21 @@ from bench.service.auth import Principal
 from bench.service.catalog import Catalog, RunRow, SubjectRow
 from bench.service.manager import Busy, PreconditionFailed, RunManager
 from bench.service.schemas import RunIn, SubjectIn
+from bench.study.design import StudyError, StudyFile, check_run
+from protocols.runner import DEFAULT_TASK
 
 __all__ = ["Actions"]
 
 
+#: The run options a study's protocol fixes, as ``RunIn`` spells them.
+_PROTOCOL_OPTIONS = ("signal", "averages", "record_s", "precision_db", "match", "level", "lines")
+
+
 class Actions:
-    def __init__(self, catalog: Catalog, manager: RunManager) -> None:
+    def __init__(self, catalog: Catalog, manager: RunManager,
+                 studies: dict[str, StudyFile] | None = None) -> None:
         self.catalog, self.mgr = catalog, manager
+        self.studies = studies or {}
 
     def _audit(self, who: Principal, action: str, *, subject_id: int | None = None,
                run_id: int | None = None) -> None:
@@ -52,8 +60,23 @@ class Actions:
         self._audit(who, "subject_created", subject_id=row.id)
         return row
 
+    def _check_study(self, body: RunIn, subject: SubjectRow) -> None:
+        """A run filed under a study follows it: 404 no such study, 409 it does not."""
+        if body.study is None:
+            return
+        study = self.studies.get(body.study)
+        if study is None:
+            raise HTTPException(404, f"no study {body.study!r} (GET /studies)")
+        try:
+            check_run(study, test=body.test,
+                      task=body.task or DEFAULT_TASK, session=body.session or 1,
+                      subject_code=subject.code,
+                      options={k: getattr(body, k) for k in _PROTOCOL_OPTIONS}, source="body")
+        except StudyError as exc:
+            raise HTTPException(409, str(exc)) from exc
+
     def start_run(self, body: RunIn, who: Principal) -> RunRow:
-        self.subject(body.subject_id)
+        self._check_study(body, self.subject(body.subject_id))
         try:
             row = self.mgr.submit(body.test, body.subject_id,
                                   body.model_dump(exclude={"test", "subject_id"}),

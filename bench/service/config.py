@@ -27,6 +27,8 @@ class ServiceConfig(BaseModel):
     sim_lever: Path | None = Field(None, description="the embedded simulated rig's lever: a "
                                    "TOML file with a [lever] table (a prototype to measure)")
     seed: int = 0
+    studies: tuple[Path, ...] = Field((), description="study files (TOML) runs may be filed "
+                                      "under (POST /runs with study and session)")
 
     @property
     def db_url(self) -> str:

@@ -194,7 +194,9 @@ class RunManager:
             thread = threading.Thread(
                 target=self._work, args=(row.id, run_key, definition, subject.to_dict(),
                                          operator, abort, trail,
-                                         params.get("task") or DEFAULT_TASK), daemon=True,
+                                         params.get("task") or DEFAULT_TASK,
+                                         {k: params[k] for k in ("study", "session")
+                                          if params.get(k) is not None}), daemon=True,
                 name=f"run-{row.id}")
             self._current = {"id": row.id, "abort": abort, "thread": thread,
                              "operator": operator}
@@ -205,7 +207,7 @@ class RunManager:
     def _work(self, run_id: int, run_key: str, definition, subject: dict, operator,
               abort: threading.Event,
               trail: Callable[[int], list[dict[str, Any]]] | None = None,
-              task: str | None = None) -> None:
+              task: str | None = None, context: dict[str, Any] | None = None) -> None:
         self.catalog.update_run(run_id, state=RunRowState.RUNNING)
         self.hub.publish({"type": "run", "id": run_id, "state": RunRowState.RUNNING})
         progress: dict[str, Any] = {}
@@ -231,7 +233,7 @@ class RunManager:
         try:
             result = runner.run(definition, subject, run_key,
                                 trail=(lambda: trail(run_id)) if trail else None,
-                                task=task)
+                                task=task, context=context)
         except Exception as exc:  # noqa: BLE001 - the run fails, the service stays up
             self.catalog.update_run(run_id, state=RunRowState.FAILED,
                                     reason=f"internal error: {exc}", finished=_now())

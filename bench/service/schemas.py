@@ -24,7 +24,7 @@ from analysis.pilot_model import PilotTask
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
 
-__all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "Confirmed", "Created", "Decomposition",
+__all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "StudyOut", "Confirmed", "Created", "Decomposition",
            "ComplexLines", "ErrorItem", "ErrorOut", "EstopOut", "FrfName", "FrfOut", "GainBounds",
            "LeverDeltasIn", "NewLeverIn", "PredictionIn", "PredictionOut", "PrototypeCdIn", "Health", "Id", "RigStatus",
            "RunIn", "RunOut", "SubjectIn", "SubjectOut", "error_responses"]
@@ -140,6 +140,10 @@ _EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
      "signal to 'multisine' or leave it out"),
     (_given(test={"enum": list(_HANDS_OFF)}, task={"type": "string"}),
      f"{', '.join(_HANDS_OFF)} has no task: the pilot's hands are off the grip"),
+    ({**_given(study={"type": "string"}), "not": _given(session={"type": "integer"})},
+     "a run filed under a study names its session"),
+    ({**_given(session={"type": "integer"}), "not": _given(study={"type": "string"})},
+     "session needs study"),
     ({**_given(precision_deg={"type": "number"}),
       "not": _given(precision_db={"type": "number"})},
      "precision_deg needs precision_db"),
@@ -173,6 +177,11 @@ class RunIn(BaseModel):
     task: PilotTask | None = Field(None, strict=False, description=(
         "what the pilot is told to do in a pilot test: position (resist), relax or force "
         "(yield); relax if left out. A hands-off test (cd) has none"))
+    study: str | None = Field(None, min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.-]+$",
+                              description="file the run under this study (GET /studies): it "
+                              "must follow the study's protocol, tasks and sessions")
+    session: json_int(1, 20) | None = Field(  # type: ignore[valid-type]
+        None, description="the study's session the run belongs to")
 
     @model_validator(mode="after")
     def _compatible(self) -> RunIn:
@@ -194,6 +203,8 @@ class RunParams(_Out):
     precision_db: float | None = None
     precision_deg: float | None = None
     task: str | None = None
+    study: str | None = None
+    session: int | None = None
 
 
 class RunProgress(BaseModel):
@@ -251,6 +262,15 @@ class RunOut(_Out):
     created: str
     finished: str | None
     trail: list[AuditEntry] = Field(description="who started, confirmed and stopped it")
+
+
+class StudyOut(_Out):
+    name: str
+    protocol: dict[str, Any] = Field(description="the campaign options its runs follow")
+    tasks: list[str]
+    sessions: int
+    subjects: list[str] = Field(description="the listed subjects' codes (empty: virtual "
+                                "pilots only)")
 
 
 class Created(_Out):

@@ -34,8 +34,8 @@ from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from bench.sweep.design import definitions_for
 from protocols.definition import TestDefinition
 
-__all__ = ["PILOT_TESTS", "StudyError", "StudyFile", "load_study", "study_definitions",
-           "task_order"]
+__all__ = ["PILOT_TESTS", "StudyError", "StudyFile", "check_protocol", "check_run", "load_study",
+           "load_studies", "study_definitions", "task_order"]
 
 #: The tests a session runs per task, in order; CD runs once before them.
 PILOT_TESTS = ("fdft", "b2fol", "bdft")
@@ -157,3 +157,34 @@ def check_protocol(study: StudyFile, given: dict[str, Any], source: str) -> None
     if wrong:
         raise StudyError(f"{source}: a campaign of study {study.name!r} runs its protocol: "
                          + "; ".join(wrong))
+
+
+def check_run(study: StudyFile, *, test: str, task: PilotTask | None, session: int,
+              subject_code: str, options: dict[str, Any], source: str) -> None:
+    """A run filed under ``study`` follows its protocol (:func:`check_protocol`), one of its
+    tests, tasks and sessions, and (when it lists subjects) is one of its subjects'."""
+    check_protocol(study, options, source)
+    if test not in ("cd", *PILOT_TESTS):
+        raise StudyError(f"{source}: study {study.name!r} runs cd, {', '.join(PILOT_TESTS)}: "
+                         f"not {test}")
+    if task is not None and test != "cd" and task not in study.design.tasks:
+        raise StudyError(f"{source}: study {study.name!r} has the tasks "
+                         f"{', '.join(study.design.tasks)}: not {task}")
+    if session > study.design.sessions:
+        raise StudyError(f"{source}: study {study.name!r} has {study.design.sessions} "
+                         f"session(s): no session {session}")
+    codes = [s.code for s in study.subjects]
+    if codes and subject_code not in codes:
+        raise StudyError(f"{source}: study {study.name!r} lists the subjects "
+                         f"{', '.join(codes)}: not {subject_code!r}")
+
+
+def load_studies(paths: tuple[Path, ...] | list[Path]) -> dict[str, StudyFile]:
+    """Study files by name; two files of one name are refused."""
+    studies: dict[str, StudyFile] = {}
+    for path in paths:
+        study = load_study(path)
+        if study.name in studies:
+            raise StudyError(f"{path}: a second study named {study.name!r}")
+        studies[study.name] = study
+    return studies

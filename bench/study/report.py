@@ -271,8 +271,7 @@ def _band_figure(doc: dict[str, Any], frf: str) -> str:
         ax_p.fill_between(f, p["p25"], p["p75"], color=c, alpha=0.3, lw=0)
         ax_p.plot(f, p["p50"], color=c, lw=1.8)
     ax_g.set_ylabel("gain, dB")
-    ax_g.set_title(f"{_TITLES[frf]}: median, 25–75 % and 5–95 % bands; dotted min–max, "
-                   "dashed response mean, dash-dot property-based mean", fontsize=8)
+    ax_g.set_title(_TITLES[frf], fontsize=10)
     ax_g.legend(fontsize=8)
     ax_g.grid(alpha=0.3)
     ax_p.set_ylabel("phase, ° (about the median)")
@@ -320,7 +319,9 @@ def _html(doc: dict[str, Any]) -> str:
         parts.append(f"<h2>{e(_TITLES[frf])}</h2>")
         notes = {doc["bands"][t][frf]["min_max_note"] for t in doc["tasks"]} - {""}
         parts += [f"<p><em>{e(n)}</em></p>" for n in sorted(notes)]
-        parts.append(f"<img src='data:image/png;base64,{_band_figure(doc, frf)}'>")
+        parts.append(f"<img src='data:image/png;base64,{_band_figure(doc, frf)}'>"
+                     "<p>Solid: median; shaded: 25–75 % and 5–95 % of the subjects; dotted: "
+                     "min–max; dashed: response mean; dash-dot: property-based mean.</p>")
     parts.append("<h2>Repeatability (Bland–Altman, 2.77 s_w of the band's mean gain)</h2>"
                  "<table><tr><th>task</th><th>FRF</th><th>band, Hz</th><th>coefficient, dB"
                  "</th><th>95 % interval, dB</th><th>N</th></tr>")

@@ -241,3 +241,45 @@ def test_the_service_measures_a_prototype_lever_on_its_simulated_rig(tmp_path):
         assert recorded["damping_nms_per_rad"] == 0.35 and recorded["mass_kg"] == 4.0
     finally:
         server.stop()
+
+
+def test_runs_are_filed_under_a_study_they_follow_with_their_task(tmp_path):
+    study = tmp_path / "study.toml"
+    study.write_text('name = "lab-2027"\n[protocol]\nsignal = "multisine"\naverages = 10\n'
+                     'precision_db = 1.0\n[[subjects]]\ncode = "S01"\nsex = "female"\n'
+                     'age_years = 26\nmass_kg = 53\nheight_m = 1.72\n'
+                     '[design]\ntasks = ["position", "force"]\nsessions = 2\n')
+    server = LiveServer(tmp_path, studies=(study,)).start()
+    try:
+        op = server.client("operator")
+        listed = op.get("/studies").json()
+        assert listed == [{"name": "lab-2027", "protocol": {
+            "signal": "multisine", "averages": 10, "record_s": None, "precision_db": 1.0,
+            "match": None, "level": None, "lines": None}, "tasks": ["position", "force"],
+            "sessions": 2, "subjects": ["S01"]}]
+        sid = op.post("/subjects", json=SUBJECT).json()["id"]
+        filed = {"test": "b2fol", "subject_id": sid, "signal": "multisine", "averages": 10,
+                 "precision_db": 1.0, "study": "lab-2027", "session": 2, "task": "force"}
+        refusals = [({**filed, "precision_db": 0.5}, 409, "precision_db = 0.5"),
+                    ({**filed, "task": "relax"}, 409, "not relax"),
+                    ({**filed, "session": 3}, 409, "no session 3"),
+                    ({**filed, "study": "other"}, 404, "no study 'other'"),
+                    ({k: v for k, v in filed.items() if k != "session"}, 422, "its session"),
+                    ({"test": "cd", "subject_id": sid, "task": "force"}, 422, "has no task")]
+        for body, status, why in refusals:
+            r = op.post("/runs", json=body)
+            assert r.status_code == status and why in r.json()["detail"], (body, r.json())
+        assert op.get("/runs").json() == []  # nothing was filed, nothing moved
+        r = op.post("/runs", json=filed)
+        assert r.status_code == 202, r.json()
+        run = wait_state(op, r.json()["id"], {"done", "aborted", "failed"})
+        assert run["state"] == "done", run["reason"]
+        assert (run["params"]["study"], run["params"]["session"], run["params"]["task"]) == \
+            ("lab-2027", 2, "force")
+        doc = op.get(f"/runs/{run['id']}/frf").json()
+        frf_run = json.loads(open(server.manager.catalog.run(run["id"]).frf_path).read())["run"]
+        assert frf_run["task"] == "force"
+        assert frf_run["context"] == {"study": "lab-2027", "session": 2}
+        assert doc["estimator"] == "periodic"
+    finally:
+        server.stop()
