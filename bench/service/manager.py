@@ -184,6 +184,8 @@ class RunManager:
             problem = definition.problem_at(self.session.rig.config.fs_hz)
             if problem:
                 raise ValueError(problem)
+            if definition.needs_task:  # the task it runs with, named in the catalog
+                params = {**params, "task": params.get("task") or DEFAULT_TASK}
             row = self.catalog.add_run(test, subject_id, params)
             run_key = f"run-{row.id}-{test}"
             self.catalog.update_run(row.id, recording=str(self.config.data_dir
@@ -194,7 +196,7 @@ class RunManager:
             thread = threading.Thread(
                 target=self._work, args=(row.id, run_key, definition, subject.to_dict(),
                                          operator, abort, trail,
-                                         params.get("task") or DEFAULT_TASK,
+                                         params.get("task"),
                                          {k: params[k] for k in ("study", "session")
                                           if params.get(k) is not None}), daemon=True,
                 name=f"run-{row.id}")

@@ -141,6 +141,7 @@ def test_a_random_odd_multisine_run_with_precision_from_the_form(page_as, server
     page.fill("#start-averages", "12")
     page.select_option("#start-signal", "random-odd")
     page.fill("#start-precision", "1.0")
+    page.select_option("#start-task", "position")
     page.click("#start")
     page.wait_for_selector("#run-state.state-done", timeout=60_000)
     # the runs table follows the run's end on the stream: wait for its result cell
@@ -151,6 +152,7 @@ def test_a_random_odd_multisine_run_with_precision_from_the_form(page_as, server
     averages = int(result.split(", ")[1].split()[0])
     assert result.startswith("periodic, ") and 6 <= averages < 12 and "crest 1." in result, result
     assert "distortion" in result and "precision: every line within ±1 dB" in result, result
+    assert row.locator("td.run-task").inner_text() == "position"
     frf = page.request.get(server.url + row.locator("a.dl-frf").get_attribute("href")).json()
     assert frf["estimator"] == "periodic" and len(frf["freq_hz"]) == 27
 

@@ -21,6 +21,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, StreamingResponse
 from pydantic import BaseModel, ValidationError
 
 from analysis import strict_json
+from analysis.pilot_model import PilotTask
 from bench.service.auth import SESSION_COOKIE, Principal
 from bench.service.deps import ActionsDep, CatalogDep, ManagerDep, Operator, TokensDep, Viewer
 from bench.service.manager import DROP
@@ -62,6 +63,7 @@ def page(request: Request, tokens: TokensDep, views: Views) -> HTMLResponse:
     subjects = [s.to_dict() for s in views.catalog.subjects()]
     return HTMLResponse(render(
         "index.html", who=who, can_act=can_act(who), busy=views.mgr.busy, tests=ALL_TESTS,
+        tasks=[str(t) for t in PilotTask], studies=list(request.app.state.actions.studies),
         subjects=subjects, rig=views.rig(), run=views.run(who), runs=views.runs(),
         predictions=views.predictions(request.app.state.predictions),
         subject_panel=views.subjects(who), simulated=views.mgr.session.sim is not None))
@@ -115,9 +117,15 @@ def subject_options(who: Viewer, catalog: CatalogDep) -> HTMLResponse:
 def ui_start_run(who: Operator, actions: ActionsDep, views: Views,
                  test: str = Form(...), subject_id: int = Form(...),
                  averages: int = Form(...), record_s: float = Form(...),
-                 signal: str = Form("random"), precision_db: str = Form("")) -> HTMLResponse:
-    fields = {"test": test, "subject_id": subject_id, "averages": averages,
-              "record_s": record_s}
+                 signal: str = Form("random"), precision_db: str = Form(""),
+                 task: str = Form(""), study: str = Form(""), session: str = Form("")
+                 ) -> HTMLResponse:
+    fields: dict = {"test": test, "subject_id": subject_id, "averages": averages,
+                    "record_s": record_s}
+    if task and load_definition(test).needs_task:  # a hands-off test has none
+        fields["task"] = task
+    if study:
+        fields |= {"study": study, "session": int(session) if session.strip() else 1}
     if signal == "random-odd":
         fields["lines"] = "random-odd"
     elif signal:
