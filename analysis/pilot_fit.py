@@ -16,13 +16,11 @@ with 2.5 % noise per line the force task's stiffness interval grows from ±33 % 
 A parameter whose 95 % interval is wider than its value (the reflex gains of a pilot told to
 yield, indistinguishable from zero) is reported as not identified.
 
-**Model error.** Each line's variance gets a floor ``(model_error_rel·|H|)²`` added: the part
-of the error the estimator's scatter does not show (the reduced model's own error; on the
-simulated rig its discrete-time integration). On the simulated rig without realism the
-measured lines' errors against the exact model average −0.05 to −0.17 σ on 71 lines, and
-with no floor the 95 % intervals of a precise position-task fit (±0.3 %) miss the truth on
-every parameter; 0.5 % (≈ 0.04 dB, the mean error of the derived H_ADM above 4 Hz) restores
-four of its five.
+**Model error.** ``model_error_rel`` adds ``(model_error_rel·|H|)²`` to each line's
+variance: the part of the error the estimator's scatter does not show (the reduced model's
+own error, a sensor's calibration). It is the caller's to give (0 by default); a quantity
+*derived* from measured FRFs (H_ADM from H_CD and H_FDFT) should rather get it at the source,
+where it is propagated with the rest of the variance.
 """
 
 from __future__ import annotations
@@ -35,7 +33,7 @@ from scipy import stats
 
 from analysis.pilot_model import PilotParams, h_adm, h_b2fol
 
-__all__ = ["FIT_PARAMETERS", "MODEL_ERROR_REL", "FittedParameter", "PilotFit", "fit_pilot"]
+__all__ = ["FIT_PARAMETERS", "FittedParameter", "PilotFit", "fit_pilot"]
 
 #: The parameters fitted, in order.
 FIT_PARAMETERS = ("k_a_n_per_m", "b_a_ns_per_m", "m_a_kg", "spine_hz", "spine_zeta",
@@ -47,8 +45,6 @@ FIXED_PARAMETERS = {"m_t_kg": "from the subject's anthropometry (de Leva)",
 #: The scale of each parameter when its start value is zero (the reference relax pilot).
 _TYPICAL = {"k_a_n_per_m": 300.0, "b_a_ns_per_m": 20.0, "m_a_kg": 1.9, "spine_hz": 5.5,
             "spine_zeta": 0.33, "k_p_n_per_m": 100.0, "k_v_ns_per_m": 5.0}
-#: Relative model error added to every line's standard deviation (module docstring).
-MODEL_ERROR_REL = 0.005
 _RANK_TOL = 1e-9
 _IDENTIFIED_REL_HALF_WIDTH = 1.0
 
@@ -128,7 +124,7 @@ def _band_misfit(f: NDArray, model: NDArray, data: NDArray,
 def fit_pilot(freq_hz: ArrayLike, adm: ArrayLike, adm_variance: ArrayLike, b2fol: ArrayLike,
               b2fol_variance: ArrayLike, grip_arm_m: float, start: PilotParams, *,
               bands: tuple[tuple[str, float, float], ...] = (("0.5-7.5", 0.5, 7.5),),
-              model_error_rel: float = MODEL_ERROR_REL, max_iterations: int = 200) -> PilotFit:
+              model_error_rel: float = 0.0, max_iterations: int = 200) -> PilotFit:
     """Fit :data:`FIT_PARAMETERS` of ``start`` to the measured FRFs.
 
     ``adm`` (rad/(N m)) and ``b2fol`` (N m/(m/s²)) are complex on ``freq_hz`` (Hz), each with

@@ -124,13 +124,17 @@ def study_session(
 
 @study_app.command("report")
 def study_report(folder: str = typer.Argument(..., help="the study's --out folder"),
-                 name: str = typer.Option("", "--name", help="[default: the folder's name]")
-                 ) -> None:
+                 name: str = typer.Option("", "--name", help="[default: the folder's name]"),
+                 error_pct: float = typer.Option(
+                     None, "--measurement-error-pct", min=0.0, max=20.0,
+                     help="measured FRFs' error the scatter does not show, % of |H| "
+                     "[default: 0.5, the simulated rig's]")) -> None:
     """DIR/study.json and DIR/report.html from the sessions filed in DIR."""
-    from bench.study.report import write_study_report
+    from bench.study.report import MEASUREMENT_ERROR_REL, write_study_report
 
+    rel = MEASUREMENT_ERROR_REL if error_pct is None else error_pct / 100
     try:
-        js, page = write_study_report(Path(folder), name)
+        js, page = write_study_report(Path(folder), name, rel)
     except StudyError as exc:
         console.print(f"[red]cannot report:[/red] {exc}")
         raise typer.Exit(2) from exc

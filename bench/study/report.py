@@ -43,8 +43,16 @@ from analysis.subject import Anthropometry
 from bench.study.design import StudyError
 from bench.study.runner import SESSION_FILE
 
-__all__ = ["FRFS", "SessionData", "load_sessions", "property_mean", "study_document",
+__all__ = ["FRFS", "MEASUREMENT_ERROR_REL", "SessionData", "load_sessions", "property_mean", "study_document",
            "write_study_report"]
+
+#: The measured FRFs' error the estimators' scatter does not show, relative: added to every
+#: line's variance before H_ADM is derived and the pilot fitted. On the simulated rig without
+#: realism the mean of 24 sessions' H_CD and H_FDFT departs from its continuous model by up to
+#: 0.34 % and 0.45 % at 7.5 Hz (its discrete-time integration), 3–7 standard errors: without
+#: it, the position task's fits held the truth in 83–92 % of their 95 % intervals, with it in
+#: 92–96 %. On a real rig, the calibration's uncertainty belongs here.
+MEASUREMENT_ERROR_REL = 0.005
 
 #: The FRFs summarised, in the report's order.
 FRFS = ("h_bdft", "h_adm", "h_b2fol")
@@ -64,13 +72,14 @@ class SessionData:
     truth: dict[PilotTask, PilotParams] | None = None
 
 
-def _variance(frf: AnyFRF) -> np.ndarray:
-    """The variance of the complex estimate per line (from its 95 % circle if it has none)."""
+def _variance(frf: AnyFRF, error_rel: float) -> np.ndarray:
+    """The variance of the complex estimate per line (from its 95 % circle if it has none),
+    plus ``(error_rel·|H|)²``."""
     var = getattr(frf, "variance", None)
-    if var is not None:
-        return np.asarray(var, dtype=float)
-    n = frf.n_averages
-    return frf.ci95_radius() ** 2 / special.fdtri(2.0, 2.0 * n - 2.0, 0.95)
+    if var is None:
+        n = frf.n_averages
+        var = frf.ci95_radius() ** 2 / special.fdtri(2.0, 2.0 * n - 2.0, 0.95)
+    return np.asarray(var, dtype=float) + (error_rel * np.abs(frf.hv)) ** 2
 
 
 def _load(folder: Path, name: str) -> AnyFRF:
@@ -81,8 +90,9 @@ def _load(folder: Path, name: str) -> AnyFRF:
         raise StudyError(f"{path}: {exc}") from None
 
 
-def load_sessions(out: Path) -> list[SessionData]:
-    """Every ``*/session-*/session.json`` under ``out``, its FRFs loaded."""
+def load_sessions(out: Path, error_rel: float = MEASUREMENT_ERROR_REL) -> list[SessionData]:
+    """Every ``*/session-*/session.json`` under ``out``, its FRFs loaded; ``error_rel`` is
+    added to their variances (:data:`MEASUREMENT_ERROR_REL`)."""
     paths = sorted(out.glob(f"*/session-*/{SESSION_FILE}"))
     if not paths:
         raise StudyError(f"{out}: no filed session (*/session-*/{SESSION_FILE})")
@@ -107,12 +117,13 @@ def load_sessions(out: Path) -> list[SessionData]:
                     if not np.allclose(frf.freq_hz, data.freq_hz):
                         raise StudyError(f"{folder}: the runs of {task} are not on CD's lines")
                 dec = decompose(cd, fdft, b2fol, lever.h_cdft)
-                var_adm = np.abs(dec.h_adm) ** 4 * (_variance(cd) / np.abs(cd.hv) ** 4
-                                                    + _variance(fdft) / np.abs(fdft.hv) ** 4)
+                v_cd, v_fdft = _variance(cd, error_rel), _variance(fdft, error_rel)
+                var_adm = np.abs(dec.h_adm) ** 4 * (v_cd / np.abs(cd.hv) ** 4
+                                                    + v_fdft / np.abs(fdft.hv) ** 4)
                 data.frfs[task] = {"h_adm": (dec.h_adm, var_adm),
-                                   "h_b2fol": (b2fol.hv, _variance(b2fol)),
-                                   "h_bdft": (bdft.hv, _variance(bdft)),
-                                   "h_fdft": (fdft.hv, _variance(fdft))}
+                                   "h_b2fol": (b2fol.hv, _variance(b2fol, error_rel)),
+                                   "h_bdft": (bdft.hv, _variance(bdft, error_rel)),
+                                   "h_fdft": (fdft.hv, v_fdft)}
             if doc.get("truth"):
                 data.truth = {PilotTask(t): PilotParams.model_validate(p)
                               for t, p in doc["truth"].items()}
@@ -150,7 +161,8 @@ def _gain_phase(h: np.ndarray) -> dict[str, list[float]]:
             "phase_deg": np.degrees(np.unwrap(np.angle(h))).tolist()}
 
 
-def study_document(sessions: list[SessionData], name: str = "") -> dict[str, Any]:
+def study_document(sessions: list[SessionData], name: str = "",
+                   error_rel: float = MEASUREMENT_ERROR_REL) -> dict[str, Any]:
     """Everything ``study.json`` holds (see the module docstring)."""
     f = sessions[0].freq_hz
     lever = sessions[0].lever
@@ -162,7 +174,7 @@ def study_document(sessions: list[SessionData], name: str = "") -> dict[str, Any
         "name": name, "subjects": codes, "tasks": [str(t) for t in tasks],
         "sessions": n_sessions, "freq_hz": f.tolist(), "percentiles": list(PERCENTILES),
         "bands": {}, "repeatability": {}, "fits": {}, "lever": lever.model_dump(),
-        "wilks": {"n_for_90_95": wilks_n}}
+        "wilks": {"n_for_90_95": wilks_n}, "measurement_error_rel": error_rel}
     for task in tasks:
         fits = []
         for s in sessions:
@@ -292,8 +304,9 @@ def _parameter_figure(doc: dict[str, Any]) -> str:
             ok = [s["parameters"][name]["identified"]
                   for s in doc["fits"][task]["per_session"]]
             x = i + np.linspace(-0.15, 0.15, len(vals))
-            ax.scatter(x, vals, s=12, color=_COLOURS.get(task, "k"),
-                       facecolors=[_COLOURS.get(task, "k") if o else "none" for o in ok])
+            c = _COLOURS.get(task, "k")
+            ax.scatter(x, vals, s=14, edgecolors=c, linewidths=0.8,
+                       facecolors=[c if o else "none" for o in ok])
         ax.set_xticks(range(len(doc["tasks"])), doc["tasks"], fontsize=7)
         ax.set_title(name, fontsize=8)
         ax.tick_params(labelsize=7)
@@ -350,14 +363,17 @@ def _html(doc: dict[str, Any]) -> str:
                          f"<td>{'-' if cover is None else f'{100 * cover:.0f} %'}</td></tr>")
     parts.append("</table><p>Fixed in every fit: torso mass (anthropometry), reflex delay and "
                  "lag (reference model). A parameter whose 95 % interval is wider than its "
-                 "value is counted as not identified.</p>")
+                 "value is counted as not identified. Every measured line's variance includes "
+                 f"a {100 * doc['measurement_error_rel']:g} % measurement error the "
+                 "estimators' scatter does not show.</p>")
     return "\n".join(parts)
 
 
-def write_study_report(out: Path, name: str = "") -> tuple[Path, Path]:
+def write_study_report(out: Path, name: str = "",
+                       error_rel: float = MEASUREMENT_ERROR_REL) -> tuple[Path, Path]:
     """Summarise the sessions filed under ``out``: ``study.json`` and ``report.html``."""
-    sessions = load_sessions(out)
-    doc = study_document(sessions, name or out.name)
+    sessions = load_sessions(out, error_rel)
+    doc = study_document(sessions, name or out.name, error_rel)
     js, page = out / "study.json", out / "report.html"
     js.write_text(strict_json.dumps(doc))
     page.write_text(_html(doc))
