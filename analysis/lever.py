@@ -59,6 +59,11 @@ class LeverParams(BaseModel):
         return math.radians(self.theta0_deg)
 
     @property
+    def grip_arm_m(self) -> float:
+        """Horizontal arm of the hand on the grip about the pivot, ``L_e = length·cos θ0``."""
+        return self.length_m * math.cos(self.theta0_rad)
+
+    @property
     def j_pivot_kgm2(self) -> float:
         """Inertia about the pivot, ``J_cg + m x_cg²`` (kg m²)."""
         return self.j_cg_kgm2 + self.mass_kg * self.x_cg_m**2

@@ -27,10 +27,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from analysis.lever import LeverParams
 from analysis.subject import Anthropometry, Sex
 
 __all__ = ["DE_LEVA_FRACTIONS", "NEUROMUSCULAR", "TASK_GAINS", "PilotParams", "PilotTask",
-           "h_adm", "h_b2fol", "torso_mass_kg"]
+           "h_adm", "h_b2fol", "pilot_frfs", "torso_mass_kg"]
 
 
 class PilotTask(StrEnum):
@@ -154,3 +155,13 @@ def h_b2fol(freq_hz: ArrayLike, p: PilotParams, grip_arm_m: float) -> NDArray[np
     ``−L_e (m_a + m_t Z_a / (Z_a + T))``."""
     _, z_arm, torso = _impedances(freq_hz, p)
     return -grip_arm_m * (p.m_a_kg + p.m_t_kg * z_arm / (z_arm + torso))
+
+
+def pilot_frfs(freq_hz: ArrayLike, p: PilotParams, lever: LeverParams
+               ) -> dict[str, NDArray[np.complex128]]:
+    """The pilot's H_ADM and H_B2FOL on ``lever`` (its grip arm), and through the lever's
+    H_CD and H_CDFT (science.md eq. 4 and 2) H_FDFT and H_BDFT."""
+    le = lever.grip_arm_m
+    adm, b2fol = h_adm(freq_hz, p, le), h_b2fol(freq_hz, p, le)
+    fdft = 1.0 / (1.0 / lever.h_cd(freq_hz) - 1.0 / adm)
+    return {"h_adm": adm, "h_b2fol": b2fol, "h_fdft": fdft, "h_bdft": fdft * (b2fol + lever.h_cdft)}

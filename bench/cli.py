@@ -657,7 +657,7 @@ def _run_sweep(file: str, out: Path, scheduler, workers, resume, serial, dashboa
                                TimeRemainingColumn)
 
     from bench.sweep.design import SweepError, design, load_sweep
-    from bench.sweep.engine import connect, run_serially, run_sweep
+    from bench.sweep.engine import connect, disconnect, run_serially, run_sweep
 
     try:
         sweep = load_sweep(file)
@@ -698,11 +698,7 @@ def _run_sweep(file: str, out: Path, scheduler, workers, resume, serial, dashboa
             progress.update(bar, completed=len(outcome.done) + len(outcome.skipped)
                             + len(outcome.failed))
     finally:
-        if client is not None:
-            cluster = client.cluster
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        disconnect(client)
     console.print(f"{len(outcome.done)} run, {len(outcome.skipped)} filed before, "
                   f"{len(outcome.failed)} failed; results: {outcome.results}")
     if outcome.failed:

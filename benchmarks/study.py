@@ -26,14 +26,12 @@ from analysis.pilot_fit import FIT_PARAMETERS
 from analysis.pilot_model import PilotParams
 from analysis.population_stats import gain_phase_percentiles
 from bench.study.design import load_study
-from bench.study.report import FRFS, load_sessions, property_mean, write_study_report
+from bench.study.report import FRFS, load_sessions, write_study_report
 from bench.study.runner import run_study
-from bench.sweep.engine import connect
+from bench.sweep.engine import connect, disconnect
 from sim_hw.model import RigPhysics, exact_frfs
 from sim_hw.model.params import Subject
-from sim_hw.model.population import draw_population, session_factors
-
-_SESSIONS_FOR_SPREAD = 200
+from sim_hw.model.population import draw_population, session_spread_db
 
 
 def score(study_file: Path, out: Path) -> dict:
@@ -60,24 +58,12 @@ def score(study_file: Path, out: Path) -> dict:
                                        - np.asarray(doc["bands"][t][frf]["property_mean"]
                                                     ["gain_db"])))) for frf in FRFS)
         inside = cells = 0
-        var: dict = {}
-        for p in pilots:
-            ref = PilotParams.reference(p.anthropometry, task)
-            gains = {frf: [] for frf in FRFS}
-            for k in range(100, 100 + _SESSIONS_FOR_SPREAD):
-                h = property_mean(f, ref.scaled(session_factors(p, k, study.population.seed)),
-                                  lever)
-                for frf in FRFS:
-                    gains[frf].append(20 * np.log10(np.abs(h[frf])))
-            for frf in FRFS:
-                g = np.array(gains[frf])
-                for name, lo, hi in DEFAULT_BANDS_HZ:
-                    m = (f >= lo - 1e-9) & (f <= hi + 1e-9)
-                    var.setdefault((frf, name), []).append(np.var(g[:, m].mean(axis=1)))
-        for (frf, name), v in var.items():
+        s_w = session_spread_db(pilots, task, f, lever, study.population.seed,
+                                DEFAULT_BANDS_HZ)
+        for (frf, name), sd in s_w.items():
             rep = doc["repeatability"][t][frf][name.removesuffix(" Hz")]
             cells += 1
-            inside += rep["ci95_db"][0] <= 2.77 * np.sqrt(np.mean(v)) <= rep["ci95_db"][1]
+            inside += rep["ci95_db"][0] <= 2.77 * sd <= rep["ci95_db"][1]
         result[t] = {"percentile_err_db": pct, "coverage": doc["fits"][t]["truth_coverage"],
                      "identified": doc["fits"][t]["identified_fraction"],
                      "property_mean_err_db": prop, "repeatability_inside": (inside, cells),
@@ -100,9 +86,7 @@ def main() -> None:
         try:
             outcome = run_study(study, out, client=client)
         finally:
-            cluster = client.cluster
-            client.close()
-            cluster.close()
+            disconnect(client)
         wall = time.perf_counter() - t0
         if outcome.failed:
             raise SystemExit(f"sessions failed: {outcome.failed}")

@@ -17,6 +17,7 @@ FS_HZ = 512.0
 #: README's test command hands out whole modules (``--dist loadfile``, so a module's fixture
 #: runs once), and longest first the two workers end close together. Order only, no outcome.
 SLOWEST_MODULES = (
+    "tests/study/test_study.py",  # 135 (a whole 3-pilot study)
     "tests/protocols/test_record_lengths.py",  # 53
     "tests/ui/test_page.py",  # 41
     "tests/service/test_api.py",  # 39

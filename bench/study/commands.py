@@ -40,7 +40,7 @@ def study_run(
     from bench.study.report import write_study_report
     from bench.study.runner import run_study
     from bench.sweep.design import SweepError
-    from bench.sweep.engine import connect
+    from bench.sweep.engine import connect, disconnect
 
     study = _load(file)
     if study.population is None:
@@ -58,11 +58,7 @@ def study_run(
                             on_done=lambda name, err: console.print(
                                 f"{name}: {'done' if err is None else f'[red]failed[/red] {err}'}"))
     finally:
-        if client is not None:
-            cluster = client.cluster
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        disconnect(client)
     console.print(f"{len(outcome.done)} sessions run, {len(outcome.skipped)} filed before, "
                   f"{len(outcome.failed)} failed")
     if outcome.failed:

@@ -23,15 +23,15 @@ pilot), then the pilot tests of every task, in an order counterbalanced across s
 from __future__ import annotations
 
 import itertools
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from analysis.pilot_model import PilotTask
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from bench.sweep.design import definitions_for
+from bench.toml_model import load_model
 from protocols.definition import TestDefinition
 
 __all__ = ["PILOT_TESTS", "StudyError", "StudyFile", "check_protocol", "check_run", "load_study",
@@ -107,30 +107,14 @@ class StudyFile(_Strict):
         return self
 
 
-def _errors(source: str, exc: ValidationError) -> str:
-    return "\n".join(f"{source}: {'.'.join(map(str, e['loc'])) or '(top level)'}: "
-                     f"{e['msg'].removeprefix('Value error, ')}"
-                     for e in exc.errors(include_url=False))
-
-
 def load_study(path: str | Path) -> StudyFile:
     """Read and check a study file; :class:`StudyError` names the file and the key, and says
     when the protocol cannot run."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise StudyError(f"{p}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{p}: not valid TOML: {exc}") from None
-    try:
-        study = StudyFile.model_validate(data)
-    except ValidationError as exc:
-        raise StudyError(_errors(str(p), exc)) from None
+    study = load_model(path, StudyFile, StudyError)
     try:
         study_definitions(study)
     except ValueError as exc:
-        raise StudyError(f"{p}: protocol: {exc}") from None
+        raise StudyError(f"{path}: protocol: {exc}") from None
     return study
 
 

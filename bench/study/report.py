@@ -31,7 +31,7 @@ from analysis.decomposition import DEFAULT_BANDS_HZ, decompose
 from analysis.frf_io import AnyFRF, load_frf
 from analysis.lever import LeverParams
 from analysis.pilot_fit import FIT_PARAMETERS, PilotFit, fit_pilot
-from analysis.pilot_model import PilotParams, PilotTask, h_adm, h_b2fol
+from analysis.pilot_model import PilotParams, PilotTask, pilot_frfs
 from analysis.population_stats import (
     PERCENTILES,
     gain_phase_percentiles,
@@ -43,7 +43,7 @@ from analysis.subject import Anthropometry
 from bench.study.design import StudyError
 from bench.study.runner import SESSION_FILE
 
-__all__ = ["FRFS", "MEASUREMENT_ERROR_REL", "SessionData", "load_sessions", "property_mean", "study_document",
+__all__ = ["FRFS", "MEASUREMENT_ERROR_REL", "SessionData", "load_sessions", "study_document",
            "write_study_report"]
 
 #: The measured FRFs' error the estimators' scatter does not show, relative: added to every
@@ -139,19 +139,6 @@ def load_sessions(out: Path, error_rel: float = MEASUREMENT_ERROR_REL) -> list[S
     return sessions
 
 
-def grip_arm_m(lever: LeverParams) -> float:
-    return lever.length_m * math.cos(lever.theta0_rad)
-
-
-def property_mean(freq_hz: np.ndarray, pilot: PilotParams, lever: LeverParams
-                  ) -> dict[str, np.ndarray]:
-    """The pilot model's H_ADM, H_B2FOL and (through the lever, eq. 2 and 4) H_BDFT."""
-    le = grip_arm_m(lever)
-    adm, b2fol = h_adm(freq_hz, pilot, le), h_b2fol(freq_hz, pilot, le)
-    fdft = 1.0 / (1.0 / lever.h_cd(freq_hz) - 1.0 / adm)
-    return {"h_adm": adm, "h_b2fol": b2fol, "h_bdft": fdft * (b2fol + lever.h_cdft)}
-
-
 def _percentile_doc(values: np.ndarray) -> dict[str, list[float]]:
     return {f"p{q}": v.tolist() for q, v in zip(PERCENTILES, values)}
 
@@ -180,17 +167,18 @@ def study_document(sessions: list[SessionData], name: str = "",
         for s in sessions:
             if task in s.frfs:
                 (adm, v_adm), (b2, v_b2) = s.frfs[task]["h_adm"], s.frfs[task]["h_b2fol"]
-                fit = fit_pilot(f, adm, v_adm, b2, v_b2, grip_arm_m(s.lever),
+                fit = fit_pilot(f, adm, v_adm, b2, v_b2, s.lever.grip_arm_m,
                                 PilotParams.reference(s.anthropometry, task), bands=_BANDS)
                 fits.append((s, fit))
         fit_doc, mean_pilot = _fit_summary(fits, task)
         doc["fits"][str(task)] = fit_doc
-        prop = property_mean(f, mean_pilot, lever)
+        prop = pilot_frfs(f, mean_pilot, lever)
         doc["bands"][str(task)], doc["repeatability"][str(task)] = {}, {}
+        measured = [c for c in codes if any(s.code == c and task in s.frfs for s in sessions)]
         for frf in FRFS:
             per_subject = np.array([np.mean([s.frfs[task][frf][0] for s in sessions
                                              if s.code == c and task in s.frfs], axis=0)
-                                    for c in codes])
+                                    for c in measured])
             n = len(per_subject)
             gain, phase = gain_phase_percentiles(per_subject)
             g_all = 20 * np.log10(np.abs(per_subject))

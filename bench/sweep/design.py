@@ -10,14 +10,14 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from bench.toml_model import load_model
 from protocols.campaign import PROTOCOLS, campaign_excitation
 from icd.defaults import FS_HZ
 from protocols.definition import ALL_TESTS, TestDefinition, load_definition
@@ -90,19 +90,7 @@ class SweepFile(_Strict):
 
 def load_sweep(path: str | Path) -> SweepFile:
     """Read and check a sweep file; :class:`SweepError` names the file and the key."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SweepError(f"{p}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{p}: not valid TOML: {exc}") from exc
-    try:
-        return SweepFile.model_validate(data)
-    except ValidationError as exc:
-        msgs = [f"{p}: {'.'.join(map(str, e['loc'])) or '(top level)'}: "
-                f"{e['msg'].removeprefix('Value error, ')}" for e in exc.errors(include_url=False)]
-        raise SweepError("\n".join(msgs)) from None
+    return load_model(path, SweepFile, SweepError)
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from analysis import strict_json
 from bench.sweep.design import SweepError, SweepFile, Task
 from bench.sweep.task import run_task
 
-__all__ = ["SweepOutcome", "assemble", "connect", "rows", "run_serially", "run_sweep"]
+__all__ = ["disconnect", "SweepOutcome", "assemble", "connect", "rows", "run_serially", "run_sweep"]
 
 CONNECT_TIMEOUT_S = 2.0  # a scheduler answers within milliseconds; retries fill the rest
 #: the rows' leading columns; the others follow in name order
@@ -56,6 +56,16 @@ def connect(scheduler: str | None = None, *, n_workers: int | None = None,
                            processes=True, host="127.0.0.1",
                            dashboard_address=":0" if dashboard else None)
     return Client(cluster)
+
+
+def disconnect(client) -> None:
+    """Close ``client`` and, when :func:`connect` started one, its ``LocalCluster``."""
+    if client is None:
+        return
+    cluster = client.cluster
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def _file(folder: Path, key: str, doc: dict[str, Any]) -> None:

@@ -8,8 +8,6 @@ fresh per-test draw when realism's ``variability`` is on.
 
 from __future__ import annotations
 
-import math
-
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from analysis.lever import LeverParams
@@ -125,4 +123,4 @@ class RigPhysics(BaseModel):
     @property
     def grip_arm_m(self) -> float:
         """Horizontal arm of the hand about the pivot, ``L_e = length·cos θ0``."""
-        return self.lever.length_m * math.cos(self.lever.theta0_rad)
+        return self.lever.grip_arm_m

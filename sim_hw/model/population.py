@@ -17,13 +17,16 @@ population grows.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field
 
-from analysis.pilot_model import NEUROMUSCULAR
+from analysis.lever import LeverParams
+from analysis.pilot_model import NEUROMUSCULAR, PilotParams, PilotTask, pilot_frfs
 from analysis.subject import Anthropometry
 from sim_hw.model.params import RigPhysics, Subject
 
-__all__ = ["Spread", "VirtualPilot", "draw_population", "session_factors", "session_physics"]
+__all__ = ["Spread", "VirtualPilot", "draw_population", "session_factors", "session_physics",
+           "session_spread_db"]
 
 
 class Spread(BaseModel):
@@ -91,3 +94,29 @@ def session_physics(base: RigPhysics, pilot: VirtualPilot, session: int, seed: i
     return base.model_copy(update={
         "subject": Subject(**pilot.anthropometry.model_dump()),
         "neuromuscular": session_factors(pilot, session, seed, spread)})
+
+
+def session_spread_db(pilots: tuple[VirtualPilot, ...], task: PilotTask, freq_hz: ArrayLike,
+                      lever: LeverParams, seed: int,
+                      bands_hz: tuple[tuple[str, float, float], ...], *,
+                      frfs: tuple[str, ...] = ("h_bdft", "h_adm", "h_b2fol"),
+                      n_sessions: int = 200, spread: Spread = Spread()
+                      ) -> dict[tuple[str, str], float]:
+    """The simulator's known within-subject standard deviation, dB, of each band's mean gain
+    of each FRF: the pooled variance over ``n_sessions`` fresh sessions of each of ``pilots``
+    (sessions numbered from 1000, apart from a study's), through the exact pilot model."""
+    f = np.asarray(freq_hz, dtype=float)
+    masks = {name: (f >= lo - 1e-9) & (f <= hi + 1e-9) for name, lo, hi in bands_hz}
+    var: dict[tuple[str, str], list[float]] = {}
+    for p in pilots:
+        ref = PilotParams.reference(p.anthropometry, task)
+        gains = {frf: [] for frf in frfs}
+        for k in range(1000, 1000 + n_sessions):
+            h = pilot_frfs(f, ref.scaled(session_factors(p, k, seed, spread)), lever)
+            for frf in frfs:
+                gains[frf].append(20 * np.log10(np.abs(h[frf])))
+        for frf in frfs:
+            g = np.array(gains[frf])
+            for name, m in masks.items():
+                var.setdefault((frf, name), []).append(float(np.var(g[:, m].mean(axis=1))))
+    return {key: float(np.sqrt(np.mean(v))) for key, v in var.items()}

@@ -16,11 +16,11 @@ from analysis.pilot_model import PilotParams, PilotTask
 from analysis.population_stats import gain_phase_percentiles, min_n_for_min_max
 from bench.cli import app
 from bench.study.design import load_study, task_order
-from bench.study.report import FRFS, load_sessions, property_mean, write_study_report
+from bench.study.report import FRFS, load_sessions, write_study_report
 from bench.study.runner import run_study
 from sim_hw.model import RigPhysics, exact_frfs
 from sim_hw.model.params import Subject
-from sim_hw.model.population import draw_population, session_factors
+from sim_hw.model.population import draw_population, session_spread_db
 
 STUDY = """
 name = "suite-study"
@@ -35,6 +35,16 @@ seed = 7
 tasks = ["position", "relax", "force"]
 sessions = 2
 """
+#: a listed subject (a real rig's study names its subjects)
+LISTED = """
+[[subjects]]
+code = "{code}"
+sex = "female"
+age_years = 30
+mass_kg = 60
+height_m = 1.7
+"""
+WITHOUT_POPULATION = STUDY.replace("[population]\nsize = 3\nseed = 7\n", "")
 NAMED = ("k_a_n_per_m", "b_a_ns_per_m", "m_a_kg", "spine_hz", "spine_zeta")
 
 
@@ -114,31 +124,16 @@ def test_property_mean_regenerates_through_the_simulator(study):
 def test_repeatability_interval_holds_the_known_session_spread(study):
     s, out, doc, _ = study
     sessions = load_sessions(out)
-    lever, f = sessions[0].lever, sessions[0].freq_hz
     pilots = draw_population(s.population.size, s.population.seed)
     inside = cells = 0
     for task in PilotTask:
-        # the true within-subject variance of each band's mean gain: 200 sessions per pilot
-        var = {}
-        for p in pilots:
-            ref = PilotParams.reference(p.anthropometry, task)
-            gains = {frf: [] for frf in FRFS}
-            for k in range(100, 300):
-                h = property_mean(f, ref.scaled(session_factors(p, k, s.population.seed)),
-                                  lever)
-                for frf in FRFS:
-                    gains[frf].append(20 * np.log10(np.abs(h[frf])))
-            for frf in FRFS:
-                g = np.array(gains[frf])
-                for band, lo, hi in DEFAULT_BANDS_HZ:
-                    m = (f >= lo - 1e-9) & (f <= hi + 1e-9)
-                    var.setdefault((frf, band), []).append(np.var(g[:, m].mean(axis=1)))
-        for (frf, band), v in var.items():
-            true_rc = 2.77 * np.sqrt(np.mean(v))
+        s_w = session_spread_db(pilots, task, sessions[0].freq_hz, sessions[0].lever,
+                                s.population.seed, DEFAULT_BANDS_HZ)
+        for (frf, band), sd in s_w.items():
             rep = doc["repeatability"][task][frf][band.removesuffix(" Hz")]
             cells += 1
-            inside += rep["ci95_db"][0] <= true_rc <= rep["ci95_db"][1]
-    assert inside / cells >= 0.85, (inside, cells)
+            inside += rep["ci95_db"][0] <= 2.77 * sd <= rep["ci95_db"][1]
+    assert cells == 27 and inside / cells >= 0.85, (inside, cells)
 
 
 def test_sessions_record_a_counterbalanced_task_order(study):
@@ -161,20 +156,8 @@ def test_sessions_record_a_counterbalanced_task_order(study):
     (STUDY.replace("precision_db", "precison_db"), "protocol.precison_db"),
     (STUDY.replace("averages = 30", "averages = 1"), "protocol.averages"),
     (STUDY.replace('"relax", "force"', '"relax", "relax"'), "design"),
-    (STUDY.replace("[population]\nsize = 3\nseed = 7\n", "") + """
-[[subjects]]
-code = "P01"
-sex = "female"
-age_years = 30
-mass_kg = 60
-height_m = 1.7
-[[subjects]]
-code = "P01"
-sex = "male"
-age_years = 41
-mass_kg = 82
-height_m = 1.8
-""", "duplicate subject code(s) P01"),
+    (WITHOUT_POPULATION + LISTED.format(code="P01") + LISTED.format(code="P01"),
+     "duplicate subject code(s) P01"),
 ])
 def test_bad_study_files_are_refused_naming_file_and_field(tmp_path, text, where):
     path = tmp_path / "s.toml"
@@ -189,14 +172,7 @@ def test_bad_study_files_are_refused_naming_file_and_field(tmp_path, text, where
 
 def test_a_session_that_does_not_follow_the_study_protocol_is_refused(tmp_path):
     path = tmp_path / "s.toml"
-    path.write_text(STUDY.replace("[population]\nsize = 3\nseed = 7\n", "") + """
-[[subjects]]
-code = "P01"
-sex = "female"
-age_years = 30
-mass_kg = 60
-height_m = 1.7
-""")
+    path.write_text(WITHOUT_POPULATION + LISTED.format(code="P01"))
     result = CliRunner().invoke(app, ["study", "session", str(path), "--subject", "P01",
                                       "--session", "1", "--precision-db", "1.0",
                                       "--out", str(tmp_path / "o")])
