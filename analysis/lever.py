@@ -29,6 +29,8 @@ class LeverParams(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
+    name: str = Field("paper-table-1", min_length=1, max_length=80,
+                      pattern=r"^[A-Za-z0-9_.+-]+$", description="what the lab calls it")
     length_m: float = Field(0.500, gt=0, description="lever length, pivot to grip end")
     mass_kg: float = Field(3.776, gt=0)
     x_cg_m: float = Field(0.320, gt=0, description="centre of gravity from the pivot")

@@ -28,6 +28,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 import orjson
+from numpy.typing import NDArray
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -35,7 +36,7 @@ from mcap.writer import CompressionType, Writer
 from analysis import strict_json
 from protocols.version import SOFTWARE_VERSION
 
-__all__ = ["RunRecorder", "recover", "TOPICS"]
+__all__ = ["RunRecorder", "TOPICS", "read_channel", "recover"]
 
 _NUMBER_ARRAY = {"type": "array", "items": {"type": "number"}}
 #: channels whose mean per block also goes to /plot/means (a quick look in Foxglove)
@@ -253,3 +254,26 @@ def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]
                 w.add_attachment(e.create_time, e.log_time, e.name, e.media_type, e.data)
         w.finish()
     return dst, saved
+
+
+def read_channel(path: str | Path, name: str) -> tuple[int, NDArray[np.float64]]:
+    """One channel of a recording's ``/raw/block`` messages, in sample order: the first
+    sample's index and the samples (a missing one NaN). ``ValueError`` when the recording
+    holds no block with that channel."""
+    from mcap.reader import make_reader
+
+    blocks: list[tuple[int, list]] = []
+    with open(path, "rb") as f:
+        for _, _, message in make_reader(f).iter_messages(topics=["/raw/block"]):
+            doc = orjson.loads(message.data)
+            if name in doc["channels"]:
+                blocks.append((int(doc["k0"]), doc["channels"][name]))
+    if not blocks:
+        raise ValueError(f"{path}: no {name} samples")
+    blocks.sort(key=lambda b: b[0])
+    k0 = blocks[0][0]
+    n = blocks[-1][0] + len(blocks[-1][1]) - k0
+    out = np.full(n, np.nan)
+    for k, values in blocks:
+        out[k - k0:k - k0 + len(values)] = np.array(values, dtype=float)
+    return k0, out

@@ -10,7 +10,7 @@ import time
 import pytest
 
 import icd
-from bench.service.catalog import RUN_ROW_TRANSITIONS, Catalog, RunRowState
+from bench.catalog import RUN_ROW_TRANSITIONS, Catalog, RunRowState
 from drivers.can_layer import NODE_FAILED, NodeStatus
 from icd.mavlink import PLATFORM_TRANSITIONS, PlatformState, mavlink
 from protocols.operator import ConfirmedOperator

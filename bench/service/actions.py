@@ -13,10 +13,11 @@ from typing import Any
 from fastapi import HTTPException
 
 from bench.service.auth import Principal
-from bench.service.catalog import Catalog, RunRow, SubjectRow
+from bench.catalog import Catalog, RunRow, SubjectRow
 from bench.service.manager import Busy, PreconditionFailed, RunManager
 from bench.service.schemas import RunIn, SubjectIn
 from bench.study.design import StudyError, StudyFile, check_run
+from protocols.exposure import planned_a8, predicted_exposure
 from protocols.runner import DEFAULT_TASK
 
 __all__ = ["Actions"]
@@ -75,8 +76,40 @@ class Actions:
         except StudyError as exc:
             raise HTTPException(409, str(exc)) from exc
 
+    def _check_subject(self, body: RunIn, subject: SubjectRow) -> None:
+        """Consent (a pilot test, where the service requires it) and the daily exposure
+        limit (a test that moves the seat): 409 naming what is missing or the numbers."""
+        try:
+            definition = self.mgr.definition(body.test, body.model_dump())
+        except ValueError as exc:
+            raise HTTPException(422, [{"loc": ["body"], "msg": str(exc)}]) from exc
+        cfg = self.mgr.config
+        require = cfg.require_consent if cfg.require_consent is not None \
+            else self.mgr.session.sim is None
+        study = self.studies.get(body.study) if body.study else None
+        protocol = (study.ethics_protocol if study and study.ethics_protocol
+                    else cfg.ethics_protocol)
+        if require and definition.needs_task and not any(
+                c.protocol_version == protocol for c in self.catalog.consents(subject.id)):
+            raise HTTPException(409, f"subject {subject.code} has no consent on record for "
+                                f"{protocol!r}: record it (POST /subjects/{subject.id}/"
+                                "consents) before a pilot test")
+        planned = predicted_exposure(definition)
+        if planned is not None:
+            today = self.mgr.exposure_today(subject.id)["a8_m_s2"]
+            after = planned_a8([definition], today)
+            if after > cfg.exposure_limit_a8_m_s2:
+                raise HTTPException(409, (
+                    f"subject {subject.code}: this {body.test} test would take today's A(8) "
+                    f"to {after:.3f} m/s² ({today:.3f} so far, up to {planned.a8_m_s2:.3f} "
+                    f"for this test: W_k rms {planned.wk_rms_m_s2:.2f} m/s² for up to "
+                    f"{planned.duration_s:.0f} s), past the limit "
+                    f"{cfg.exposure_limit_a8_m_s2:.3f} m/s²"))
+
     def start_run(self, body: RunIn, who: Principal) -> RunRow:
-        self._check_study(body, self.subject(body.subject_id))
+        subject = self.subject(body.subject_id)
+        self._check_study(body, subject)
+        self._check_subject(body, subject)
         try:
             row = self.mgr.submit(body.test, body.subject_id,
                                   body.model_dump(exclude={"test", "subject_id"}),
@@ -87,6 +120,22 @@ class Actions:
             raise HTTPException(422, [{"loc": ["body"], "msg": str(exc)}]) from exc
         self._audit(who, "run_started", subject_id=body.subject_id, run_id=row.id)
         return row
+
+    def add_consent(self, subject_id: int, date, protocol_version: str, who: Principal):
+        self.subject(subject_id)
+        row = self.catalog.add_consent(subject_id, date, protocol_version, who.token_id)
+        self._audit(who, "consent_recorded", subject_id=subject_id)
+        return row
+
+    def set_validity(self, run_id: int, valid: bool, why: str, who: Principal):
+        row = self.run(run_id)
+        if row.state in ("queued", "running"):
+            raise HTTPException(409, f"run {run_id} is {row.state}: its validity is set once "
+                                "it has ended")
+        rev = self.catalog.set_validity(run_id, valid, why, token_id=who.token_id,
+                                        role=who.role)
+        self._audit(who, "validity_changed", subject_id=row.subject_id, run_id=run_id)
+        return rev
 
     def confirm(self, run_id: int, who: Principal) -> None:
         self.run(run_id)

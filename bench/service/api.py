@@ -21,7 +21,7 @@ from fastapi.staticfiles import StaticFiles
 
 from bench.service.actions import Actions
 from bench.service.auth import TokenStore
-from bench.service.catalog import Catalog
+from bench.catalog import Catalog
 from bench.service.config import ServiceConfig
 from bench.service.errors import MAX_BODY_BYTES, BodyLimit, install_error_handlers
 from bench.service.manager import RunManager

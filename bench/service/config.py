@@ -8,6 +8,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2
+
 __all__ = ["ServiceConfig", "load_service_config", "with_overrides"]
 
 
@@ -29,6 +31,14 @@ class ServiceConfig(BaseModel):
     seed: int = 0
     studies: tuple[Path, ...] = Field((), description="study files (TOML) runs may be filed "
                                       "under (POST /runs with study and session)")
+    ethics_protocol: str = Field("bdft-bench/1", min_length=1, max_length=80, description=(
+        "the ethics protocol (and version) a subject must have consented to for a pilot test"))
+    require_consent: bool | None = Field(None, description=(
+        "refuse a pilot test without consent; None: on an external (real) rig only — the "
+        "simulated rig's virtual pilots consent by construction"))
+    exposure_limit_a8_m_s2: float = Field(A8_ACTION_M_S2, gt=0, le=A8_LIMIT_M_S2, description=(
+        "a subject's daily vibration exposure A(8) no run may take them past, m/s² (default: "
+        "the 2002/44/EC action value; at most its limit value)"))
 
     @property
     def db_url(self) -> str:

@@ -17,7 +17,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from bench.service.actions import Actions
 from bench.service.auth import SESSION_COOKIE, Principal, TokenStore, may
-from bench.service.catalog import Catalog
+from bench.catalog import Catalog
 from bench.service.manager import RunManager
 
 __all__ = ["ActionsDep", "CatalogDep", "ManagerDep", "Operator", "TokensDep", "Viewer",

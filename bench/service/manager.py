@@ -19,8 +19,9 @@ from typing import Any, Callable
 import numpy as np
 from mcap.reader import make_reader
 
+from analysis.exposure import daily_a8, daily_vdv, exposure
 from analysis.frf_io import load_frf
-from bench.service.catalog import Catalog, RunRow, RunRowState
+from bench.catalog import Catalog, RunRow, RunRowState
 from bench.service.config import ServiceConfig
 from bench.session import Session, open_session
 from drivers.config import load_lever
@@ -30,12 +31,14 @@ from protocols.campaign import (
     decompose_runs,
     decomposition_document,
 )
-from protocols.definition import load_definition
+from protocols.definition import TestDefinition, load_definition
+from protocols.exposure import predicted_exposure
 from protocols.operator import ConfirmedOperator
-from protocols.recording import recover
+from protocols.recording import read_channel, recover
 from protocols.result import RunResult
 from protocols.runner import DEFAULT_TASK, TestRunner
 from protocols.states import RunState
+from protocols.version import SOFTWARE_VERSION
 from sim_hw.model.params import Subject
 
 __all__ = ["DROP", "Busy", "EventHub", "LiveRun", "PreconditionFailed", "RunManager"]
@@ -161,6 +164,29 @@ class RunManager:
         cur = self._current
         return cur is not None and cur["thread"].is_alive()
 
+    @staticmethod
+    def definition(test: str, params: dict[str, Any]) -> TestDefinition:
+        """The test with a run's parameters (``ValueError`` when they cannot go together)."""
+        signal = params.get("signal") or (
+            "multisine" if params.get("lines") or params.get("match") else None)
+        return load_definition(test).with_acquisition(
+            averages=params.get("averages"), record_s=params.get("record_s"),
+            overlap=params.get("overlap"), precision_db=params.get("precision_db"),
+            precision_deg=params.get("precision_deg"),
+        ).with_excitation(level_rms=params.get("level"), signal=signal,
+                          lines=params.get("lines"), match=params.get("match"))
+
+    def _context(self, definition: TestDefinition, params: dict[str, Any]) -> dict[str, Any]:
+        """What the catalog files with a run besides its parameters."""
+        cfg = self.session.rig.config
+        return {"study": params.get("study"), "session": params.get("session"),
+                "task": params.get("task"), "lever_name": cfg.lever.name,
+                "lever": cfg.lever.model_dump(mode="json"),
+                "calibration": cfg.calibration.model_dump(mode="json"),
+                "software": SOFTWARE_VERSION,
+                "excitation": {p.frf_name: p.excitation.model_dump(mode="json")
+                               for p in definition.parts}}
+
     def submit(self, test: str, subject_id: int, params: dict[str, Any],
                trail: Callable[[int], list[dict[str, Any]]] | None = None) -> RunRow:
         """Start a run; ``trail(run_id)`` gives who did what to it, for its recording."""
@@ -173,20 +199,14 @@ class RunManager:
             safety = self.session.rig.layer.safety
             if safety is not None and safety.estop:
                 raise PreconditionFailed("precondition failed: e-stop released")
-            signal = params.get("signal") or (
-                "multisine" if params.get("lines") or params.get("match") else None)
-            definition = load_definition(test).with_acquisition(
-                averages=params.get("averages"), record_s=params.get("record_s"),
-                overlap=params.get("overlap"), precision_db=params.get("precision_db"),
-                precision_deg=params.get("precision_deg"),
-            ).with_excitation(level_rms=params.get("level"), signal=signal,
-                              lines=params.get("lines"), match=params.get("match"))
+            definition = self.definition(test, params)
             problem = definition.problem_at(self.session.rig.config.fs_hz)
             if problem:
                 raise ValueError(problem)
             if definition.needs_task:  # the task it runs with, named in the catalog
                 params = {**params, "task": params.get("task") or DEFAULT_TASK}
-            row = self.catalog.add_run(test, subject_id, params)
+            row = self.catalog.add_run(test, subject_id, params,
+                                       **self._context(definition, params))
             run_key = f"run-{row.id}-{test}"
             self.catalog.update_run(row.id, recording=str(self.config.data_dir
                                                           / f"{run_key}.mcap"))
@@ -251,6 +271,9 @@ class RunManager:
                        "stop_reason": result.stop_reason, "crest_factor": result.crest_factor,
                        "distortion_db": getattr(frf, "distortion_level_db", None),
                        "frfs": list(result.frf_paths)}
+        exposure = self._file_exposure(run_id, definition, result)
+        if exposure is not None:
+            summary["exposure"] = exposure
         self.catalog.update_run(
             run_id, state=result.state, reason=result.reason, summary=summary,
             recording=str(result.recording) if result.recording else None,
@@ -258,6 +281,30 @@ class RunManager:
         self._publish_estimate(force=True)
         self.hub.publish({"type": "run", "id": run_id, "state": result.state,
                           "reason": result.reason})
+
+    def _file_exposure(self, run_id: int, definition: TestDefinition, result: RunResult
+                       ) -> dict[str, float] | None:
+        """File the seat vibration of a test that moved the seat, from its recording (a
+        missing sample counts as still)."""
+        if predicted_exposure(definition) is None or result.recording is None:
+            return None
+        try:
+            _, accel = read_channel(result.recording, "seat_accel")
+        except (OSError, ValueError):
+            return None
+        e = exposure(np.nan_to_num(accel), self.session.rig.config.fs_hz)
+        row = self.catalog.run(run_id)
+        fields = {"duration_s": e.duration_s, "wk_rms_m_s2": e.wk_rms_m_s2,
+                  "a8_m_s2": e.a8_m_s2, "vdv_m_s175": e.vdv_m_s175}
+        self.catalog.add_exposure(run_id=run_id, subject_id=row.subject_id,
+                                  day=_now().date(), **fields)
+        return fields
+
+    def exposure_today(self, subject_id: int) -> dict[str, float]:
+        """The subject's A(8) and VDV so far today (UTC), from the filed exposures."""
+        rows = self.catalog.exposures(subject_id, _now().date())
+        return {"a8_m_s2": daily_a8([r.a8_m_s2 for r in rows]),
+                "vdv_m_s175": daily_vdv([r.vdv_m_s175 for r in rows]), "runs": len(rows)}
 
     def _publish_estimate(self, force: bool = False) -> None:
         """Publish the latest running FRF, at most every ``ESTIMATE_PERIOD_S`` (a slow browser

@@ -9,7 +9,7 @@ from typing import Any
 from jinja2 import Environment, PackageLoader, select_autoescape
 
 from bench.service.auth import Principal, may
-from bench.service.catalog import Catalog
+from bench.catalog import Catalog
 from bench.service.manager import RunManager
 from drivers.can_layer import NODE_FAILED
 

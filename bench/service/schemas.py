@@ -7,6 +7,7 @@ below 2⁵³, which every JSON parser holds exactly.
 
 from __future__ import annotations
 
+import datetime as dt
 from typing import Annotated, Any, Literal
 
 from fastapi import Path
@@ -21,13 +22,14 @@ from pydantic import (
 )
 
 from analysis.pilot_model import PilotTask
+from bench.catalog.search import RunFilter
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
 
 __all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "StudyOut", "Confirmed", "Created", "Decomposition",
            "ComplexLines", "ErrorItem", "ErrorOut", "EstopOut", "FrfName", "FrfOut", "GainBounds",
            "LeverDeltasIn", "NewLeverIn", "PredictionIn", "PredictionOut", "PrototypeCdIn", "Health", "Id", "RigStatus",
-           "RunIn", "RunOut", "SubjectIn", "SubjectOut", "error_responses"]
+           "RunIn", "RunOut", "RunQuery", "ValidityIn", "RevisionOut", "ConsentIn", "ConsentOut", "ExposureOut", "TodayExposureOut", "SubjectIn", "SubjectOut", "error_responses"]
 
 MAX_ID = 2**53 - 1  # exact in every JSON parser (a float beyond it is ambiguous)
 #: A path id: a positive integer up to 2⁵³ − 1 (anything else is 422, never a database error).
@@ -225,6 +227,14 @@ class RunProgress(BaseModel):
     converged: bool | None = None
 
 
+class ExposureOut(_Out):
+    duration_s: float
+    wk_rms_m_s2: float = Field(description="ISO 2631-1 W_k-weighted rms of the seat's "
+                               "vertical acceleration")
+    a8_m_s2: float = Field(description="the run's contribution to the daily A(8)")
+    vdv_m_s175: float
+
+
 class RunSummary(_Out):
     n_averages: int | None = None
     median_coherence: float | None = None
@@ -237,6 +247,8 @@ class RunSummary(_Out):
                           "lines, dB (random-odd multisine only)")
     frfs: list[FrfName] | None = Field(
         None, description="the run's FRFs (GET /runs/{id}/frf?name=…), the first the default")
+    exposure: ExposureOut | None = Field(None, description="the seat vibration it exposed "
+                                         "its subject to (a test that moves the seat)")
 
 
 class AuditEntry(_Out):
@@ -244,7 +256,8 @@ class AuditEntry(_Out):
     token_id: str
     role: str
     label: str
-    action: Literal["subject_created", "run_started", "step_confirmed", "run_aborted", "estop"]
+    action: Literal["subject_created", "run_started", "step_confirmed", "run_aborted", "estop",
+                    "consent_recorded", "validity_changed"]
     subject_id: int | None
     run_id: int | None
 
@@ -261,7 +274,67 @@ class RunOut(_Out):
     recording: bool
     created: str
     finished: str | None
+    study: str | None = Field(description="the study it is filed under")
+    session: int | None
+    task: str | None = Field(description="what the pilot was told to do (none: hands off)")
+    lever_name: str | None = Field(description="the lever it ran on")
+    software: str | None
+    valid: bool = Field(description="false once marked invalid (POST /runs/{id}/validity)")
+    valid_reason: str
     trail: list[AuditEntry] = Field(description="who started, confirmed and stopped it")
+
+
+class RunQuery(RunFilter):
+    """``GET /runs``: the search's filters (any other parameter is refused) and a page."""
+
+    limit: int = Field(100, ge=1, le=1000, description="runs per page")
+    offset: int = Field(0, ge=0, le=MAX_ID, description="runs skipped (oldest first)")
+
+    def where(self) -> RunFilter:
+        return RunFilter(**self.model_dump(exclude={"limit", "offset"}))
+
+
+class ValidityIn(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    valid: bool
+    reason: str = Field(min_length=3, max_length=2000, description="why (kept with the "
+                        "revision)")
+
+
+class RevisionOut(_Out):
+    at: str
+    token_id: str
+    role: str
+    valid_before: bool
+    reason_before: str
+    valid_after: bool
+    why: str
+
+
+class ConsentIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    date: dt.date = Field(description="the day the subject signed, ISO 8601")
+    protocol_version: str = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_./+-]+$",
+                                  description="the ethics protocol and its version")
+
+
+class ConsentOut(_Out):
+    id: int
+    subject_id: int
+    date: str
+    protocol_version: str
+    recorded_by: str = Field(description="the public id of the token that recorded it")
+    recorded_at: str
+
+
+class TodayExposureOut(_Out):
+    day: str
+    a8_m_s2: float = Field(description="today's A(8) so far (UTC day)")
+    vdv_m_s175: float
+    runs: int
+    limit_a8_m_s2: float = Field(description="no run may take the subject past it")
 
 
 class StudyOut(_Out):

@@ -91,6 +91,9 @@ class Design(_Strict):
 
 class StudyFile(_Strict):
     name: str = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.-]+$")
+    ethics_protocol: str | None = Field(
+        None, min_length=1, max_length=80, description="the ethics protocol (and version) its "
+        "subjects consent to; the service's own if left out")
     protocol: Protocol = Protocol()
     population: Population | None = None
     subjects: tuple[ListedSubject, ...] = ()

@@ -6,17 +6,19 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fastapi import APIRouter, HTTPException
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import FileResponse, Response
 
 from bench.service.actions import Actions
-from bench.service.catalog import RunRow, RunRowState
+from bench.catalog import RunRow, RunRowState
 from bench.service.deps import ActionsDep, CatalogDep, Operator, Viewer
 from bench.service.manager import frf_document
 from bench.service.responses import (ACT, AUTH, BODY, BY_ID, OPERATOR, READY, RUN_LINKS, Unbound,
                                      binary_file)
-from bench.service.schemas import (Aborting, Confirmed, Created, FrfName, FrfOut, Id, RunIn,
-                                   RunOut, error_responses)
+from bench.service.schemas import (Aborting, Confirmed, Created, FrfName, FrfOut, Id, RevisionOut,
+                                   RunIn, RunOut, RunQuery, ValidityIn, error_responses)
 
 router = APIRouter(tags=["runs"])
 
@@ -32,9 +34,30 @@ def start_run(body: RunIn, who: Operator, actions: ActionsDep) -> Created:
     return Created(id=actions.start_run(body, who).id)
 
 
-@router.get("/runs", responses=AUTH)
-def list_runs(who: Viewer, catalog: CatalogDep, actions: ActionsDep) -> list[RunOut]:
-    return [_run_out(r, actions) for r in catalog.runs()]
+@router.get("/runs", responses={**AUTH, **error_responses(422)})
+def list_runs(query: Annotated[RunQuery, Query()], response: Response, who: Viewer,
+              catalog: CatalogDep, actions: ActionsDep) -> list[RunOut]:
+    """The runs the filters select, oldest first, one page of them; ``X-Total-Count`` says
+    how many the filters select in all."""
+    rows, total = catalog.search(query.where(), limit=query.limit, offset=query.offset)
+    response.headers["X-Total-Count"] = str(total)
+    return [_run_out(r, actions) for r in rows]
+
+
+@router.post("/runs/{run_id}/validity", responses={**ACT, **BODY}, operation_id="set_validity")
+def set_validity(run_id: Id, body: ValidityIn, who: Operator, actions: ActionsDep
+                 ) -> RevisionOut:
+    """Mark a run invalid (or valid again), saying why; the state before is kept as a
+    revision with who changed it and when."""
+    return RevisionOut.model_validate(
+        actions.set_validity(run_id, body.valid, body.reason, who).to_dict())
+
+
+@router.get("/runs/{run_id}/revisions", responses=BY_ID, operation_id="revisions")
+def revisions(run_id: Id, who: Viewer, actions: ActionsDep, catalog: CatalogDep
+              ) -> list[RevisionOut]:
+    actions.run(run_id)
+    return [RevisionOut.model_validate(r.to_dict()) for r in catalog.revisions(run_id)]
 
 
 @router.get("/runs/{run_id}", responses=BY_ID, operation_id="get_run")

@@ -3,6 +3,7 @@ its HTML report."""
 
 from __future__ import annotations
 
+import datetime as dt
 import tempfile
 from pathlib import Path
 
@@ -11,7 +12,8 @@ from fastapi.responses import HTMLResponse
 
 from bench.service.deps import ActionsDep, CatalogDep, ManagerDep, Operator, Viewer
 from bench.service.responses import BODY, BY_ID, OPERATOR, READY, SUBJECT_LINKS, AUTH, Unbound
-from bench.service.schemas import Decomposition, Id, SubjectIn, SubjectOut, error_responses
+from bench.service.schemas import (ConsentIn, ConsentOut, Decomposition, Id, SubjectIn,
+                                   SubjectOut, TodayExposureOut, error_responses)
 
 router = APIRouter(tags=["subjects"])
 
@@ -33,6 +35,33 @@ def list_subjects(who: Viewer, catalog: CatalogDep) -> list[SubjectOut]:
 @router.get("/subjects/{subject_id}", responses=BY_ID, operation_id="get_subject")
 def get_subject(subject_id: Id, who: Viewer, actions: ActionsDep) -> SubjectOut:
     return SubjectOut.model_validate(actions.subject(subject_id).to_dict())
+
+
+@router.post("/subjects/{subject_id}/consents", status_code=201, operation_id="add_consent",
+             responses={**OPERATOR, **BODY, **error_responses(404)})
+def add_consent(subject_id: Id, body: ConsentIn, who: Operator, actions: ActionsDep
+                ) -> ConsentOut:
+    """Record the subject's consent to an ethics protocol (version); the token that records
+    it is named with it."""
+    row = actions.add_consent(subject_id, body.date, body.protocol_version, who)
+    return ConsentOut.model_validate(row.to_dict())
+
+
+@router.get("/subjects/{subject_id}/consents", responses=BY_ID, operation_id="consents")
+def consents(subject_id: Id, who: Viewer, actions: ActionsDep, catalog: CatalogDep
+             ) -> list[ConsentOut]:
+    actions.subject(subject_id)
+    return [ConsentOut.model_validate(c.to_dict()) for c in catalog.consents(subject_id)]
+
+
+@router.get("/subjects/{subject_id}/exposure", responses=BY_ID, operation_id="exposure")
+def exposure_today(subject_id: Id, who: Viewer, actions: ActionsDep, manager: ManagerDep
+                   ) -> TodayExposureOut:
+    """Today's (UTC) whole-body vibration exposure of the subject, and the daily limit."""
+    actions.subject(subject_id)
+    return TodayExposureOut(day=dt.datetime.now(dt.timezone.utc).date().isoformat(),
+                            limit_a8_m_s2=manager.config.exposure_limit_a8_m_s2,
+                            **manager.exposure_today(subject_id))
 
 
 @router.get("/subjects/{subject_id}/decomposition", responses=READY,
