@@ -6,18 +6,30 @@ from __future__ import annotations
 import csv
 import datetime as dt
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 from sqlalchemy import Select
 
 from analysis.pilot_model import PilotTask
 from bench.catalog.schema import RunRow, SubjectRow
 from protocols.definition import ALL_TESTS
 
-__all__ = ["EXPORT_COLUMNS", "RunFilter", "export_csv", "export_parquet", "table_rows"]
+__all__ = ["EXPORT_COLUMNS", "IsoDate", "RunFilter", "export_csv", "export_parquet", "table_rows"]
 
 TestName = Literal[ALL_TESTS]  # type: ignore[valid-type]
+
+
+def _iso_day(value: object) -> object:
+    if isinstance(value, dt.date):
+        return value
+    if not isinstance(value, str) or len(value) != 10:
+        raise ValueError("a day as YYYY-MM-DD")
+    return value
+
+
+#: A day written ``YYYY-MM-DD`` (no timestamps, no other spellings).
+IsoDate = Annotated[dt.date, BeforeValidator(_iso_day)]
 
 
 class RunFilter(BaseModel):
@@ -30,7 +42,7 @@ class RunFilter(BaseModel):
     task: PilotTask | None = Field(None, description="position, relax or force")
     test: TestName | None = None  # type: ignore[valid-type]
     lever: str | None = Field(None, max_length=80, description="the lever's name")
-    since: dt.date | None = Field(None, description="created on or after this day (UTC)")
+    since: IsoDate | None = Field(None, description="created on or after this day (UTC)")
     valid: bool | None = Field(None, description="true: valid runs only; false: invalid only")
 
     def apply(self, q: Select) -> Select:

@@ -7,7 +7,6 @@ below 2⁵³, which every JSON parser holds exactly.
 
 from __future__ import annotations
 
-import datetime as dt
 from typing import Annotated, Any, Literal
 
 from fastapi import Path
@@ -22,7 +21,7 @@ from pydantic import (
 )
 
 from analysis.pilot_model import PilotTask
-from bench.catalog.search import RunFilter
+from bench.catalog.search import IsoDate, RunFilter
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
 
@@ -315,7 +314,7 @@ class RevisionOut(_Out):
 class ConsentIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    date: dt.date = Field(description="the day the subject signed, ISO 8601")
+    date: IsoDate = Field(description="the day the subject signed, YYYY-MM-DD")
     protocol_version: str = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_./+-]+$",
                                   description="the ethics protocol and its version")
 
