@@ -8,6 +8,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from bench.catalog.commands import catalog_app
 from bench.study.commands import study_app
 from icd.defaults import (CONTROL_PORT, DEFAULT_CAN_URL, DEFAULT_MAVLINK_URL, FS_HZ,
                           MAVLINK_PORT, SOCKETCAND_PORT)
@@ -534,7 +535,14 @@ def serve(
     except ValueError as exc:
         console.print(f"[red]bad service configuration:[/red] {exc}")
         raise typer.Exit(2) from exc
-    uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="warning")
+    from bench.catalog import CatalogError
+
+    try:
+        service = create_app(cfg)
+    except CatalogError as exc:
+        console.print(f"[red]cannot open the catalog:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    uvicorn.run(service, host=cfg.host, port=cfg.port, log_level="warning")
 
 
 @app.command("predict")
@@ -730,6 +738,7 @@ def export(frf_json: str = typer.Argument(..., help="an FRF JSON file (<run>.frf
 token_app = typer.Typer(help="API tokens.", no_args_is_help=True)
 app.add_typer(token_app, name="token")
 app.add_typer(study_app, name="study")
+app.add_typer(catalog_app, name="catalog")
 
 
 _TOKENS = typer.Option("tokens.json", "--tokens", help="tokens file")

@@ -83,4 +83,6 @@ class PageViews:
     def subjects(self, who: Principal) -> str:
         subjects = [s.to_dict() for s in self.catalog.subjects()]
         done = {s["id"]: self.mgr.decomposition_ready(s["id"]) for s in subjects}
-        return render("_subjects.html", subjects=subjects, can_act=can_act(who), done=done)
+        exposure = {s["id"]: self.mgr.exposure_today(s["id"]) for s in subjects}
+        return render("_subjects.html", subjects=subjects, can_act=can_act(who), done=done,
+                      exposure=exposure, limit=self.mgr.config.exposure_limit_a8_m_s2)

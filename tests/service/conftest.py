@@ -49,7 +49,8 @@ class LiveServer:
 
 
 @pytest.fixture
-def live(tmp_path):
-    server = LiveServer(tmp_path).start()
+def live(tmp_path, database_url):
+    """The service on a live server, its catalog on each engine (SQLite, PostgreSQL)."""
+    server = LiveServer(tmp_path, database_url=database_url).start()
     yield server
     server.stop()
