@@ -8,8 +8,9 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from bench.catalog.commands import catalog_app
-from bench.study.commands import study_app
+from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2
+from bench.commands.catalog import catalog_app
+from bench.commands.study import study_app
 from icd.defaults import (CONTROL_PORT, DEFAULT_CAN_URL, DEFAULT_MAVLINK_URL, FS_HZ,
                           MAVLINK_PORT, SOCKETCAND_PORT)
 from protocols.definition import ALL_TESTS
@@ -246,6 +247,18 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport
                         lever=lever), subject
 
 
+def _refuse_past_limit(definitions, limit_m_s2: float) -> None:
+    """Exit 2 before anything moves when the tests' predicted A(8) exceeds the limit."""
+    from protocols.exposure import planned_a8
+
+    a8 = planned_a8(definitions)
+    if a8 > limit_m_s2:
+        console.print(f"[red]cannot run:[/red] the campaign's predicted daily exposure A(8) "
+                      f"is up to {a8:.3f} m/s² (ISO 2631-1 W_k), past the limit "
+                      f"{limit_m_s2:.3f} m/s² (--exposure-limit)")
+        raise typer.Exit(2)
+
+
 def _task(task: str):
     from analysis.pilot_model import PilotTask
 
@@ -402,7 +415,12 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
              yes: bool = _YES, out: str = _OUT, sim_lever: str = _SIM_LEVER,
-             task: str = _TASK, combined: bool = typer.Option(False, "--combined", help="CD, B2FOL and fdbt (FDFT "
+             task: str = _TASK,
+             exposure_limit: float = typer.Option(
+                 A8_ACTION_M_S2, "--exposure-limit", min=0.01, max=A8_LIMIT_M_S2,
+                 help="refuse a campaign whose predicted A(8) (ISO 2631-1 W_k) exceeds this, "
+                 "m/s²"),
+             combined: bool = typer.Option(False, "--combined", help="CD, B2FOL and fdbt (FDFT "
                                            "and BDFT in one run, multisines) instead of the "
                                            "four separate tests")) -> None:
     """Run CD, FDFT, B2FOL and BDFT (or, --combined, CD, B2FOL and fdbt), decompose H_BDFT,
@@ -427,6 +445,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
                                precision_deg, match, notes=notes)
     for note in notes:
         console.print(f"[yellow]note:[/yellow] {note}")
+    _refuse_past_limit(definitions.values(), exposure_limit)
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
                                 sim_transport, sim_lever)
     t0 = time.perf_counter()
@@ -800,7 +819,8 @@ def demo(out: str = _OUT) -> None:
     campaign(sim="fast", sim_transport="process", can_url=None, mavlink=None, config=None,
              pilot="", averages=None, record_s=None, overlap=None, level=None, signal=None,
              lines=None, match=None, precision_db=None, precision_deg=None, seed=0,
-             realism="off", yes=False, out=out, sim_lever=None, task="relax", combined=False)
+             realism="off", yes=False, out=out, sim_lever=None, task="relax",
+             exposure_limit=A8_ACTION_M_S2, combined=False)  # every option, by name
 
 
 if __name__ == "__main__":

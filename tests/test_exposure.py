@@ -53,3 +53,17 @@ def test_a_tests_exposure_is_predicted_from_its_definition():
     assert e.duration_s == (12 + 2) * 10.0 + 60 * 10.0
     assert planned_a8([d["b2fol"], d["bdft"]], 0.1) == pytest.approx(
         math.sqrt(0.1**2 + 2 * e.a8_m_s2**2))
+
+
+def test_a_campaign_past_the_exposure_limit_is_refused_before_it_starts(tmp_path):
+    from typer.testing import CliRunner
+
+    from bench.cli import app
+
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["campaign", "--exposure-limit", "0.05", "--out", str(out)])
+    flat = " ".join(result.output.split())
+    assert result.exit_code == 2 and "past the limit 0.050 m/s²" in flat, result.output
+    d = builtin_definitions()
+    assert f"up to {planned_a8([d['b2fol'], d['bdft']]):.3f} m/s²" in flat
+    assert not out.exists()

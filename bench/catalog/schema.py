@@ -12,8 +12,15 @@ from sqlalchemy import (JSON, Boolean, Date, DateTime, Float, ForeignKey, Index,
                         Text)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-__all__ = ["RUN_ROW_TRANSITIONS", "AuditRow", "Base", "ConsentRow", "ExposureRow",
+__all__ = ["MAX_ROW_ID", "RUN_ROW_TRANSITIONS", "STORABLE_TEXT", "AuditRow", "Base", "ConsentRow", "ExposureRow",
            "RunRevisionRow", "RunRow", "RunRowState", "SubjectRow"]
+
+
+#: Text every engine stores: PostgreSQL's text columns cannot hold NUL (a JSON Schema pattern)
+STORABLE_TEXT = r"^[^\x00]*$"
+#: The largest id an INTEGER key holds on every engine (PostgreSQL's is 32-bit): a larger one
+#: names no row
+MAX_ROW_ID = 2**31 - 1
 
 
 class RunRowState(StrEnum):

@@ -12,7 +12,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 from sqlalchemy import Select
 
 from analysis.pilot_model import PilotTask
-from bench.catalog.schema import RunRow, SubjectRow
+from bench.catalog.schema import STORABLE_TEXT, RunRow, SubjectRow
 from protocols.definition import ALL_TESTS
 
 __all__ = ["EXPORT_COLUMNS", "IsoDate", "RunFilter", "export_csv", "export_parquet", "table_rows"]
@@ -37,11 +37,14 @@ class RunFilter(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    study: str | None = Field(None, max_length=80, description="filed under this study")
-    subject: str | None = Field(None, max_length=32, description="the subject's code")
+    study: str | None = Field(None, max_length=80, pattern=STORABLE_TEXT,
+                              description="filed under this study")
+    subject: str | None = Field(None, max_length=32, pattern=STORABLE_TEXT,
+                                description="the subject's code")
     task: PilotTask | None = Field(None, description="position, relax or force")
     test: TestName | None = None  # type: ignore[valid-type]
-    lever: str | None = Field(None, max_length=80, description="the lever's name")
+    lever: str | None = Field(None, max_length=80, pattern=STORABLE_TEXT,
+                              description="the lever's name")
     since: IsoDate | None = Field(None, description="created on or after this day (UTC)")
     valid: bool | None = Field(None, description="true: valid runs only; false: invalid only")
 

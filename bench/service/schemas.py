@@ -21,6 +21,7 @@ from pydantic import (
 )
 
 from analysis.pilot_model import PilotTask
+from bench.catalog.schema import STORABLE_TEXT
 from bench.catalog.search import IsoDate, RunFilter
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
@@ -105,7 +106,7 @@ class SubjectIn(BaseModel):
     age_years: AgeYears
     mass_kg: MassKg
     height_m: HeightM
-    notes: str = Field("", max_length=2000)
+    notes: str = Field("", max_length=2000, pattern=STORABLE_TEXT)
 
 
 class SubjectOut(_Out):
@@ -297,7 +298,8 @@ class ValidityIn(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
     valid: bool
-    reason: str = Field(min_length=3, max_length=2000, description="why (kept with the "
+    reason: str = Field(min_length=3, max_length=2000, pattern=STORABLE_TEXT,
+                        description="why (kept with the "
                         "revision)")
 
 

@@ -153,6 +153,15 @@ def test_a_random_odd_multisine_run_with_precision_from_the_form(page_as, server
     assert result.startswith("periodic, ") and 6 <= averages < 12 and "crest 1." in result, result
     assert "distortion" in result and "precision: every line within ±1 dB" in result, result
     assert row.locator("td.run-task").inner_text() == "position"
+    # the seat moved: the subject's exposure today is on the page, as the catalog has it
+    sid = [s["id"] for s in page.request.get(server.url + "/subjects").json()
+           if s["code"] == "S03"][0]
+    today = page.request.get(server.url + f"/subjects/{sid}/exposure").json()
+    assert today["runs"] == 1 and today["a8_m_s2"] > 0
+    cell = page.locator(f"#subjects-table td.subject-exposure[data-subject='{sid}']")
+    cell.wait_for(timeout=10_000)
+    assert cell.inner_text().startswith(f"{today['a8_m_s2']:.3f} of 0.50, 1 run"), \
+        cell.inner_text()
     frf = page.request.get(server.url + row.locator("a.dl-frf").get_attribute("href")).json()
     assert frf["estimator"] == "periodic" and len(frf["freq_hz"]) == 27
 
