@@ -42,6 +42,11 @@ __all__ = ["FaultRequest", "NullMavlink", "RigFaults", "SimRig", "SimRigConfig",
 _OUT = {name: i for i, name in enumerate(OUTPUTS)}
 _IN = {name: i for i, name in enumerate(INPUTS)}
 _MAX_CHUNK = 512
+#: samples between steps of the within-run drift (5 s at the ICD's rate: each step rebuilds
+#: the discrete plant, tens of ms, and the walk's time constant is minutes)
+_DRIFT_STEP_N = 2560
+#: the neuromuscular gains that vary from test to test and drift within a run
+_VARYING = ("k_a_n_per_m", "b_a_ns_per_m", "k_p_n_per_m", "k_v_ns_per_m")
 #: the data frames a sample can carry, in the order they go out
 _DATA_SLOTS = np.array([icd.ENC_DATA, icd.FORCE_DATA, icd.ACC_DATA, icd.FT6_A, icd.FT6_B,
                         icd.SHK_MON])
@@ -139,7 +144,10 @@ class SimRig:
         self.shaker = ShakerModule(self.fs_hz, config.shaker_module)
         self.platform = PlatformSim(self.fs_hz, platform_mav or NullMavlink(), config.platform)
         self.task = config.physics.task
-        self.pilot = config.physics.pilot_for(self.task)
+        self.pilot = self._test_pilot = config.physics.pilot_for(self.task)
+        self._drift = np.zeros(len(_VARYING))
+        self._drift_k = 0
+        self.drift_log: list[tuple[int, object]] = []  #: (sample, pilot) since the hand-on
         self.plant = DiscretePlant(self._model(), self.fs_hz)
         self.plant.x[self.plant.model.states.index("heave")] = config.platform.parked_heave_m
         self.counters = {"malformed": 0, "unknown": 0, "host_frames": 0}
@@ -203,15 +211,35 @@ class SimRig:
             self._safety_changed = True
 
     def _draw_pilot(self) -> None:
-        """The session's pilot for the current task, with a fresh per-test draw on top."""
+        """The session's pilot for the current task, with a fresh per-test draw on top; the
+        within-run drift starts again from it."""
         sigma = self.config.physics.realism.variability
         base = self.config.physics.pilot_for(self.task)
         if sigma > 0:
-            names = ("k_a_n_per_m", "b_a_ns_per_m", "k_p_n_per_m", "k_v_ns_per_m")
-            factors = dict(zip(names, np.exp(sigma * self.rng.standard_normal(len(names)))))
+            factors = dict(zip(_VARYING, np.exp(sigma * self.rng.standard_normal(len(_VARYING)))))
             self.pilot = base.scaled(factors)
         else:
             self.pilot = base
+        self._test_pilot = self.pilot
+        self._drift = np.zeros(len(_VARYING))
+        self._drift_k = self.k + _DRIFT_STEP_N
+        self.drift_log = [(self.k, self.pilot)]
+
+    def _drift_step(self) -> None:
+        """One step of the within-run walk of the log gains (Ornstein–Uhlenbeck): the plant
+        takes the new pilot, its states carried over."""
+        realism = self.config.physics.realism
+        a = math.exp(-_DRIFT_STEP_N / self.fs_hz / realism.drift_time_s)
+        self._drift = a * self._drift + realism.drift * math.sqrt(1 - a * a) \
+            * self.rng.standard_normal(len(_VARYING))
+        self.pilot = self._test_pilot.scaled(dict(zip(_VARYING, np.exp(self._drift))))
+        self.drift_log.append((self.k, self.pilot))
+        self.plant = self.plant.reconfigured(self._model())
+        self._drift_k = self.k + _DRIFT_STEP_N
+
+    @property
+    def _drifting(self) -> bool:
+        return self.config.physics.realism.drift > 0 and self.setup.hand_on_grip
 
     def set_estop(self, pressed: bool) -> None:
         with self.lock:
@@ -384,7 +412,10 @@ class SimRig:
             while self.k < end:
                 self.shaker.check(self.k, estop=self.estop)
                 self.platform.check(self.k)
-                stop = min(end, self.k + _MAX_CHUNK)
+                if self._drifting and self.k >= self._drift_k:
+                    self._drift_step()
+                stop = min(end, self.k + _MAX_CHUNK,
+                           self._drift_k if self._drifting else end)
                 for ev in (self.shaker.next_event(self.k), self.platform.next_event(self.k)):
                     if ev is not None and self.k < ev < stop:
                         stop = ev

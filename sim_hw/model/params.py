@@ -79,6 +79,10 @@ class RealismParams(BaseModel):
     remnant_torque_nm: float = Field(0.0, ge=0, description="rms pilot remnant torque, < 1 Hz")
     remnant_corner_hz: float = Field(1.0, gt=0)
     variability: float = Field(0.0, ge=0, le=0.5, description="σ of log neuromuscular gains")
+    drift: float = Field(0.0, ge=0, le=0.5, description=(
+        "σ of a slow random walk (Ornstein–Uhlenbeck, stationary σ) of the log neuromuscular "
+        "gains *within* a run, around the test's draw, from the hand-on"))
+    drift_time_s: float = Field(180.0, gt=0, description="the walk's time constant")
     coulomb_friction_nm: float = Field(0.0, ge=0, description="lever Coulomb friction torque")
 
 
