@@ -19,8 +19,14 @@ and H_BDFT come from different runs, and the combined campaign measures both in 
 With ``--peak-precision-db`` the multisine also runs at the random test's *peak* (higher rms,
 the same actuator and envelope peaks) in the pilot's tests, on rows of its own (CD stays at
 equal rms: at equal peak its free lever passes the 8° angle limit).
+With ``--drift σ`` the multisine campaigns at equal peak (separate and combined) run once more
+with the simulated pilot's gains also drifting *within* each run (a seeded random walk,
+stationary σ of the log gains, time constant ``--drift-time-s``): rows marked ``drift``, whose
+errors against an exact model are left out (the pilot is not one model over the run); their
+reconstruction error is the comparison that matters there. ``frames`` is the number of
+control frames each pilot test spent before acquiring (ramp included), summed.
 Run: ``python -m benchmarks.pilot_time [--seeds 1 2] [--precision-db 0.5 0.3]
-[--peak-precision-db 0.5]``.
+[--peak-precision-db 0.5] [--combined-precision-db 0.5] [--drift 0.1]``.
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ import numpy as np
 
 from analysis.decomposition import decompose
 from analysis.lever import LeverParams
-from bench.session import open_session
+from bench.session import REALISM_ON, open_session
 from protocols.campaign import campaign_excitation
 from protocols.definition import TEST_NAMES, load_definition
 from protocols.runner import TestRunner
@@ -49,10 +55,12 @@ def _errors(estimate: np.ndarray, exact: np.ndarray) -> tuple[float, float, floa
 
 
 def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "rms",
-                 combined: bool = False) -> dict:
-    """One subject through a campaign's tests; pilot time and errors. ``precision_db`` None is
-    the paper's protocol, else multisines at the random test's ``match`` (rms or peak);
-    ``combined``: CD, B2FOL and fdbt instead of the four separate tests."""
+                 combined: bool = False, drift: float = 0.0, drift_time_s: float = 180.0
+                 ) -> dict:
+    """One subject through a campaign's tests; pilot time, control frames and errors.
+    ``precision_db`` None is the paper's protocol, else multisines at the random test's
+    ``match`` (rms or peak); ``combined``: CD, B2FOL and fdbt instead of the four separate
+    tests; ``drift``: the pilot's gains also drift within each run."""
     tests = ("cd", "b2fol", "fdbt") if combined else TEST_NAMES
     defs = {}
     for t in tests:
@@ -61,13 +69,21 @@ def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "
             d, _ = campaign_excitation(d.with_acquisition(precision_db=precision_db),
                                        signal="multisine", match=match)
         defs[t] = d
-    frfs, pilots, pilot_s = {}, {}, 0.0
-    with open_session(sim="fast", seed=seed, realism=True) as session:
-        runner = TestRunner(session.rig, session.operator, out, seed=seed)
+    frfs, pilots, pilot_s, frames = {}, {}, 0.0, 0
+    converged: list[int] = []
+
+    def on_event(e: dict) -> None:
+        if e.get("type") == "state" and e.get("state") == "acquiring":
+            converged.append(int(e["detail"].split()[2]))  # "converged after N control frames"
+
+    realism = REALISM_ON.model_copy(update={"drift": drift, "drift_time_s": drift_time_s})
+    with open_session(sim="fast", seed=seed, realism=realism) as session:
+        runner = TestRunner(session.rig, session.operator, out, seed=seed, on_event=on_event)
         fs = session.rig.config.fs_hz
         for t in tests:
+            converged.clear()
             run = runner.run(defs[t], {"code": "BENCH"},
-                             f"s{seed}-{precision_db}-{match}-{combined}-{t}")
+                             f"s{seed}-{precision_db}-{match}-{combined}-{drift}-{t}")
             if run.state != "done":
                 raise RuntimeError(f"{t} (seed {seed}): {run.state} {run.reason}")
             for name, frf in run.frfs.items():  # fdbt gives h_fdft and h_bdft
@@ -75,12 +91,15 @@ def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "
                 pilots[name.removeprefix("h_")] = session.sim.rig.pilot  # drawn at hand-on
             if t != "cd":
                 pilot_s += (run.k_excitation_off - run.k_excitation_on) / fs
+                frames += converged[0] if converged else 0
         physics = session.physics
     f = frfs["bdft"].freq_hz
     d = decompose(frfs["cd"], frfs["fdft"], frfs["b2fol"], LeverParams().h_cdft)
     adm_exact = exact_frfs(f, physics, pilots["fdft"])["h_adm"]
     bdft_exact = exact_frfs(f, physics, pilots["bdft"])["h_bdft"]
-    return {"pilot_s": pilot_s, "adm": _errors(d.h_adm, adm_exact),
+    fdft_exact = exact_frfs(f, physics, pilots["fdft"])["h_fdft"]
+    return {"pilot_s": pilot_s, "frames": frames, "adm": _errors(d.h_adm, adm_exact),
+            "fdft": _errors(frfs["fdft"].hv, fdft_exact),
             "bdft": _errors(frfs["bdft"].hv, bdft_exact),
             "reconstruction": _errors(d.h_bdft, frfs["bdft"].hv),
             "averages": {t: frfs[t].n_averages for t in TEST_NAMES}}
@@ -89,38 +108,54 @@ def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--precision-db", type=float, nargs="+", default=[0.5])
+    ap.add_argument("--precision-db", type=float, nargs="*", default=[0.5])
     ap.add_argument("--peak-precision-db", type=float, nargs="*", default=[0.5],
                     help="also at equal peak (higher rms), its own rows")
     ap.add_argument("--combined-precision-db", type=float, nargs="*", default=[0.5],
                     help="the combined campaign (CD, B2FOL, fdbt) at equal peak, its own rows")
+    ap.add_argument("--no-paper", action="store_true", help="leave out the random protocol")
+    ap.add_argument("--drift", type=float, default=0.0,
+                    help="σ of the within-run drift for the drift rows (0: none)")
+    ap.add_argument("--drift-time-s", type=float, default=180.0)
     args = ap.parse_args()
     out = tempfile.mkdtemp(prefix="bdft-pilot-time-")
-    protocols = ([("paper (random 60 × 10 s)", None, "rms", False)]
-                 + [(f"multisine ±{p:g} dB", p, "rms", False) for p in args.precision_db]
-                 + [(f"multisine ±{p:g} dB, peak", p, "peak", False)
-                    for p in args.peak_precision_db]
-                 + [(f"combined ±{p:g} dB, peak", p, "peak", True)
-                    for p in args.combined_precision_db])
+    protocols = ([] if args.no_paper else [("paper (random 60 × 10 s)", None, "rms", False, 0.0)])
+    protocols += ([(f"multisine ±{p:g} dB", p, "rms", False, 0.0) for p in args.precision_db]
+                  + [(f"multisine ±{p:g} dB, peak", p, "peak", False, 0.0)
+                     for p in args.peak_precision_db]
+                  + [(f"combined ±{p:g} dB, peak", p, "peak", True, 0.0)
+                     for p in args.combined_precision_db])
+    if args.drift > 0:
+        protocols += ([(f"multisine ±{p:g} dB, peak, drift", p, "peak", False, args.drift)
+                       for p in args.peak_precision_db]
+                      + [(f"combined ±{p:g} dB, peak, drift", p, "peak", True, args.drift)
+                         for p in args.combined_precision_db])
     rows = {name: [] for name, *_ in protocols}
     t0 = time.perf_counter()
     for seed in args.seeds:
-        for name, precision, match, combined in protocols:
-            rows[name].append(one_protocol(seed, precision, out, match, combined))
-    print(f"pilot time and errors, realism on, seeds {args.seeds} "
-          f"({time.perf_counter() - t0:.0f} s wall)")
-    head = (f"{'protocol':<26}{'pilot s':>9}{'ratio':>7}  {'H_ADM p90 dB':>12}{'°':>6}"
-            f"{'med dB':>8}{'°':>6}  {'H_BDFT p90 dB':>13}{'°':>6}{'med dB':>8}{'°':>6}"
+        for name, precision, match, combined, drift in protocols:
+            rows[name].append(one_protocol(seed, precision, out, match, combined, drift,
+                                           args.drift_time_s))
+    print(f"pilot time and errors, realism on, seeds {args.seeds}, drift σ {args.drift:g} "
+          f"τ {args.drift_time_s:g} s ({time.perf_counter() - t0:.0f} s wall)")
+    head = (f"{'protocol':<34}{'pilot s':>8}{'ratio':>7}{'frames':>7}  "
+            f"{'H_FDFT p90/med dB':>18}  {'H_BDFT p90/med dB':>18}  {'H_ADM p90/med dB':>17}"
             f"  {'rec. p90 dB':>11}{'°':>6}  averages cd/fdft/b2fol/bdft")
     print(head)
-    paper_s = np.mean([r["pilot_s"] for r in rows[protocols[0][0]]])
-    for name, *_ in protocols:
-        for seed, r in zip(args.seeds, rows[name]):
-            a, b, c = r["adm"], r["bdft"], r["reconstruction"]
+    # the ratio is against the separate multisine protocol at equal peak of the same seed
+    peer = next((n for n, p, m, c, d in protocols if m == "peak" and not c and d == 0), None)
+    for name, _, _, _, drift in protocols:
+        for i, (seed, r) in enumerate(zip(args.seeds, rows[name])):
+            ratio = r["pilot_s"] / rows[peer][i]["pilot_s"] if peer else float("nan")
+            if "drift" in name:
+                ratio = r["pilot_s"] / rows[peer + ", drift"][i]["pilot_s"] \
+                    if peer and peer + ", drift" in rows else float("nan")
+            fd, b, a, c = r["fdft"], r["bdft"], r["adm"], r["reconstruction"]
+            exact = (f"{fd[0]:>9.3f}/{fd[1]:<8.3f}  {b[0]:>9.3f}/{b[1]:<8.3f}  "
+                     f"{a[0]:>8.3f}/{a[1]:<8.3f}") if drift == 0 else f"{'(drift)':>58}"
             avg = "/".join(str(r["averages"][t]) for t in TEST_NAMES)
-            print(f"{name + f' s{seed}':<26}{r['pilot_s']:>9.0f}{r['pilot_s'] / paper_s:>7.3f}  "
-                  f"{a[0]:>12.3f}{a[2]:>6.2f}{a[1]:>8.3f}{a[3]:>6.2f}  "
-                  f"{b[0]:>13.3f}{b[2]:>6.2f}{b[1]:>8.3f}{b[3]:>6.2f}  {c[0]:>11.3f}{c[2]:>6.2f}  {avg}")
+            print(f"{name + f' s{seed}':<34}{r['pilot_s']:>8.0f}{ratio:>7.3f}{r['frames']:>7d}  "
+                  f"{exact}  {c[0]:>11.3f}{c[2]:>6.2f}  {avg}")
 
 
 if __name__ == "__main__":

@@ -169,8 +169,7 @@ def _snapshot(views: PageViews, who: Principal) -> list[str]:
     """Everything on screen, so that nothing stays stale after a (re)connection."""
     live = views.mgr.live
     return ["retry: 1000\n\n", sse("rig", views.rig()), sse("run", views.run(who)),
-            sse("runs", views.runs()), sse("subjects", views.subjects(who)),
-            sse("estimate", strict_json.dumps(live.estimate or {})),
+            sse("runs", views.runs()), sse("estimate", strict_json.dumps(live.estimate or {})),
             *(sse("control", strict_json.dumps(c)) for c in list(live.controls.values()) or [{}])]
 
 
@@ -224,7 +223,9 @@ async def _live(views: PageViews, who: Principal, q: queue.Queue) -> AsyncIterat
                 if changed:  # with the rig as the run leaves it (actuators off)
                     last_rig = loop.time()
                     yield sse("runs", views.runs())
-                    yield sse("subjects", views.subjects(who))  # today's exposure
+                    # today's exposure; not in the snapshot, which could arrive after a
+                    # subject added on the page and hide it
+                    yield sse("subjects", views.subjects(who))
                     yield sse("rig", views.rig())
     finally:
         views.mgr.hub.unsubscribe(q)
