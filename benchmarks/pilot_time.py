@@ -55,16 +55,17 @@ def _errors(estimate: np.ndarray, exact: np.ndarray) -> tuple[float, float, floa
 
 
 def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "rms",
-                 combined: bool = False, drift: float = 0.0, drift_time_s: float = 180.0
-                 ) -> dict:
+                 combined: bool = False, drift: float = 0.0, drift_time_s: float = 180.0,
+                 fdbt: str = "fdbt") -> dict:
     """One subject through a campaign's tests; pilot time, control frames and errors.
     ``precision_db`` None is the paper's protocol, else multisines at the random test's
     ``match`` (rms or peak); ``combined``: CD, B2FOL and fdbt instead of the four separate
-    tests; ``drift``: the pilot's gains also drift within each run."""
+    tests; ``drift``: the pilot's gains also drift within each run; ``fdbt``: the combined
+    test's definition (a name, or a file: a design to compare with the built-in one)."""
     tests = ("cd", "b2fol", "fdbt") if combined else TEST_NAMES
     defs = {}
     for t in tests:
-        d = load_definition(t)
+        d = load_definition(fdbt if t == "fdbt" else t)
         if precision_db is not None:  # CD at equal rms always (its definition's peak_refused)
             d, _ = campaign_excitation(d.with_acquisition(precision_db=precision_db),
                                        signal="multisine", match=match)
@@ -117,6 +118,8 @@ def main() -> None:
     ap.add_argument("--drift", type=float, default=0.0,
                     help="σ of the within-run drift for the drift rows (0: none)")
     ap.add_argument("--drift-time-s", type=float, default=180.0)
+    ap.add_argument("--fdbt", default="fdbt", help="the combined test's definition: a file to "
+                    "compare a design with the built-in one")
     args = ap.parse_args()
     out = tempfile.mkdtemp(prefix="bdft-pilot-time-")
     protocols = ([] if args.no_paper else [("paper (random 60 × 10 s)", None, "rms", False, 0.0)])
@@ -135,7 +138,7 @@ def main() -> None:
     for seed in args.seeds:
         for name, precision, match, combined, drift in protocols:
             rows[name].append(one_protocol(seed, precision, out, match, combined, drift,
-                                           args.drift_time_s))
+                                           args.drift_time_s, args.fdbt))
     print(f"pilot time and errors, realism on, seeds {args.seeds}, drift σ {args.drift:g} "
           f"τ {args.drift_time_s:g} s ({time.perf_counter() - t0:.0f} s wall)")
     head = (f"{'protocol':<34}{'pilot s':>8}{'ratio':>7}{'frames':>7}  "

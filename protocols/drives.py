@@ -94,10 +94,15 @@ class MultisineDrive:
 
     Experiments (the combined test): with ``signs`` of length 2 and ``block_periods`` E, period
     ``q`` belongs to experiment ``e = (q // E) % 2`` and plays ``signs[e]·g_q·D``. The first
-    ``settle_periods`` of a block follow a switch: they are not used. The controlled quantity is the mean
-    over the two experiments of the latest sign-corrected spectra ``signs[e]·C`` — the other
-    actuator, whose signs differ, cancels from it, so each loop controls its own actuator's
-    part of the channel and neither fights the other.
+    ``settle_periods`` of a block follow a switch: they are not used. The two actuators' loops
+    are coupled (:attr:`partner`, set once both exist): each steady period adds, per line, the
+    signed spectra both actuators played, ``x = [u_own, u_other]``, to one least-squares
+    estimate of the controlled channel's two paths, ``C = G_own·u_own + G_other·u_other``
+    (normal equations forgotten by ``_FORGET`` per period, and drawn toward ``[G₀, 0]`` — the
+    initial gain, no coupling — by a ridge of 10⁻³ of each input's energy, which decides only
+    while one experiment alone cannot tell the two apart). The loop corrects its drive with ``G_own`` and judges its error on its own
+    part, ``C − G_other·u_other``: the other actuator's contribution is known, not averaged
+    out, so every steady period corrects, from the first block on.
     """
 
     def __init__(self, excitation: Excitation, control: Control, record_s: float,
@@ -127,8 +132,13 @@ class MultisineDrive:
         self.block_periods = block_periods
         self.settle_periods = settle_periods
         self.drive = self.target / ctl.initial_gain  # full-level drive spectrum D
-        # per experiment: the latest steady (sign-corrected measured, unsigned played, gain)
-        self._latest: list[tuple[NDArray, NDArray, float] | None] = [None] * len(self.signs)
+        self.initial_gain = ctl.initial_gain
+        #: the other actuator's loop of a combined test (its played spectra are known here)
+        self.partner: MultisineDrive | None = None
+        k = self.excited.size
+        self._rr = np.zeros((k, 2, 2), dtype=complex)  # Σ x xᴴ per line, x = [u_own, u_other]
+        self._ry = np.zeros((k, 2), dtype=complex)  # Σ C xᴴ per line
+        self._experiments_seen: set[int] = set()
         self._cs = np.zeros(self.excited.size, dtype=complex)
         self._ss = np.zeros(self.excited.size)
         self._played: list[tuple[NDArray[np.complex128], float]] = []  # (unsigned S_q, g_q)
@@ -188,21 +198,18 @@ class MultisineDrive:
         p = self.frames
         self.frames += 1
         played, gain = self._played[p]
-        e = self.experiment(p)
+        measured = self.line_spectrum(control)
         transient = self.is_transient(p)
-        if not transient:
-            self._latest[e] = (self.signs[e] * self.line_spectrum(control), played, gain)
-        ready = all(x is not None for x in self._latest)
-        if ready:  # the mean over experiments of the latest steady periods
-            measured = np.mean([x[0] for x in self._latest], axis=0)
-            played_mean = np.mean([x[1] for x in self._latest], axis=0)
-            gain = min(x[2] for x in self._latest)
+        if self.partner is None:
+            h, own = self._single_path(measured, played, transient)
+            ready = True
         else:
-            measured, played_mean = self.signs[e] * self.line_spectrum(control), played
+            h, own = self._two_paths(p, measured, played, transient)
+            ready = len(self._experiments_seen) == len(self.signs)
         wanted = self.target * gain
         with np.errstate(divide="ignore"):
-            error_db = 20 * np.log10(np.abs(measured) / np.abs(wanted))
-        rms_error_db = float(10 * np.log10(np.sum(np.abs(measured) ** 2)
+            error_db = 20 * np.log10(np.abs(own) / np.abs(wanted))
+        rms_error_db = float(10 * np.log10(np.sum(np.abs(own) ** 2)
                                            / np.sum(np.abs(wanted) ** 2)))
         max_err = float(np.max(np.abs(error_db)))
         full = self._last_full = gain >= 1.0 - 1e-12
@@ -217,13 +224,8 @@ class MultisineDrive:
                               or abs(rms_error_db) > self.ctl.rms_abort_db),
             error_db=error_db,
         )
-        if transient or not ready:
+        if transient or self.held:
             return status
-        self._cs = _FORGET * self._cs + measured * np.conj(played_mean)
-        self._ss = _FORGET * self._ss + np.abs(played_mean) ** 2
-        if self.held:
-            return status
-        h = self._cs / self._ss
         alpha = self.ctl.relaxation
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(np.abs(h) > 0, self.target / (h * self.drive), 1.0)
@@ -231,6 +233,36 @@ class MultisineDrive:
                           2 * self.ctl.max_step_db)
         self.drive = self.drive * 10 ** (step_db / 20) * np.exp(1j * alpha * np.angle(ratio))
         return status
+
+    def _single_path(self, measured: NDArray[np.complex128], played: NDArray[np.complex128],
+                     transient: bool) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+        """One actuator: the path ``Ĥ = Σ w C S* / Σ w |S|²`` and the channel as measured."""
+        if not transient:
+            self._cs = _FORGET * self._cs + measured * np.conj(played)
+            self._ss = _FORGET * self._ss + np.abs(played) ** 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return self._cs / self._ss, measured
+
+    def _two_paths(self, p: int, measured: NDArray[np.complex128],
+                   played: NDArray[np.complex128], transient: bool
+                   ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+        """Both actuators (class docstring): this actuator's path ``G_own`` and its own part
+        of the channel, sign-corrected to the unsigned played spectrum's."""
+        e = self.experiment(p)
+        other_played, _ = self.partner._played[p]
+        x = np.stack([self.signs[e] * played, self.partner.signs[e] * other_played], axis=1)
+        if not transient:
+            self._rr = _FORGET * self._rr + x[:, :, None] * np.conj(x)[:, None, :]
+            self._ry = _FORGET * self._ry + measured[:, None] * np.conj(x)
+            self._experiments_seen.add(e)
+        # G (R + M) = r + M [G₀, 0]ᵀ, M = diag(1e-3 R_ii): a ridge of each input's energy
+        mu = 1e-3 * np.real(np.diagonal(self._rr, axis1=1, axis2=2)) + 1e-30
+        a = self._rr + mu[:, :, None] * np.eye(2)
+        rhs = self._ry.copy()
+        rhs[:, 0] += mu[:, 0] * self.initial_gain
+        g = np.linalg.solve(np.swapaxes(a, 1, 2), rhs[:, :, None])[:, :, 0]
+        own = self.signs[e] * (measured - g[:, 1] * x[:, 1])
+        return g[:, 0], own
 
     def hold(self) -> None:
         """Stop correcting: every period from now on repeats the last one's drive."""

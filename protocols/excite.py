@@ -54,6 +54,8 @@ def _excitation_parts(ctx: RunContext) -> RunExcitation:
                          block_periods=d.second.block_periods if combined else 0,
                          settle_periods=d.second.settle_periods if combined else 1)
         parts.append(ExcitedPart(actuator, loop, ctl.channel))
+    if combined:  # each loop knows what the other plays (MultisineDrive.partner)
+        parts[0].loop.partner, parts[1].loop.partner = parts[1].loop, parts[0].loop
     frame_n = parts[0].loop.frame_n
     if any(p.loop.frame_n != frame_n for p in parts):
         raise Abort("the excitations' control frames differ")  # definitions prevent it
