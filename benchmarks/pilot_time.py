@@ -99,7 +99,10 @@ def one_protocol(seed: int, precision_db: float | None, out: str, match: str = "
     adm_exact = exact_frfs(f, physics, pilots["fdft"])["h_adm"]
     bdft_exact = exact_frfs(f, physics, pilots["bdft"])["h_bdft"]
     fdft_exact = exact_frfs(f, physics, pilots["fdft"])["h_fdft"]
-    return {"pilot_s": pilot_s, "frames": frames, "adm": _errors(d.h_adm, adm_exact),
+    inside = {t: float(np.mean(np.abs(frfs[t].hv - exact) <= frfs[t].ci95_radius()))
+              for t, exact in (("fdft", fdft_exact), ("bdft", bdft_exact))}
+    return {"pilot_s": pilot_s, "frames": frames, "inside": inside,
+            "adm": _errors(d.h_adm, adm_exact),
             "fdft": _errors(frfs["fdft"].hv, fdft_exact),
             "bdft": _errors(frfs["bdft"].hv, bdft_exact),
             "reconstruction": _errors(d.h_bdft, frfs["bdft"].hv),
@@ -143,7 +146,7 @@ def main() -> None:
           f"τ {args.drift_time_s:g} s ({time.perf_counter() - t0:.0f} s wall)")
     head = (f"{'protocol':<34}{'pilot s':>8}{'ratio':>7}{'frames':>7}  "
             f"{'H_FDFT p90/med dB':>18}  {'H_BDFT p90/med dB':>18}  {'H_ADM p90/med dB':>17}"
-            f"  {'rec. p90 dB':>11}{'°':>6}  averages cd/fdft/b2fol/bdft")
+            f"  {'rec. p90 dB':>11}{'°':>6}  {'inside F/B':>10}  averages cd/fdft/b2fol/bdft")
     print(head)
     # the ratio is against the separate multisine protocol at equal peak of the same seed
     peer = next((n for n, p, m, c, d in protocols if m == "peak" and not c and d == 0), None)
@@ -157,8 +160,10 @@ def main() -> None:
             exact = (f"{fd[0]:>9.3f}/{fd[1]:<8.3f}  {b[0]:>9.3f}/{b[1]:<8.3f}  "
                      f"{a[0]:>8.3f}/{a[1]:<8.3f}") if drift == 0 else f"{'(drift)':>58}"
             avg = "/".join(str(r["averages"][t]) for t in TEST_NAMES)
+            inside = "/".join(f"{100 * r['inside'][t]:.0f}%" for t in ("fdft", "bdft")) \
+                if drift == 0 else "-"
             print(f"{name + f' s{seed}':<34}{r['pilot_s']:>8.0f}{ratio:>7.3f}{r['frames']:>7d}  "
-                  f"{exact}  {c[0]:>11.3f}{c[2]:>6.2f}  {avg}")
+                  f"{exact}  {c[0]:>11.3f}{c[2]:>6.2f}  {inside:>10}  {avg}")
 
 
 if __name__ == "__main__":

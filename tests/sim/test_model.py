@@ -155,3 +155,28 @@ def test_foh_matrices():
     zoh = signal.cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), 0.01, method="zoh")
     np.testing.assert_allclose(phi, zoh[0], rtol=1e-12)
     np.testing.assert_allclose(g0 + g1, zoh[1], rtol=1e-10)
+
+
+def test_the_pilot_drifts_within_a_run_as_a_seeded_slow_walk():
+    from sim_hw.model.params import RealismParams
+    from sim_hw.rig import SimRig, SimRigConfig
+
+    def walk(seed: int, drift: float) -> np.ndarray:
+        physics = RigPhysics(realism=RealismParams(drift=drift, drift_time_s=60.0))
+        rig = SimRig(SimRigConfig(physics=physics, seed=seed))
+        rig.set_setup(hand_on_grip=True, lever_locked=False, shaker_attached=True, task="force")
+        start = rig.pilot
+        rig.advance(int(rig.fs_hz * 300))
+        assert rig.drift_log[0] == (0, start)
+        return np.array([[np.log(getattr(p, n) / getattr(start, n))
+                          for n in ("k_a_n_per_m", "b_a_ns_per_m")] for _, p in rig.drift_log])
+
+    a = walk(5, 0.2)
+    assert a.shape == (60, 2)  # the hand-on, then a step every 5 s of rig time (5 … 295 s)
+    np.testing.assert_array_equal(a, walk(5, 0.2))  # seeded
+    assert not np.array_equal(a, walk(6, 0.2))
+    # an Ornstein–Uhlenbeck walk: slow (neighbouring steps close), spread about σ
+    steps = np.diff(a, axis=0)
+    assert np.std(steps) < 0.2 * np.sqrt(2 * 5 / 60) * 1.5
+    assert 0.05 < np.std(a) < 0.4
+    assert np.all(walk(5, 0.0) == 0)  # no drift: the pilot stays the test's draw
