@@ -8,12 +8,13 @@ records who did it in the catalog's audit trail.
 
 from __future__ import annotations
 
+import datetime as dt
 from typing import Any
 
 from fastapi import HTTPException
 
 from bench.service.auth import Principal
-from bench.catalog import Catalog, RunRow, SubjectRow
+from bench.catalog import Catalog, ConsentRow, RunRevisionRow, RunRow, SubjectRow
 from bench.service.manager import Busy, PreconditionFailed, RunManager
 from bench.service.schemas import RunIn, SubjectIn
 from bench.study.design import StudyError, StudyFile, check_run
@@ -121,13 +122,15 @@ class Actions:
         self._audit(who, "run_started", subject_id=body.subject_id, run_id=row.id)
         return row
 
-    def add_consent(self, subject_id: int, date, protocol_version: str, who: Principal):
+    def add_consent(self, subject_id: int, date: dt.date, protocol_version: str,
+                    who: Principal) -> ConsentRow:
         self.subject(subject_id)
         row = self.catalog.add_consent(subject_id, date, protocol_version, who.token_id)
         self._audit(who, "consent_recorded", subject_id=subject_id)
         return row
 
-    def set_validity(self, run_id: int, valid: bool, why: str, who: Principal):
+    def set_validity(self, run_id: int, valid: bool, why: str, who: Principal
+                     ) -> RunRevisionRow:
         row = self.run(run_id)
         if row.state in ("queued", "running"):
             raise HTTPException(409, f"run {run_id} is {row.state}: its validity is set once "
