@@ -24,12 +24,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import special
 
 from analysis import strict_json
 from analysis.decomposition import DEFAULT_BANDS_HZ, decompose
 from analysis.frf_io import AnyFRF, load_frf
 from analysis.lever import LeverParams
+from analysis.line_errors import LineErrors, line_errors, propagate
 from analysis.pilot_fit import FIT_PARAMETERS, PilotFit, fit_pilot
 from analysis.pilot_model import PilotParams, PilotTask, pilot_frfs
 from analysis.population_stats import (
@@ -72,14 +72,12 @@ class SessionData:
     truth: dict[PilotTask, PilotParams] | None = None
 
 
-def _variance(frf: AnyFRF, error_rel: float) -> np.ndarray:
-    """The variance of the complex estimate per line (from its 95 % circle if it has none),
-    plus ``(error_rel·|H|)²``."""
-    var = getattr(frf, "variance", None)
-    if var is None:
-        n = frf.n_averages
-        var = frf.ci95_radius() ** 2 / special.fdtri(2.0, 2.0 * n - 2.0, 0.95)
-    return np.asarray(var, dtype=float) + (error_rel * np.abs(frf.hv)) ** 2
+def _errors(frf: AnyFRF, error_rel: float) -> LineErrors:
+    """The estimate's per-line errors (:func:`~analysis.line_errors.line_errors`) with a
+    circular ``(error_rel·|H|)²`` added to their covariance."""
+    e = line_errors(frf)
+    floor = 0.5 * (error_rel * np.abs(e.value)) ** 2
+    return LineErrors(e.value, e.cov + floor[:, None, None] * np.eye(2), e.dof)
 
 
 def _load(folder: Path, name: str) -> AnyFRF:
@@ -117,13 +115,14 @@ def load_sessions(out: Path, error_rel: float = MEASUREMENT_ERROR_REL) -> list[S
                     if not np.allclose(frf.freq_hz, data.freq_hz):
                         raise StudyError(f"{folder}: the runs of {task} are not on CD's lines")
                 dec = decompose(cd, fdft, b2fol, lever.h_cdft)
-                v_cd, v_fdft = _variance(cd, error_rel), _variance(fdft, error_rel)
-                var_adm = np.abs(dec.h_adm) ** 4 * (v_cd / np.abs(cd.hv) ** 4
-                                                    + v_fdft / np.abs(fdft.hv) ** 4)
-                data.frfs[task] = {"h_adm": (dec.h_adm, var_adm),
-                                   "h_b2fol": (b2fol.hv, _variance(b2fol, error_rel)),
-                                   "h_bdft": (bdft.hv, _variance(bdft, error_rel)),
-                                   "h_fdft": (fdft.hv, v_fdft)}
+                e_cd, e_fdft = _errors(cd, error_rel), _errors(fdft, error_rel)
+                # H_ADM = 1/(1/H_CD − 1/H_FDFT): ∂/∂H_CD = H_ADM²/H_CD², ∂/∂H_FDFT = −H_ADM²/H_FDFT²
+                cov_adm, _ = propagate([dec.h_adm**2 / e_cd.value**2,
+                                        -(dec.h_adm**2) / e_fdft.value**2], [e_cd, e_fdft])
+                data.frfs[task] = {
+                    "h_adm": (dec.h_adm, np.trace(cov_adm, axis1=1, axis2=2)),
+                    "h_b2fol": (b2fol.hv, _errors(b2fol, error_rel).variance),
+                    "h_bdft": (bdft.hv, _errors(bdft, error_rel).variance)}
             if doc.get("truth"):
                 data.truth = {PilotTask(t): PilotParams.model_validate(p)
                               for t, p in doc["truth"].items()}
