@@ -10,6 +10,7 @@ from rich.table import Table
 
 from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2
 from bench.commands.catalog import catalog_app
+from bench.commands.options import SCHEDULER, WORKERS
 from bench.commands.study import study_app
 from icd.defaults import (CONTROL_PORT, DEFAULT_CAN_URL, DEFAULT_MAVLINK_URL, FS_HZ,
                           MAVLINK_PORT, SOCKETCAND_PORT)
@@ -652,11 +653,8 @@ def sweep_cmd(
     target: str = typer.Argument(..., help="a sweep file (TOML), or `report`"),
     folder: str = typer.Argument(None, help="with `report`: the sweep's --out folder"),
     out: str = typer.Option("sweep", "--out", help="where rows and results.parquet go"),
-    scheduler: str = typer.Option(None, "--scheduler", help="a dask scheduler, e.g. "
-                                  "tcp://HOST:8786 [default: DASK_SCHEDULER_ADDRESS, else a "
-                                  "LocalCluster]"),
-    workers: int = typer.Option(None, "--workers", min=1, help="LocalCluster workers "
-                                "[default: the cores]"),
+    scheduler: str = SCHEDULER,
+    workers: int = WORKERS,
     resume: bool = typer.Option(False, "--resume", help="run only the keys without a row"),
     serial: bool = typer.Option(False, "--serial", help="no cluster: one task after another"),
     dashboard: bool = typer.Option(False, "--dashboard", help="the LocalCluster's dashboard"),

@@ -82,7 +82,7 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
     default), or in a process of its own over shared-memory rings. ``lever``: the simulated
     rig's lever (a prototype "built"), which its configuration then names as the nameplate.
     ``neuromuscular``: the simulated pilot's factors on the reference parameters (a virtual
-    subject in one session, :func:`sim_hw.model.population.session_physics`).
+    subject in one session, :func:`sim_hw.model.population.session_factors`).
     """
     # the service's arrays are small: a pool of BLAS threads would only spin after each call,
     # on the cores the host shares with the simulated rig (≈ 15 % of the host's CPU)

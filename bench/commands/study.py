@@ -8,6 +8,7 @@ import typer
 from rich.console import Console
 
 from analysis.subject import Anthropometry
+from bench.commands.options import SCHEDULER, WORKERS
 from bench.study.design import StudyError, StudyFile, check_protocol, load_study, task_order
 
 __all__ = ["study_app"]
@@ -28,11 +29,8 @@ def _load(file: str) -> StudyFile:
 def study_run(
     file: str = typer.Argument(..., help="the study file (TOML)"),
     out: str = typer.Option(..., "--out", help="where the sessions are filed"),
-    scheduler: str = typer.Option(None, "--scheduler", help="a dask scheduler, e.g. "
-                                  "tcp://HOST:8786 [default: DASK_SCHEDULER_ADDRESS, else a "
-                                  "LocalCluster]"),
-    workers: int = typer.Option(None, "--workers", min=1, help="LocalCluster workers "
-                                "[default: the cores]"),
+    scheduler: str = SCHEDULER,
+    workers: int = WORKERS,
     serial: bool = typer.Option(False, "--serial", help="no cluster: one session after another"),
     resume: bool = typer.Option(False, "--resume", help="skip the sessions already filed"),
 ) -> None:

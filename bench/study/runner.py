@@ -20,8 +20,8 @@ from bench.session import Session, open_session
 from bench.study.design import PILOT_TESTS, StudyFile, study_definitions, task_order
 from protocols.runner import TestRunner
 from protocols.version import SOFTWARE_VERSION
-from sim_hw.model.params import RigPhysics, Subject
-from sim_hw.model.population import VirtualPilot, draw_population, session_physics
+from sim_hw.model.params import Subject
+from sim_hw.model.population import VirtualPilot, draw_population, session_factors
 
 __all__ = ["SESSION_FILE", "SessionFailed", "run_session", "run_study", "session_dir"]
 
@@ -85,7 +85,7 @@ def simulated_session(study_doc: dict[str, Any], pilot_doc: dict[str, Any], sess
     assert population is not None
     order = task_order(pilot.index, session_no, study.design.tasks)
     seed = (population.seed * 1_000_003 + pilot.index * 1009 + session_no) % 2**31
-    factors = session_physics(RigPhysics(), pilot, session_no, population.seed).neuromuscular
+    factors = session_factors(pilot, session_no, population.seed)
     with open_session(sim="fast", seed=seed, realism=study.protocol.realism == "on",
                       subject=Subject(**pilot.anthropometry.model_dump()),
                       neuromuscular=factors) as session:

@@ -8,8 +8,8 @@
 
 A subject's *true* pilot in a session and task is
 ``PilotParams.reference(anthropometry, task)`` times the subject's and the session's factors:
-:func:`session_physics` puts exactly that into the rig's physics, and the study writes it
-with the runs so that fits can be scored. Every draw comes from a generator seeded by
+:func:`session_factors` is what the rig's physics takes (``RigPhysics.neuromuscular``),
+and the study writes the resulting pilot with the runs so that fits can be scored. Every draw comes from a generator seeded by
 (population seed, subject index[, session]): a subject and its sessions do not change when the
 population grows.
 """
@@ -23,10 +23,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from analysis.lever import LeverParams
 from analysis.pilot_model import NEUROMUSCULAR, PilotParams, PilotTask, pilot_frfs
 from analysis.subject import Anthropometry
-from sim_hw.model.params import RigPhysics, Subject
 
-__all__ = ["Spread", "VirtualPilot", "draw_population", "session_factors", "session_physics",
-           "session_spread_db"]
+__all__ = ["Spread", "VirtualPilot", "draw_population", "session_factors", "session_spread_db"]
 
 
 class Spread(BaseModel):
@@ -85,15 +83,6 @@ def session_factors(pilot: VirtualPilot, session: int, seed: int,
     rng = np.random.default_rng([seed, pilot.index, session, 1])
     day = _log_normal(rng, spread.session)
     return {n: pilot.factors[n] * day[n] for n in NEUROMUSCULAR}
-
-
-def session_physics(base: RigPhysics, pilot: VirtualPilot, session: int, seed: int,
-                    spread: Spread = Spread()) -> RigPhysics:
-    """``base`` with this subject's anthropometry and this session's true neuromuscular
-    factors: its :meth:`~sim_hw.model.params.RigPhysics.pilot_for` is the session's truth."""
-    return base.model_copy(update={
-        "subject": Subject(**pilot.anthropometry.model_dump()),
-        "neuromuscular": session_factors(pilot, session, seed, spread)})
 
 
 def session_spread_db(pilots: tuple[VirtualPilot, ...], task: PilotTask, freq_hz: ArrayLike,
