@@ -6,7 +6,7 @@ import html
 from pathlib import Path
 
 from protocols.actuators import actuator_class
-from protocols.definition import ALL_TESTS, load_definition
+from protocols.definition import ALL_TESTS, TASK_INSTRUCTIONS, load_definition
 
 __all__ = ["checklist_markdown", "render_all"]
 
@@ -21,7 +21,10 @@ def checklist_markdown(test: str) -> str:
         if value is not None:
             checks.append((name, value))
     lines = [f"# {d.test.title}", "", "## Operator steps", ""]
-    lines += [f"- [ ] {s.text}" for s in d.steps]
+    lines += [f"- [ ] {text}" for text in d.checklist_texts]
+    if d.needs_task:
+        lines += ["", "Instructions, by the run's task:", ""]
+        lines += [f"- {task}: {text}" for task, text in TASK_INSTRUCTIONS.items()]
     lines += ["", "## Checked by the service on the SAFETY frame", ""]
     lines += [f"- {name}: {'yes' if want else 'no'}" for name, want in checks]
     a = d.acquisition

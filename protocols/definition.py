@@ -183,6 +183,13 @@ class TestDefinition(_Model):
         text = TASK_INSTRUCTIONS[PilotTask(task)] if task is not None else ""
         return tuple(st.text.replace(_INSTRUCTION, text) for st in self.steps)
 
+    @property
+    def checklist_texts(self) -> tuple[str, ...]:
+        """The steps for a checklist printed before a task is chosen: where the instruction
+        goes, it says to give the run's task (:data:`TASK_INSTRUCTIONS` lists them)."""
+        return tuple(st.text.replace(_INSTRUCTION, "the run's task (one of the instructions "
+                                     "below)") for st in self.steps)
+
     @model_validator(mode="after")
     def _consistent(self) -> TestDefinition:
         says = any(_INSTRUCTION in st.text for st in self.steps)

@@ -48,6 +48,12 @@ def test_protocol_show_and_render(tmp_path):
     combined = (tmp_path / "fdbt.md").read_text()
     assert "Excitation (shaker): periodic multisine" in combined
     assert "Excitation (platform): periodic multisine" in combined
+    # a checklist printed before the task is chosen lists every task's instruction, and never
+    # shows the definition's placeholder
+    for test in ("cd", "fdft", "b2fol", "bdft", "fdbt"):
+        text = (tmp_path / f"{test}.md").read_text() + (tmp_path / f"{test}.html").read_text()
+        assert "{instruction}" not in text, test
+        assert ("resist its motion" in text) == (test != "cd"), test
     assert "blocks of 3 periods" in combined and "FRF h_bdft: seat_accel → theta_cd" in combined
 
 

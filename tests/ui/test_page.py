@@ -160,8 +160,8 @@ def test_a_random_odd_multisine_run_with_precision_from_the_form(page_as, server
     assert today["runs"] == 1 and today["a8_m_s2"] > 0
     cell = page.locator(f"#subjects-table td.subject-exposure[data-subject='{sid}']")
     cell.wait_for(timeout=10_000)
-    assert cell.inner_text().startswith(f"{today['a8_m_s2']:.3f} of 0.50, 1 run"), \
-        cell.inner_text()
+    assert cell.inner_text().strip() == f"{today['a8_m_s2']:.3f} / 0.50", cell.inner_text()
+    assert cell.get_attribute("data-runs") == "1"
     frf = page.request.get(server.url + row.locator("a.dl-frf").get_attribute("href")).json()
     assert frf["estimator"] == "periodic" and len(frf["freq_hz"]) == 27
 

@@ -28,7 +28,7 @@ from bench.service.manager import DROP
 from bench.service.page import PageViews, can_act, env, render, sse
 from bench.service.responses import StrictJSONResponse
 from bench.service.schemas import RunIn, SubjectIn
-from protocols.definition import ALL_TESTS, load_definition
+from protocols.definition import ALL_TESTS, TASK_INSTRUCTIONS, load_definition
 
 __all__ = ["router"]
 
@@ -89,7 +89,8 @@ def signout() -> RedirectResponse:
 def checklist(test: str, who: Viewer) -> HTMLResponse:
     if test not in ALL_TESTS:
         raise HTTPException(404, f"no test {test!r}")
-    return HTMLResponse(render("_checklist.html", d=load_definition(test)))
+    return HTMLResponse(render("_checklist.html", d=load_definition(test),
+                               instructions={str(t): x for t, x in TASK_INSTRUCTIONS.items()}))
 
 
 @router.post("/ui/subjects")
