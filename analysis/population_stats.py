@@ -41,11 +41,15 @@ def min_n_for_min_max(coverage: float = 0.90, confidence: float = 0.95) -> int:
 
 def phase_about_median_deg(h: ArrayLike) -> NDArray[np.float64]:
     """Phase in degrees of ``h`` (subjects × lines), unwrapped along frequency per subject,
-    then each value moved by whole turns to within ±180° of the median over subjects."""
+    then each value moved by whole turns to within ±180° of the median over subjects; the
+    whole set by whole turns so that the median's first line lies in [−90°, 270°) (phases
+    near ±180° read as +180°, whichever side of it the data fall on)."""
     ph = np.unwrap(np.angle(np.asarray(h, dtype=complex)), axis=-1)
     med = np.median(ph, axis=0)
     ph = ph - 2 * np.pi * np.round((ph - med) / (2 * np.pi))
-    return np.degrees(ph)
+    deg = np.degrees(ph)
+    first = np.median(deg[:, 0])
+    return deg - 360.0 * np.floor((first + 90.0) / 360.0)
 
 
 def gain_phase_percentiles(h: ArrayLike, q: tuple[float, ...] = PERCENTILES
