@@ -6,18 +6,19 @@ from pathlib import Path
 
 from analysis.frf import FRF
 from analysis.frf_base import frf_document
+from analysis.interleaved import InterleavedFRF
 from analysis.mimo import MimoFRF
 from analysis.periodic import PeriodicFRF
 from analysis.prediction import PredictedFRF
 
 __all__ = ["AnyFRF", "ESTIMATORS", "load_frf"]
 
-AnyFRF = FRF | PeriodicFRF | MimoFRF | PredictedFRF
+AnyFRF = FRF | PeriodicFRF | MimoFRF | InterleavedFRF | PredictedFRF
 
 #: the ``"estimator"`` of a file, and the class that reads it
 ESTIMATORS: dict[str, type[FRF] | type[PeriodicFRF] | type[MimoFRF] | type[PredictedFRF]] = {
     "welch": FRF, "periodic": PeriodicFRF, "mimo-periodic": MimoFRF,
-    "prediction": PredictedFRF}
+    "mimo-interleaved": InterleavedFRF, "prediction": PredictedFRF}
 
 
 def load_frf(source: str | bytes | Path) -> AnyFRF:

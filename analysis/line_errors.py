@@ -19,6 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import special
 
+from analysis.mimo import TWO_INPUT_ESTIMATORS
+
 __all__ = ["LineErrors", "complex_jacobian", "joint_pair_covariance", "line_errors",
            "pair_covariance", "propagate", "radius95"]
 
@@ -74,11 +76,11 @@ def line_errors(frf) -> LineErrors:
     h = np.asarray(frf.hv, dtype=complex)
     if kind == "welch":
         dof = 2.0 * float(frf.n_effective) - 2.0
-    elif kind in ("periodic", "mimo-periodic"):
+    elif kind in ("periodic", *TWO_INPUT_ESTIMATORS):
         dof = 2.0 * float(frf.n_averages) - 2.0
     else:
         raise ValueError(f"no line errors for an estimate of kind {kind!r}")
-    if kind == "mimo-periodic":
+    if kind in TWO_INPUT_ESTIMATORS:
         return LineErrors(h, pair_covariance(frf.h_pairs), np.full(h.shape, dof))
     if dof <= 0:
         return LineErrors.circular(h, np.full(h.shape, np.inf), 0.0)

@@ -37,7 +37,11 @@ from analysis.frf_base import (
     scatter_radius_any_shape,
 )
 
-__all__ = ["MimoFRF", "TwoInputPeriodicAccumulator", "solve_pairs"]
+__all__ = ["MimoFRF", "TWO_INPUT_ESTIMATORS", "TwoInputPeriodicAccumulator", "solve_pairs"]
+
+#: the estimators of a combined test: both FRFs from one run, one estimate per average each
+#: (alternating experiments, and interleaved lines: :mod:`analysis.interleaved`)
+TWO_INPUT_ESTIMATORS = ("mimo-periodic", "mimo-interleaved")
 
 
 def solve_pairs(u1: NDArray[np.complex128], u2: NDArray[np.complex128],

@@ -25,6 +25,7 @@ from analysis.frf_base import frf_document
 from analysis.frf_io import AnyFRF, load_frf
 from analysis.lever import LeverParams
 from analysis.line_errors import joint_pair_covariance, line_errors
+from analysis.mimo import TWO_INPUT_ESTIMATORS
 from analysis.prediction import KAPPA_FLAG, LeverChange, Prediction, fit_impedance, monte_carlo, \
     predict
 
@@ -135,7 +136,7 @@ def _joint(inputs: PredictionInputs) -> np.ndarray | None:
     b, f = inputs.bdft.frf, inputs.fdft.frf
     same_run = inputs.bdft.run.get("id") is not None and \
         inputs.bdft.run.get("id") == inputs.fdft.run.get("id")
-    if same_run and b.estimator == f.estimator == "mimo-periodic" and \
+    if same_run and b.estimator == f.estimator in TWO_INPUT_ESTIMATORS and \
             b.h_pairs.shape == f.h_pairs.shape:
         return joint_pair_covariance(b.h_pairs, f.h_pairs)[:, :2, 2:]
     return None

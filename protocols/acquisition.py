@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from analysis.frf import FRF, WelchAccumulator
 from analysis.frf_base import Channel, within_precision
+from analysis.interleaved import InterleavedPeriodicAccumulator
 from analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
 from analysis.multisine import crest_factor
 from analysis.periodic import PeriodicAccumulator, PeriodicFRF
@@ -96,10 +97,11 @@ class RunExcitation:
 
 class AcquiredFRFs:
     """The run's FRF estimator from the first acquired sample ``k0`` on: Welch for random
-    excitation, periodic for a multisine, two-input periodic for the combined test."""
+    excitation, periodic for a multisine, two-input periodic (interleaved or alternating)
+    for the combined test."""
 
     def __init__(self, acc: WelchAccumulator | PeriodicAccumulator
-                 | TwoInputPeriodicAccumulator, inputs: tuple[str, ...], output: str,
+                 | TwoInputPeriodicAccumulator | InterleavedPeriodicAccumulator, inputs: tuple[str, ...], output: str,
                  k0: int, averages_s: float) -> None:
         self.acc, self.inputs, self.output, self.k0 = acc, inputs, output, k0
         self.averages_s = averages_s  # rig time per average
@@ -137,6 +139,12 @@ def acquisition_for(d: TestDefinition, fs_hz: float, parts: list[ExcitedPart], k
     acq = d.acquisition
     k0 = k_start + first_frame * frame_n
     loop = parts[0].loop
+    if d.second is not None and d.second.design == "interleaved":
+        inputs = (d.frf.input, d.second.frf.input)
+        acc = InterleavedPeriodicAccumulator(
+            fs_hz, acq.record_s, loop.excited, parts[1].loop.excited,
+            report_lines=loop.set_lines, inputs=tuple(_channel(name) for name in inputs), output=_channel(d.frf.output))
+        return AcquiredFRFs(acc, inputs, d.frf.output, k0, acq.record_s)
     if d.second is not None:
         acc = TwoInputPeriodicAccumulator(
             fs_hz, acq.record_s, loop.excited, block_periods=d.second.block_periods,

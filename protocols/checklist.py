@@ -38,11 +38,14 @@ def checklist_markdown(test: str) -> str:
                   f"- Control: {ctl.channel}, ±{ctl.tolerance_db} dB to start, "
                   f"abort outside ±{ctl.abort_db} dB per line",
                   f"- FRF {name}: {frf.input} → {frf.output}"]
-    if d.second is not None:
+    if d.second is not None and d.second.design == "interleaved":
+        lines.append("- Lines: the two actuators on alternate lines of the set, both playing "
+                     "all the time (no switch)")
+        acquisition = f"{a.averages} periods of {a.record_s} s (whole periods, no window)"
+    elif d.second is not None:
         lines.append(f"- Experiments: blocks of {d.second.block_periods} periods, the seat's "
                      f"multisine negated in every second one, {d.second.settle_periods} "
                      "settling after each switch")
-    if d.second is not None:
         acquisition = f"{a.averages} pairs of experiments, periods of {a.record_s} s"
     elif d.excitation.signal == "multisine":
         acquisition = f"{a.averages} periods of {a.record_s} s (whole periods, no window)"

@@ -120,14 +120,22 @@ class TestMeta(_Model):
     order: int = Field(0, description="its place in those campaigns (smaller first)")
 
 
+#: how the two actuators of a combined test share the lines: ``interleaved``, each on every
+#: second line of the set, both playing all the time (:mod:`analysis.interleaved`);
+#: ``alternating``, both on every line in experiments of ``block_periods`` periods, the second
+#: negated in every second block (:mod:`analysis.mimo`)
+CombinedDesign = Literal["interleaved", "alternating"]
+
+
 class SecondExcitation(_Model):
     """A second actuator exciting at the same time, with its own control and FRF (the combined
-    test). Both excitations are multisines on the same lines in alternating experiments of
-    ``block_periods`` periods; this one is negated in every second block."""
+    test), on lines shared with the first as ``design`` says."""
 
     frf_name: str
-    block_periods: int = Field(3, ge=2, le=20)
-    settle_periods: int = Field(1, ge=1, le=19, description="discarded after each switch")
+    design: CombinedDesign = "interleaved"
+    block_periods: int = Field(3, ge=2, le=20, description="alternating: periods per block")
+    settle_periods: int = Field(1, ge=1, le=19,
+                                description="alternating: discarded after each switch")
     excitation: Excitation
     control: Control
     frf: FrfChannels

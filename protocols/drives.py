@@ -20,6 +20,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from analysis.interleaved import interleave
 from analysis.multisine import (band_lines, crest_factor, low_crest_phases, multisine_lines,
                                       synthesize)
 from protocols.control import ControlStatus, RandomController
@@ -92,7 +93,14 @@ class MultisineDrive:
     period's error is against the level it was played at. The drive's peak is held below
     ``drive_peak_limit``.
 
-    Experiments (the combined test): with ``signs`` of length 2 and ``block_periods`` E, period
+    Interleaved lines (the combined test's ``interleaved`` design): ``share`` 0 plays every
+    second line of the set from the first, ``share`` 1 the others and one line beyond each end
+    (:func:`~analysis.interleaved.interleave`), at the same rms over the band, so each of its
+    lines carries about twice the power. ``set_lines`` stays the whole set (the FRFs' lines).
+    The loop is not coupled to the other actuator's: each controls its own lines, where the
+    other plays nothing.
+
+    Experiments (the combined test's ``alternating`` design): with ``signs`` of length 2 and ``block_periods`` E, period
     ``q`` belongs to experiment ``e = (q // E) % 2`` and plays ``signs[e]·g_q·D``. The first
     ``settle_periods`` of a block follow a switch: they are not used. The two actuators' loops
     are coupled (:attr:`partner`, set once both exist): each steady period adds, per line, the
@@ -107,7 +115,8 @@ class MultisineDrive:
 
     def __init__(self, excitation: Excitation, control: Control, record_s: float,
                  fs_hz: float, drive_peak_limit: float, *, signs: tuple[float, ...] = (1.0,),
-                 block_periods: int = 0, settle_periods: int = 1) -> None:
+                 block_periods: int = 0, settle_periods: int = 1, share: int | None = None
+                 ) -> None:
         exc, ctl = excitation, control
         if len(signs) > 1 and not 1 <= settle_periods < block_periods:
             raise ValueError("alternating experiments need 1 ≤ settle_periods < block_periods")
@@ -115,10 +124,15 @@ class MultisineDrive:
         self.frame_n = self.n
         self.excited, self.unexcited = multisine_lines(self.n, fs_hz, exc.band_hz, exc.lines,
                                                        seed=LINE_SET_SEED)
+        self.set_lines = self.excited
+        if share is not None:
+            self.excited = interleave(self.excited)[share]
         self.freq_hz = self.excited * fs_hz / self.n
         phases = low_crest_phases(self.n, self.excited, np.ones(self.excited.size))
         shape = np.exp(1j * phases)
-        if len(set(signs)) > 1:  # negated at block boundaries: start each period near rest
+        # negated at block boundaries, or the seat's part of a combined test: start each
+        # period near rest (a fault's stop at an acquisition's first step is then gentle too)
+        if len(set(signs)) > 1 or (share is not None and exc.kind == "platform"):
             shape = _start_near_rest(self.n, self.excited, shape)
         self.design_crest_factor = crest_factor(synthesize(self.n, self.excited, shape))
         level_rms = exc.level_rms * (exc.crest_factor / self.design_crest_factor
@@ -286,12 +300,13 @@ def _start_near_rest(n: int, lines: NDArray[np.int64], shape: NDArray[np.complex
 def drive_for(excitation: Excitation, control: Control, record_s: float, fs_hz: float,
               rng: np.random.Generator, *, drive_peak_limit: float, drive_rms_limit: float,
               signs: tuple[float, ...] = (1.0,), block_periods: int = 0,
-              settle_periods: int = 1) -> DriveLoop:
-    """The drive loop ``excitation.signal`` asks for (``signs``: a multisine's experiments)."""
+              settle_periods: int = 1, share: int | None = None) -> DriveLoop:
+    """The drive loop ``excitation.signal`` asks for (``signs``: a multisine's experiments,
+    ``share``: its half of interleaved lines)."""
     if excitation.signal == "multisine":
         return MultisineDrive(excitation, control, record_s, fs_hz, drive_peak_limit,
                               signs=signs, block_periods=block_periods,
-                              settle_periods=settle_periods)
+                              settle_periods=settle_periods, share=share)
     return RandomDrive(excitation, control, fs_hz, rng, drive_rms_limit)
 
 

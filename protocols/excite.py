@@ -43,18 +43,24 @@ _PLAY_DELAY_S = 0.05  # the first drive sample plays this long after the actuato
 def _excitation_parts(ctx: RunContext) -> RunExcitation:
     d, rig = ctx.definition, ctx.rig
     rng = np.random.default_rng(ctx.seed)
-    combined = d.second is not None
+    design = d.second.design if d.second is not None else None
     parts: list[ExcitedPart] = []
     for i, (exc, ctl, _, _) in enumerate(d.parts):
         actuator = actuator_for(exc, rig)
         peak, rms = actuator.drive_limits(d, exc)
-        signs = ((1.0, 1.0) if i == 0 else (1.0, -1.0)) if combined else (1.0,)
+        if design == "alternating":
+            experiments = dict(signs=(1.0, 1.0) if i == 0 else (1.0, -1.0),
+                               block_periods=d.second.block_periods,
+                               settle_periods=d.second.settle_periods)
+        elif design == "interleaved":  # no seat motion outside the band (below it: motion
+            # sickness's range): the seat has the set's end lines, the shaker a line beyond each
+            experiments = dict(share=0 if exc.kind == "platform" else 1)
+        else:
+            experiments = {}
         loop = drive_for(exc, ctl, d.acquisition.record_s, ctx.rig.config.fs_hz, rng,
-                         drive_peak_limit=peak, drive_rms_limit=rms, signs=signs,
-                         block_periods=d.second.block_periods if combined else 0,
-                         settle_periods=d.second.settle_periods if combined else 1)
+                         drive_peak_limit=peak, drive_rms_limit=rms, **experiments)
         parts.append(ExcitedPart(actuator, loop, ctl.channel))
-    if combined:  # each loop knows what the other plays (MultisineDrive.partner)
+    if design == "alternating":  # each loop knows what the other plays (MultisineDrive.partner)
         parts[0].loop.partner, parts[1].loop.partner = parts[1].loop, parts[0].loop
     frame_n = parts[0].loop.frame_n
     if any(p.loop.frame_n != frame_n for p in parts):

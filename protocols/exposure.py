@@ -30,7 +30,7 @@ def predicted_exposure(d: TestDefinition) -> Exposure | None:
     if exc.signal == "multisine" and exc.match == "peak":
         rms *= exc.crest_factor / MULTISINE_CREST_FLOOR
     acquire_s = acq.averages * acq.record_s * (1.0 - acq.overlap)
-    if d.second is not None:
+    if d.second is not None and d.second.design == "alternating":
         acquire_s *= d.second.block_periods / (d.second.block_periods - d.second.settle_periods)
     duration = (ctl.max_converge_frames + exc.ramp_frames) * ctl.frame_s + acquire_s
     a_w = rms * wk_gain_rms(exc.band_hz)

@@ -39,7 +39,7 @@ TestName = Literal[ALL_TESTS]  # type: ignore[valid-type]
 FrfName = Literal[tuple(dict.fromkeys(  # type: ignore[misc]
     p.frf_name for d in builtin_definitions().values() for p in d.parts))]
 #: How an FRF was estimated (``analysis.frf_io.load_frf`` reads each).
-Estimator = Literal["welch", "periodic", "mimo-periodic"]
+Estimator = Literal["welch", "periodic", "mimo-periodic", "mimo-interleaved"]
 
 
 def _integral(value: object) -> object:

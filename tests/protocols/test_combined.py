@@ -67,7 +67,9 @@ def test_fdbt_gives_both_frfs_to_0_05_db(combined):
     assert set(run.frfs) == {"h_fdft", "h_bdft"}
     truth = exact_frfs(run.frf.freq_hz, session.physics)
     for name, frf in run.frfs.items():
-        assert frf.estimator == "mimo-periodic" and frf.n_averages == 4
+        assert frf.estimator == "mimo-interleaved" and frf.n_averages == 4
+        # 71 lines: the shaker on 0.5, 0.7 … 7.5 Hz, the seat on 0.6 … 7.4 Hz
+        assert frf.interpolated.sum() == {"h_fdft": 35, "h_bdft": 36}[name]
         ratio = frf.hv / truth[name]
         assert np.max(np.abs(20 * np.log10(np.abs(ratio)))) <= 0.05, name
         assert np.max(np.abs(np.degrees(np.angle(ratio)))) <= 0.3, name
@@ -91,6 +93,25 @@ def test_combined_reconstruction_and_agreement_with_a_separate_bdft(combined):
     both = result.frfs["bdft"]
     apart = np.abs(both.hv - bdft.frf.hv)
     assert np.mean(apart <= both.ci95_radius() + bdft.frf.ci95_radius()) >= 0.9
+
+
+def test_the_alternating_design_gives_both_frfs_too(tmp_path):
+    """Both actuators on every line, the seat negated in every second block of three periods
+    (the first after each switch discarded): three pairs, inside the bounds and to 0.05 dB."""
+    d = load_definition("fdbt").with_acquisition(averages=3)
+    doc = d.model_dump()
+    doc["second"]["design"] = "alternating"
+    d = type(d).model_validate(doc)
+    with open_session(sim="fast", seed=7) as session:
+        run = TestRunner(session.rig, session.operator, tmp_path, seed=4).run(
+            d, {"code": "S01"}, "alternating")
+        truth = exact_frfs(run.frf.freq_hz, session.physics)
+    assert run.state == "done", run.reason
+    for name, frf in run.frfs.items():
+        assert frf.estimator == "mimo-periodic" and frf.n_averages == 3
+        ratio = frf.hv / truth[name]
+        assert np.max(np.abs(20 * np.log10(np.abs(ratio)))) <= 0.05, name
+        assert np.mean(np.abs(frf.hv - truth[name]) <= frf.ci95_radius()) >= 0.9, name
 
 
 def test_a_combined_test_refuses_random_excitation():

@@ -93,7 +93,7 @@ def test_the_two_routes_on_measured_frfs_differ_by_the_reconstruction_error(meas
 def test_from_the_combined_tests_two_frfs_with_their_cross_covariance(measured):
     inputs = PredictionInputs(read_input("h_bdft", measured["fdbt"]["h_bdft"]),
                               read_input("h_fdft", measured["fdbt"]["h_fdft"]))
-    assert inputs.bdft.frf.estimator == "mimo-periodic"
+    assert inputs.bdft.frf.estimator == "mimo-interleaved"
     change = LeverChange.between(OLD, redesign(**REDESIGNS["all four"]))
     p = run_prediction(inputs, change, mc_draws=0)
     direct = load_frf(measured["new"]["all four"])

@@ -193,7 +193,7 @@ def test_the_combined_test_through_the_api_gives_both_frfs(live):
     bdft = op.get(f"/runs/{run['id']}/frf", params={"name": "h_bdft"}).json()
     assert first["name"] == "h_fdft" and bdft["name"] == "h_bdft"
     assert first["input"]["name"] == "stinger_torque" and bdft["input"]["name"] == "seat_accel"
-    assert bdft["estimator"] == "mimo-periodic" and bdft["n_averages"] == 2
+    assert bdft["estimator"] == "mimo-interleaved" and bdft["n_averages"] == 2
     assert op.get(f"/runs/{run['id']}/frf", params={"name": "h_cd"}).status_code == 409
 
 

@@ -195,7 +195,7 @@ def test_the_combined_run_shows_both_controls_and_both_frfs(page_as, server, tmp
     n_lines = page.evaluate("window.BENCH.plots['bode-gain'].data[0].length")
     frf = page.request.get(server.url + row.locator("a.dl-frf-h_bdft").get_attribute("href"))
     doc = frf.json()
-    assert doc["name"] == "h_bdft" and doc["estimator"] == "mimo-periodic"
+    assert doc["name"] == "h_bdft" and doc["estimator"] == "mimo-interleaved"
     assert n_lines == len(doc["freq_hz"]) == 35  # 0.6 … 7.4 Hz at 0.2 Hz: the seat's FRF drawn
 
 
