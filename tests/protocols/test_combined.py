@@ -68,8 +68,8 @@ def test_fdbt_gives_both_frfs_to_0_05_db(combined):
     truth = exact_frfs(run.frf.freq_hz, session.physics)
     for name, frf in run.frfs.items():
         assert frf.estimator == "mimo-interleaved" and frf.n_averages == 4
-        # 71 lines: the shaker on 0.5, 0.7 … 7.5 Hz, the seat on 0.6 … 7.4 Hz
-        assert frf.interpolated.sum() == {"h_fdft": 35, "h_bdft": 36}[name]
+        # 71 lines: the seat on 0.5, 0.7 … 7.5 Hz, the shaker on 0.4, 0.6 … 7.6 Hz
+        assert frf.interpolated.sum() == {"h_fdft": 36, "h_bdft": 35}[name]
         ratio = frf.hv / truth[name]
         assert np.max(np.abs(20 * np.log10(np.abs(ratio)))) <= 0.05, name
         assert np.max(np.abs(np.degrees(np.angle(ratio)))) <= 0.3, name
