@@ -19,8 +19,8 @@ its ends extrapolated, where ``H`` itself is off by up to 0.3 dB). Three sweeps 
 of equations settle it (the loop gain is the product of both cross terms). The FRFs are given
 on every line of the set: on the other input's lines each is the same interpolation
 (``interpolated`` in the result). Nothing is extrapolated: the input that does not have an end
-line of the set plays one line beyond it (:func:`interleave`), as a spline extrapolated one
-line amplifies the noise four times (0.87 times between lines).
+line of the set plays one line beyond it (:func:`~analysis.multisine.interleave`), as a spline
+extrapolated one line amplifies the noise four times (0.87 times between lines).
 
 Every kept period gives one estimate of both FRFs by the same arithmetic; the result is the
 estimate from the periods' mean spectra, its variance the scatter of the per-period estimates
@@ -40,32 +40,13 @@ from scipy.interpolate import CubicSpline
 
 from analysis.frf_base import Channel, complex_from_dict, complex_to_dict
 from analysis.mimo import MimoFRF
+from analysis.multisine import interleave
 from analysis.periodic import steady_start
 
-__all__ = ["InterleavedFRF", "InterleavedPeriodicAccumulator", "interleave", "solve_interleaved"]
+__all__ = ["InterleavedFRF", "InterleavedPeriodicAccumulator", "solve_interleaved"]
 
 _SWEEPS = 3
-_MIN_LINES = 4  # per input: a not-a-knot cubic needs four
-
-
-def interleave(lines: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Two inputs' lines for a line set: every second line from the first, and the others;
-    an input without an end line of the set also gets the line one spacing beyond that end,
-    so that every line of the set lies between two of each input's lines (an odd-sized set:
-    the first input has both ends, the second one line beyond each)."""
-    ks = np.sort(np.asarray(lines, dtype=int))
-    if ks.size < 2 * _MIN_LINES:
-        raise ValueError(f"interleaved inputs need at least {2 * _MIN_LINES} lines, got "
-                         f"{ks.size}")
-    below, above = 2 * ks[0] - ks[1], 2 * ks[-1] - ks[-2]
-    if below < 1:
-        raise ValueError(f"no line below the set's first, {ks[0]}: it starts too low")
-
-    def bracketing(own: NDArray[np.int64]) -> NDArray[np.int64]:
-        return np.concatenate([[below] if own[0] != ks[0] else [], own,
-                               [above] if own[-1] != ks[-1] else []]).astype(int)
-
-    return bracketing(ks[0::2]), bracketing(ks[1::2])
+_MIN_LINES = 4  # per input: a not-a-knot cubic needs four (analysis.multisine.interleave)
 
 
 def _spline_matrix(x_from: NDArray[np.float64], x_to: NDArray[np.float64]

@@ -3,12 +3,13 @@ of freedom it was estimated with, propagated to first order through holomorphic 
 
 Every estimate of the bench gives, per line, a 95 % confidence circle of radius ``r`` from
 ``ν`` real degrees of freedom: Welch (Goodman: ``ν = 2·n_eff − 2``), periodic (the scatter of
-``P`` periods: ``ν = 2P − 2``), two-input (the scatter of ``P`` block pairs). The error ``e``
-of such an estimate is taken as circular with total variance ``s² = E|e|²``, and
-``|e|²/ŝ² ~ F(2, ν)``: ``r² = ŝ²·F(2, ν; 0.95)``. A complex derivative ``d = a + ib`` acts on
-(Re, Im) as the real matrix ``[[a, −b], [b, a]]``, so first-order propagation of independent
-inputs is ``C_out = Σ J_k C_k J_kᵀ`` (root-sum-square on magnitudes would be wrong); the
-degrees of freedom of the sum follow Welch–Satterthwaite on the traces.
+``P`` periods: ``ν = 2P − 2``), two-input (the scatter of ``P`` per-average estimates: block
+pairs, or the periods of the interleaved design). The error ``e`` of such an estimate is taken
+as circular with total variance ``s² = E|e|²``, and ``|e|²/ŝ² ~ F(2, ν)``:
+``r² = ŝ²·F(2, ν; 0.95)``. A complex derivative ``d = a + ib`` acts on (Re, Im) as the real
+matrix ``[[a, −b], [b, a]]``, so first-order propagation of independent inputs is
+``C_out = Σ J_k C_k J_kᵀ`` (root-sum-square on magnitudes would be wrong); the degrees of
+freedom of the sum follow Welch–Satterthwaite on the traces.
 """
 
 from __future__ import annotations

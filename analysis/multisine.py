@@ -9,6 +9,8 @@ A multisine of period ``T = n/fs`` is ``x(t) = Σ_k A_k cos(2π k t/T + φ_k)`` 
   output has there (above the noise) is nonlinear distortion: even lines see even-order
   distortion, the left-out odd lines odd-order distortion (Pintelon & Schoukens, ch. 4).
 
+Two inputs can share a set on alternate lines (:func:`interleave`, the combined test).
+
 Phases start from Schroeder's ``φ_k = −π k(k−1)/K`` (low crest factor for flat spectra) and are
 refined by minimising the Lp norm of the period for growing ``p`` (Guillaume et al., IEEE TIM
 1991), which tends to minimising its peak.
@@ -21,8 +23,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["LineSet", "band_lines", "crest_factor", "low_crest_phases", "multisine_lines",
-           "synthesize"]
+__all__ = ["LineSet", "band_lines", "crest_factor", "interleave", "low_crest_phases",
+           "multisine_lines", "synthesize"]
 
 LineSet = Literal["all", "random-odd"]
 
@@ -59,6 +61,27 @@ def multisine_lines(n: int, fs_hz: float, band_hz: tuple[float, float], lines: L
             keep[rng.choice(members)] = False
     excited = odd[keep]
     return excited, np.setdiff1d(band, excited)
+
+
+def interleave(lines: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Two inputs' lines for a line set: every second line from the first, and the others;
+    an input without an end line of the set also gets the line one spacing beyond that end,
+    so that every line of the set lies between two of each input's lines (an odd-sized set:
+    the first input has both ends, the second one line beyond each). At least eight lines:
+    four per input, for the cubic spline between them (:mod:`analysis.interleaved`)."""
+    ks = np.sort(np.asarray(lines, dtype=int))
+    if ks.size < 8:
+        raise ValueError(f"interleaved inputs need at least {8} lines, got "
+                         f"{ks.size}")
+    below, above = 2 * ks[0] - ks[1], 2 * ks[-1] - ks[-2]
+    if below < 1:
+        raise ValueError(f"no line below the set's first, {ks[0]}: it starts too low")
+
+    def bracketing(own: NDArray[np.int64]) -> NDArray[np.int64]:
+        return np.concatenate([[below] if own[0] != ks[0] else [], own,
+                               [above] if own[-1] != ks[-1] else []]).astype(int)
+
+    return bracketing(ks[0::2]), bracketing(ks[1::2])
 
 
 def crest_factor(x: NDArray[np.float64]) -> float:

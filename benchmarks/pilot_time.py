@@ -5,20 +5,29 @@ seed, the same subject goes through CD, FDFT, B2FOL and BDFT twice or more:
 
 - ``paper``: random excitation, 60 × 10 s Hann records (the source paper's protocol);
 - ``multisine ±X dB``: periodic multisine on every band line, one 10 s period per average,
-  stopping once every line's 95 % gain bound is within ±X dB (60 periods at most).
+  stopping once every line's 95 % gain bound is within ±X dB (60 periods at most);
+- ``combined ±X dB``: CD, B2FOL and the combined fdbt test (FDFT and BDFT at once, the shaker
+  and the seat on interleaved lines, or whichever design ``--fdbt FILE`` defines), stopping
+  the same way on both of its FRFs.
 
 Both at the same rms level per test (the definition's ``level_rms``: the pilot feels the same
 stimulus). Pilot time is the excitation time of the tests in which the pilot holds the grip
 (FDFT + B2FOL + BDFT; combined: B2FOL + fdbt), from the excitation's start to its ramp-down's
-end, ramp, control and transient periods included. Errors are those of H_ADM (from CD and FDFT) and of the direct H_BDFT against
-the exact model with the pilot the simulated rig drew for *that* run, as the 90th percentile
-(and the median) over the band's lines of |error| in dB and in degrees. The reconstruction
-error (``rec.``) is the H_BDFT of eq. 2 against the direct H_BDFT, the decomposition's own check:
-the pilot's gains differ from test to test (realism's variability), so it grows when H_FDFT
-and H_BDFT come from different runs, and the combined campaign measures both in one.
+end, ramp, control and transient periods included; ``ratio`` is a combined row's pilot time over
+the separate multisine row's of the same seed, precision, match and drift (a separate row's:
+over the paper protocol's). Errors are those of H_FDFT, of H_ADM (from CD and FDFT) and of the
+direct H_BDFT against the exact model with the pilot the simulated rig drew for *that* run, as
+the 90th percentile (and the median) over the band's lines of |error| in dB; ``inside F/B`` is
+the share of H_FDFT's and H_BDFT's lines whose exact value lies inside the estimate's 95 % bound
+(lever friction, in realism, makes the rig's best linear approximation differ from the linear
+model: without it the shares are 97–100 %). The reconstruction error (``rec.``) is the H_BDFT of
+eq. 2 against the direct H_BDFT, the decomposition's own check: the pilot's gains differ from
+test to test (realism's variability), so it grows when H_FDFT and H_BDFT come from different
+runs, and the combined campaign measures both in one.
 With ``--peak-precision-db`` the multisine also runs at the random test's *peak* (higher rms,
 the same actuator and envelope peaks) in the pilot's tests, on rows of its own (CD stays at
-equal rms: at equal peak its free lever passes the 8° angle limit).
+equal rms: at equal peak its free lever passes the 8° angle limit); the combined campaign runs
+at equal peak (``--combined-precision-db``) and at equal rms (``--combined-rms-precision-db``).
 With ``--drift σ`` the multisine campaigns at equal peak (separate and combined) run once more
 with the simulated pilot's gains also drifting *within* each run (a seeded random walk,
 stationary σ of the log gains, time constant ``--drift-time-s``): rows marked ``drift``, whose
@@ -26,7 +35,8 @@ errors against an exact model are left out (the pilot is not one model over the 
 reconstruction error is the comparison that matters there. ``frames`` is the number of
 control frames each pilot test spent before acquiring (ramp included), summed.
 Run: ``python -m benchmarks.pilot_time [--seeds 1 2] [--precision-db 0.5 0.3]
-[--peak-precision-db 0.5] [--combined-precision-db 0.5] [--drift 0.1]``.
+[--peak-precision-db 0.5] [--combined-precision-db 0.5] [--combined-rms-precision-db 0.5]
+[--drift 0.1] [--no-paper] [--fdbt FILE]``.
 """
 
 from __future__ import annotations
@@ -117,6 +127,8 @@ def main() -> None:
                     help="also at equal peak (higher rms), its own rows")
     ap.add_argument("--combined-precision-db", type=float, nargs="*", default=[0.5],
                     help="the combined campaign (CD, B2FOL, fdbt) at equal peak, its own rows")
+    ap.add_argument("--combined-rms-precision-db", type=float, nargs="*", default=[0.5],
+                    help="the combined campaign at equal rms, its own rows")
     ap.add_argument("--no-paper", action="store_true", help="leave out the random protocol")
     ap.add_argument("--drift", type=float, default=0.0,
                     help="σ of the within-run drift for the drift rows (0: none)")
@@ -129,6 +141,8 @@ def main() -> None:
     protocols += ([(f"multisine ±{p:g} dB", p, "rms", False, 0.0) for p in args.precision_db]
                   + [(f"multisine ±{p:g} dB, peak", p, "peak", False, 0.0)
                      for p in args.peak_precision_db]
+                  + [(f"combined ±{p:g} dB", p, "rms", True, 0.0)
+                     for p in args.combined_rms_precision_db]
                   + [(f"combined ±{p:g} dB, peak", p, "peak", True, 0.0)
                      for p in args.combined_precision_db])
     if args.drift > 0:
@@ -148,14 +162,15 @@ def main() -> None:
             f"{'H_FDFT p90/med dB':>18}  {'H_BDFT p90/med dB':>18}  {'H_ADM p90/med dB':>17}"
             f"  {'rec. p90 dB':>11}{'°':>6}  {'inside F/B':>10}  averages cd/fdft/b2fol/bdft")
     print(head)
-    # the ratio is against the separate multisine protocol at equal peak of the same seed
-    peer = next((n for n, p, m, c, d in protocols if m == "peak" and not c and d == 0), None)
-    for name, _, _, _, drift in protocols:
+    print("ratio: a combined row's pilot time over the separate multisine row's of the same "
+          "settings and seed; a separate multisine row's over the paper protocol's")
+    separate = {(p, m, d): n for n, p, m, c, d in protocols if p is not None and not c}
+    paper = next((n for n, p, *_ in protocols if p is None), None)
+    for name, precision, match, combined, drift in protocols:
+        peer = separate.get((precision, match, drift)) if combined else (
+            paper if precision is not None else None)
         for i, (seed, r) in enumerate(zip(args.seeds, rows[name])):
             ratio = r["pilot_s"] / rows[peer][i]["pilot_s"] if peer else float("nan")
-            if "drift" in name:
-                ratio = r["pilot_s"] / rows[peer + ", drift"][i]["pilot_s"] \
-                    if peer and peer + ", drift" in rows else float("nan")
             fd, b, a, c = r["fdft"], r["bdft"], r["adm"], r["reconstruction"]
             exact = (f"{fd[0]:>9.3f}/{fd[1]:<8.3f}  {b[0]:>9.3f}/{b[1]:<8.3f}  "
                      f"{a[0]:>8.3f}/{a[1]:<8.3f}") if drift == 0 else f"{'(drift)':>58}"

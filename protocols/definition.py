@@ -10,6 +10,7 @@ from typing import Literal, NamedTuple
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from analysis.band import DEFAULT_BAND_HZ
+from analysis.multisine import interleave, multisine_lines
 from analysis.pilot_model import PilotTask
 
 __all__ = ["ALL_TESTS", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TASK_INSTRUCTIONS", "TEST_NAMES",
@@ -109,6 +110,18 @@ class Limits(_Model):
     stinger_force_n: float | None = Field(None, gt=0)
     seat_accel_m_s2: float | None = Field(None, gt=0)
     drive_v: float | None = Field(None, gt=0)
+
+
+def _interleave_problem(excitation: Excitation, record_s: float) -> str | None:
+    """Why the interleaved design cannot share this excitation's lines (None if it can)."""
+    n = int(round(record_s * 1000))  # any n works: the lines depend on record_s only
+    lines, _ = multisine_lines(n, n / record_s, excitation.band_hz, excitation.lines)
+    try:
+        interleave(lines)
+    except ValueError as exc:
+        return (f"second.design = 'interleaved' on {excitation.band_hz[0]:g}–"
+                f"{excitation.band_hz[1]:g} Hz at record_s = {record_s:g} s: {exc}")
+    return None
 
 
 class TestMeta(_Model):
@@ -224,6 +237,10 @@ class TestDefinition(_Model):
                                  "lines")
             if s.settle_periods >= s.block_periods:
                 raise ValueError("second.settle_periods must be fewer than block_periods")
+            if s.design == "interleaved":
+                problem = _interleave_problem(self.excitation, self.acquisition.record_s)
+                if problem:
+                    raise ValueError(problem)
             if s.frf.output != self.frf.output:
                 raise ValueError("both FRFs of a combined test share one output")
         for exc, _, _, _ in self.parts:

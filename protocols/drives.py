@@ -20,9 +20,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from analysis.interleaved import interleave
-from analysis.multisine import (band_lines, crest_factor, low_crest_phases, multisine_lines,
-                                      synthesize)
+from analysis.multisine import (band_lines, crest_factor, interleave, low_crest_phases,
+                               multisine_lines, synthesize)
 from protocols.control import ControlStatus, RandomController
 from protocols.definition import Control, Excitation, TestDefinition
 from protocols.random_synth import RandomSynth

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from analysis.frf_io import load_frf
-from analysis.interleaved import InterleavedPeriodicAccumulator, interleave, solve_interleaved
-from analysis.multisine import multisine_lines, synthesize
+from analysis.interleaved import InterleavedPeriodicAccumulator, solve_interleaved
+from analysis.multisine import interleave, multisine_lines, synthesize
 from sim_hw.model.exact import exact_frfs
 from tests.conftest import FS_HZ
 

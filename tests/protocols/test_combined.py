@@ -114,6 +114,19 @@ def test_the_alternating_design_gives_both_frfs_too(tmp_path):
         assert np.mean(np.abs(frf.hv - truth[name]) <= frf.ci95_radius()) >= 0.9, name
 
 
+@pytest.mark.parametrize("change, problem", [
+    ({"excitation": {"band_hz": (0.5, 1.0)}}, "at least 8 lines, got 6"),
+    ({"acquisition": {"record_s": 2.0}}, "no line below the set's first, 1"),
+])
+def test_an_interleaved_design_needs_lines_enough_and_a_line_below_the_first(change, problem):
+    d = load_definition("fdbt")
+    with pytest.raises(ValueError, match=problem):
+        if "excitation" in change:
+            d.with_excitation(**change["excitation"])
+        else:
+            d.with_acquisition(**change["acquisition"])
+
+
 def test_a_combined_test_refuses_random_excitation():
     with pytest.raises(ValueError, match="multisines only"):
         load_definition("fdbt").with_excitation(signal="random")
