@@ -31,6 +31,7 @@ from analysis.frf_base import (
     complex_from_dict,
     complex_to_dict,
     frf_document,
+    record_samples,
 )
 
 __all__ = ["FRF", "WelchAccumulator", "effective_averages", "estimate", "goodman_radius"]
@@ -321,11 +322,7 @@ class WelchAccumulator:
             raise ValueError(f"fs_hz must be a positive number, got {fs_hz!r}")
         if not np.isfinite(record_s) or record_s <= 0:
             raise ValueError(f"record_s must be a positive number, got {record_s!r}")
-        nperseg = int(round(record_s * fs_hz))
-        if nperseg < 2 or abs(nperseg - record_s * fs_hz) > 1e-6 * nperseg:
-            raise ValueError(
-                f"record_s={record_s} s at fs_hz={fs_hz} Hz is not a whole number of samples"
-            )
+        nperseg = record_samples(record_s, fs_hz)
         if not 0.0 <= overlap < 1.0:
             raise ValueError(f"overlap must be in [0, 1), got {overlap!r}")
         lo, hi = (float(b) for b in band_hz)

@@ -22,6 +22,7 @@ __all__ = [
     "complex_from_dict",
     "complex_to_dict",
     "frf_document",
+    "record_samples",
     "scatter_radius",
     "scatter_radius_any_shape",
     "within_precision",
@@ -37,6 +38,16 @@ class Channel:
 
     def to_dict(self) -> dict[str, str]:
         return {"name": self.name, "unit": self.unit}
+
+
+def record_samples(record_s: float, fs_hz: float) -> int:
+    """Samples in a record of ``record_s`` at ``fs_hz``; ``ValueError`` unless a whole number
+    (at least two)."""
+    n = int(round(record_s * fs_hz))
+    if n < 2 or abs(n - record_s * fs_hz) > 1e-6 * n:
+        raise ValueError(f"record_s={record_s} s at fs_hz={fs_hz} Hz is not a whole number "
+                         "of samples")
+    return n
 
 
 def complex_to_dict(z: NDArray[np.complexfloating]) -> dict[str, list[float]]:

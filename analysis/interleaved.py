@@ -38,10 +38,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
-from analysis.frf_base import Channel, complex_from_dict, complex_to_dict
+from analysis.frf_base import Channel, complex_from_dict, complex_to_dict, record_samples
 from analysis.mimo import MimoFRF
 from analysis.multisine import interleave
-from analysis.periodic import steady_start
+from analysis.periodic import PeriodSpectra, steady_start
 
 __all__ = ["InterleavedFRF", "InterleavedPeriodicAccumulator", "solve_interleaved"]
 
@@ -97,14 +97,6 @@ class InterleavedFRF(MimoFRF):
     h1 = hv
     h2 = hv
 
-    @property
-    def variance(self) -> NDArray[np.float64]:
-        p = self.n_averages
-        if p < 2:
-            return np.full(self.freq_hz.shape, np.inf)
-        spread = self.h_pairs - self.h_pairs.mean(axis=0)
-        return np.sum(np.abs(spread) ** 2, axis=0) / (p - 1) / p
-
     def to_dict(self) -> dict[str, Any]:
         """The two-input layout (periods in ``h_pairs``), plus ``h_mean`` and
         ``interpolated_hz``."""
@@ -143,10 +135,7 @@ class InterleavedPeriodicAccumulator:
                  report_lines: ArrayLike | None = None, steady_tol: float = 0.01,
                  inputs: tuple[Channel, Channel] = (Channel("u1"), Channel("u2")),
                  output: Channel = Channel("y")) -> None:
-        n = int(round(record_s * fs_hz))
-        if n < 2 or abs(n - record_s * fs_hz) > 1e-6 * n:
-            raise ValueError(f"record_s={record_s} s at fs_hz={fs_hz} Hz is not a whole number "
-                             "of samples")
+        n = record_samples(record_s, fs_hz)
         l1, l2 = np.asarray(lines1, dtype=int), np.asarray(lines2, dtype=int)
         if min(l1.size, l2.size) < _MIN_LINES or np.intersect1d(l1, l2).size:
             raise ValueError(f"each input needs at least {_MIN_LINES} lines of its own")
@@ -165,8 +154,7 @@ class InterleavedPeriodicAccumulator:
         self.first = np.isin(self.lines, l1)
         self.steady_tol = steady_tol
         self.inputs, self.output = inputs, output
-        self._pending = np.empty((3, n))
-        self._fill = 0
+        self._cutter = PeriodSpectra(n, 3, self.lines)
         self._periods: list[NDArray[np.complex128]] = []  # 3 × lines each: u1, u2, y
 
     @property
@@ -189,23 +177,9 @@ class InterleavedPeriodicAccumulator:
 
     def add(self, u1: ArrayLike, u2: ArrayLike, y: ArrayLike) -> int:
         """Append aligned samples of both inputs and the output; returns periods completed."""
-        data = np.array([np.asarray(u1, float), np.asarray(u2, float), np.asarray(y, float)])
-        if data.ndim != 2:
-            raise ValueError("u1, u2 and y must be 1-D blocks of one length")
-        if not np.all(np.isfinite(data)):
-            raise ValueError("blocks must be finite")
-        done, i = 0, 0
-        while i < data.shape[1]:
-            take = min(self.n - self._fill, data.shape[1] - i)
-            self._pending[:, self._fill:self._fill + take] = data[:, i:i + take]
-            self._fill += take
-            i += take
-            if self._fill == self.n:
-                self._periods.append(np.fft.rfft(self._pending, axis=1)[:, self.lines]
-                                     * (2.0 / self.n))
-                self._fill = 0
-                done += 1
-        return done
+        done = self._cutter.add(u1, u2, y)
+        self._periods.extend(done)
+        return len(done)
 
     def result(self) -> tuple[InterleavedFRF, InterleavedFRF]:
         """``(H1, H2)`` on every line; ``ValueError`` before the first whole period."""

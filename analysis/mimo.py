@@ -34,8 +34,10 @@ from analysis.frf_base import (
     CircleBounds,
     complex_from_dict,
     complex_to_dict,
+    record_samples,
     scatter_radius_any_shape,
 )
+from analysis.periodic import PeriodSpectra
 
 __all__ = ["MimoFRF", "TWO_INPUT_ESTIMATORS", "TwoInputPeriodicAccumulator", "solve_pairs"]
 
@@ -97,7 +99,8 @@ class MimoFRF(CircleBounds):
         p = self.n_averages
         if p < 2:
             return np.full(self.freq_hz.shape, np.inf)
-        return np.sum(np.abs(self.h_pairs - self.hv) ** 2, axis=0) / (p - 1) / p
+        spread = self.h_pairs - self.h_pairs.mean(axis=0)
+        return np.sum(np.abs(spread) ** 2, axis=0) / (p - 1) / p
 
     @property
     def coherence(self) -> NDArray[np.float64]:
@@ -173,10 +176,7 @@ class TwoInputPeriodicAccumulator:
                  settle_periods: int = 1, first_period: int = 0, max_condition: float = 10.0,
                  inputs: tuple[Channel, Channel] = (Channel("u1"), Channel("u2")),
                  output: Channel = Channel("y")) -> None:
-        n = int(round(record_s * fs_hz))
-        if n < 2 or abs(n - record_s * fs_hz) > 1e-6 * n:
-            raise ValueError(f"record_s={record_s} s at fs_hz={fs_hz} Hz is not a whole number "
-                             "of samples")
+        n = record_samples(record_s, fs_hz)
         if not 1 <= settle_periods < block_periods:
             raise ValueError(f"settle_periods must be in [1, block_periods), got "
                              f"{settle_periods} of {block_periods}")
@@ -187,8 +187,7 @@ class TwoInputPeriodicAccumulator:
         self.first_period = first_period
         self.max_condition = max_condition
         self.inputs, self.output = inputs, output
-        self._pending = np.empty((3, n))
-        self._fill = 0
+        self._cutter = PeriodSpectra(n, 3, self.lines)
         self._periods: dict[int, NDArray[np.complex128]] = {}  # period index → 3 × lines
         self._next = first_period
 
@@ -214,25 +213,12 @@ class TwoInputPeriodicAccumulator:
 
     def add(self, u1: ArrayLike, u2: ArrayLike, y: ArrayLike) -> int:
         """Append aligned samples of both inputs and the output; returns periods completed."""
-        data = np.array([np.asarray(u1, float), np.asarray(u2, float), np.asarray(y, float)])
-        if data.ndim != 2:
-            raise ValueError("u1, u2 and y must be 1-D blocks of one length")
-        if not np.all(np.isfinite(data)):
-            raise ValueError("blocks must be finite")
-        done, i = 0, 0
-        while i < data.shape[1]:
-            take = min(self.n - self._fill, data.shape[1] - i)
-            self._pending[:, self._fill:self._fill + take] = data[:, i:i + take]
-            self._fill += take
-            i += take
-            if self._fill == self.n:
-                spec = np.fft.rfft(self._pending, axis=1)[:, self.lines] * (2.0 / self.n)
-                if self._next % self.block_periods >= self.settle_periods:  # else settling
-                    self._periods[self._next] = spec
-                self._next += 1
-                self._fill = 0
-                done += 1
-        return done
+        done = self._cutter.add(u1, u2, y)
+        for spec in done:
+            if self._next % self.block_periods >= self.settle_periods:  # else settling
+                self._periods[self._next] = spec
+            self._next += 1
+        return len(done)
 
     def _block(self, b: int) -> NDArray[np.complex128]:
         e = self.block_periods

@@ -37,10 +37,11 @@ from analysis.frf_base import (
     CircleBounds,
     complex_from_dict,
     complex_to_dict,
+    record_samples,
     scatter_radius,
 )
 
-__all__ = ["PeriodicAccumulator", "PeriodicFRF", "steady_start"]
+__all__ = ["PeriodSpectra", "PeriodicAccumulator", "PeriodicFRF", "steady_start"]
 
 
 def steady_start(y_periods: NDArray[np.complex128], steady_tol: float = 0.01) -> int:
@@ -54,6 +55,35 @@ def steady_start(y_periods: NDArray[np.complex128], steady_tol: float = 0.01) ->
     above = np.flatnonzero(d > floor)
     first = 0 if above.size == 0 else int(above[-1]) + 1
     return min(first, y.shape[0] - 2)  # keep at least two periods for a variance
+
+
+class PeriodSpectra:
+    """Cuts aligned blocks of ``channels`` signals into whole periods of ``n`` samples (from
+    sample 0) and gives each completed period's amplitude spectra on ``lines`` (a cosine of
+    amplitude A gives |X| = A), channels × lines."""
+
+    def __init__(self, n: int, channels: int, lines: NDArray[np.int64]) -> None:
+        self.n, self.lines = n, lines
+        self._pending = np.empty((channels, n))
+        self._fill = 0
+
+    def add(self, *blocks: ArrayLike) -> list[NDArray[np.complex128]]:
+        """The spectra of the periods these blocks (one per channel) complete."""
+        data = np.array([np.asarray(b, dtype=float) for b in blocks])
+        if data.ndim != 2 or data.shape[0] != self._pending.shape[0]:
+            raise ValueError(f"{self._pending.shape[0]} 1-D blocks of one length expected")
+        if not np.all(np.isfinite(data)):
+            raise ValueError("blocks must be finite")
+        done, i = [], 0
+        while i < data.shape[1]:
+            take = min(self.n - self._fill, data.shape[1] - i)
+            self._pending[:, self._fill:self._fill + take] = data[:, i:i + take]
+            self._fill += take
+            i += take
+            if self._fill == self.n:
+                done.append(np.fft.rfft(self._pending, axis=1)[:, self.lines] * (2.0 / self.n))
+                self._fill = 0
+        return done
 
 
 @dataclass(frozen=True, eq=False)
@@ -225,10 +255,7 @@ class PeriodicAccumulator:
     def __init__(self, fs_hz: float, record_s: float, excited_lines: ArrayLike,
                  unexcited_lines: ArrayLike = (), *, steady_tol: float = 0.01,
                  input: Channel | None = None, output: Channel | None = None) -> None:
-        n = int(round(record_s * fs_hz))
-        if n < 2 or abs(n - record_s * fs_hz) > 1e-6 * n:
-            raise ValueError(f"record_s={record_s} s at fs_hz={fs_hz} Hz is not a whole number "
-                             "of samples")
+        n = record_samples(record_s, fs_hz)
         self.fs_hz, self.record_s, self.n = float(fs_hz), float(record_s), n
         self.excited = np.asarray(excited_lines, dtype=int)
         self.unexcited = np.asarray(unexcited_lines, dtype=int)
