@@ -14,8 +14,8 @@ Both at the same rms level per test (the definition's ``level_rms``: the pilot f
 stimulus). Pilot time is the excitation time of the tests in which the pilot holds the grip
 (FDFT + B2FOL + BDFT; combined: B2FOL + fdbt), from the excitation's start to its ramp-down's
 end, ramp, control and transient periods included; ``ratio`` is a combined row's pilot time over
-the separate multisine row's of the same seed, precision, match and drift (a separate row's:
-over the paper protocol's). Errors are those of H_FDFT, of H_ADM (from CD and FDFT) and of the
+the separate multisine row's of the same seed, precision, match and drift (a separate row's
+without drift: over the paper protocol's). Errors are those of H_FDFT, of H_ADM (from CD and FDFT) and of the
 direct H_BDFT against the exact model with the pilot the simulated rig drew for *that* run, as
 the 90th percentile (and the median) over the band's lines of |error| in dB; ``inside F/B`` is
 the share of H_FDFT's and H_BDFT's lines whose exact value lies inside the estimate's 95 % bound
@@ -163,12 +163,12 @@ def main() -> None:
             f"  {'rec. p90 dB':>11}{'°':>6}  {'inside F/B':>10}  averages cd/fdft/b2fol/bdft")
     print(head)
     print("ratio: a combined row's pilot time over the separate multisine row's of the same "
-          "settings and seed; a separate multisine row's over the paper protocol's")
+          "settings and seed; a separate multisine row's over the paper protocol's (no drift)")
     separate = {(p, m, d): n for n, p, m, c, d in protocols if p is not None and not c}
     paper = next((n for n, p, *_ in protocols if p is None), None)
     for name, precision, match, combined, drift in protocols:
         peer = separate.get((precision, match, drift)) if combined else (
-            paper if precision is not None else None)
+            paper if precision is not None and drift == 0 else None)
         for i, (seed, r) in enumerate(zip(args.seeds, rows[name])):
             ratio = r["pilot_s"] / rows[peer][i]["pilot_s"] if peer else float("nan")
             fd, b, a, c = r["fdft"], r["bdft"], r["adm"], r["reconstruction"]
