@@ -31,8 +31,9 @@ def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit
     """A magnitude/phase/coherence figure as a base64 PNG.
 
     ``curves``: dicts with ``label``, ``h`` (complex), optional ``coherence``, ``lo``/``hi``
-    (gain band), ``phase_hw_deg`` (phase band half-width) and ``style``; a dict without ``h``
-    draws only its ``coherence`` (the coherences an estimate without one of its own comes from).
+    (gain band), ``phase_hw_deg`` (phase band half-width), ``interpolated`` (lines it was not
+    measured on, drawn as open circles) and ``style``; a dict without ``h`` draws only its
+    ``coherence`` (the coherences an estimate without one of its own comes from).
     """
     fig, (ax_m, ax_p, ax_c) = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True,
                                            gridspec_kw={"height_ratios": [3, 2, 1.2]})
@@ -52,6 +53,11 @@ def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit
                               label=f"{c['label']}: 95 % bounds")
         phase = np.degrees(np.unwrap(np.angle(c["h"])))
         ax_p.plot(freq_hz, phase, style, color=color, lw=1.4)
+        if np.any(c.get("interpolated", False)):
+            at = np.asarray(c["interpolated"], dtype=bool)
+            ax_m.plot(freq_hz[at], mag[at], "o", mfc="none", ms=3.5, color=color,
+                      label=f"{c['label']}: between its actuator's lines")
+            ax_p.plot(freq_hz[at], phase[at], "o", mfc="none", ms=3.5, color=color)
         if "phase_hw_deg" in c:
             hw = np.asarray(c["phase_hw_deg"], dtype=float)
             ax_p.fill_between(freq_hz, phase - hw, phase + hw, color=color, alpha=0.2, lw=0)
@@ -112,7 +118,21 @@ def _runs_table(runs: dict[str, Any]) -> str:
 def _measured(label: str, frf) -> dict[str, Any]:
     lo, hi = frf.gain_ci95
     return {"label": label, "h": frf.hv, "coherence": frf.coherence, "lo": lo, "hi": hi,
-            "phase_hw_deg": frf.phase_ci95_deg}
+            "phase_hw_deg": frf.phase_ci95_deg,
+            "interpolated": getattr(frf, "interpolated", np.zeros(frf.hv.shape, bool))}
+
+
+def _interleaved_note(frfs: dict[str, Any]) -> str:
+    """What the report says of FRFs measured on interleaved lines (empty for any other)."""
+    counts = {name: int(np.sum(frfs[t].interpolated)) for t, name in
+              (("fdft", "H_FDFT"), ("bdft", "H_BDFT")) if hasattr(frfs[t], "interpolated")}
+    if not counts:
+        return ""
+    said = " and ".join(f"{name} on {n} of {frfs['bdft'].freq_hz.size} lines"
+                        for name, n in counts.items())
+    return (f"Note: the combined test played the shaker and the seat on alternate lines; each "
+            f"FRF is measured on its own actuator's lines, and {said} come from a cubic spline "
+            f"of 1/H between them (open circles in the plots).")
 
 
 def write_report(result, subject: dict[str, Any], path: Path,
@@ -156,6 +176,9 @@ def write_report(result, subject: dict[str, Any], path: Path,
     runs_html = _runs_table(runs)
     notes = "".join(f'<p class="note">Note: {html.escape(n)}.</p>'
                     for n in getattr(result, "notes", ()))
+    if interleaved := _interleaved_note(frfs):
+        notes += f'<p class="note">{html.escape(interleaved)}</p>'
+
     distortion = distortion_png(runs)
     if distortion is not None:
         figures.append(("Nonlinear distortion (random-odd multisine)", distortion))

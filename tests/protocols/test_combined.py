@@ -9,6 +9,7 @@ import pytest
 
 import icd
 from analysis.frf_io import load_frf
+from bench.report import write_report
 from bench.session import open_session
 from protocols.campaign import run_campaign
 from protocols.definition import load_definition
@@ -81,6 +82,13 @@ def test_fdbt_gives_both_frfs_to_0_05_db(combined):
     assert set(run.crest_factors) == {"stinger_force", "seat_accel"}
     acquiring = [c for c in run.control if c["converged"]]
     assert {c["part"] for c in acquiring} == {0, 1}
+
+
+def test_the_report_says_which_lines_are_between_an_actuators_lines(combined):
+    session, result, _, out = combined
+    text = write_report(result, {"code": "S01"}, out / "report.html").read_text()
+    assert ("H_FDFT on 36 of 71 lines and H_BDFT on 35 of 71 lines come from a cubic spline "
+            "of 1/H") in text
 
 
 def test_combined_reconstruction_and_agreement_with_a_separate_bdft(combined):
