@@ -192,6 +192,9 @@ def test_the_combined_run_shows_both_controls_and_both_frfs(page_as, server, tmp
         row.locator(f"button.plot-run[data-frf={name}]").click()
         page.wait_for_function(f"document.getElementById('bode-title').textContent"
                                f".includes('{name}): {pair}')")
+    title = page.evaluate("document.getElementById('bode-title').textContent")
+    assert "17 of 35 lines between its actuator's (spline of 1/H)" in title, title
+    page.screenshot(path=str(tmp_path / "fdbt-h_bdft.png"), full_page=True)
     n_lines = page.evaluate("window.BENCH.plots['bode-gain'].data[0].length")
     frf = page.request.get(server.url + row.locator("a.dl-frf-h_bdft").get_attribute("href"))
     doc = frf.json()
