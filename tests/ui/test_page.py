@@ -90,7 +90,7 @@ def test_abort_from_the_page_turns_the_excitation_off(page_as, server, tmp_path)
     before = max((r["id"] for r in server.client("viewer").get("/runs").json()), default=0)
     _start(page, "S02", "cd", averages=60, record_s=10.0)
     page.wait_for_function(  # the run just started, whatever ran before it
-        f"document.getElementById('run-id').textContent.includes('#{before + 1}')")
+        f"document.getElementById('run-id')?.textContent.includes('#{before + 1}')")
     page.wait_for_selector("#run-averages", timeout=60_000)  # acquiring: the shaker drives
     assert "acquiring" in page.inner_text("#run-phase")
     page.screenshot(path=str(tmp_path / "acquiring-1920.png"), full_page=True)
@@ -173,7 +173,7 @@ def test_the_combined_run_shows_both_controls_and_both_frfs(page_as, server, tmp
     page.select_option("#start-signal", "multisine")  # the combined test is periodic only
     _start(page, "S04", "fdbt", averages=2, record_s=5.0)
     page.wait_for_function(  # this run, whatever ran before it
-        f"document.getElementById('run-id').textContent.includes('#{before + 1}')")
+        f"document.getElementById('run-id')?.textContent.includes('#{before + 1}')")
     page.wait_for_selector("#run-state.state-done", timeout=90_000)
     # one control plot per excited part, each titled with its channel (in virtual time the
     # run outpaces the page: its last frames may be drawn after the run has ended)
