@@ -40,13 +40,12 @@ from scipy.interpolate import CubicSpline
 
 from analysis.frf_base import Channel, complex_from_dict, complex_to_dict, record_samples
 from analysis.mimo import MimoFRF
-from analysis.multisine import interleave
+from analysis.multisine import INTERLEAVED_MIN_LINES
 from analysis.periodic import PeriodSpectra, steady_start
 
 __all__ = ["InterleavedFRF", "InterleavedPeriodicAccumulator", "solve_interleaved"]
 
 _SWEEPS = 3
-_MIN_LINES = 4  # per input: a not-a-knot cubic needs four (analysis.multisine.interleave)
 
 
 def _spline_matrix(x_from: NDArray[np.float64], x_to: NDArray[np.float64]
@@ -137,8 +136,9 @@ class InterleavedPeriodicAccumulator:
                  output: Channel = Channel("y")) -> None:
         n = record_samples(record_s, fs_hz)
         l1, l2 = np.asarray(lines1, dtype=int), np.asarray(lines2, dtype=int)
-        if min(l1.size, l2.size) < _MIN_LINES or np.intersect1d(l1, l2).size:
-            raise ValueError(f"each input needs at least {_MIN_LINES} lines of its own")
+        if min(l1.size, l2.size) < INTERLEAVED_MIN_LINES or np.intersect1d(l1, l2).size:
+            raise ValueError(f"each input needs at least {INTERLEAVED_MIN_LINES} lines of its "
+                             "own")
         self.lines = np.union1d(l1, l2)
         if self.lines.min() < 1 or self.lines.max() >= n // 2:
             raise ValueError(f"lines must be inside (0, n/2) for n = {n}")

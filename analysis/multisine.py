@@ -21,12 +21,16 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["LineSet", "band_lines", "crest_factor", "interleave", "low_crest_phases",
-           "multisine_lines", "synthesize"]
+__all__ = ["INTERLEAVED_MIN_LINES", "LineSet", "band_lines", "crest_factor", "interleave",
+           "low_crest_phases", "multisine_lines", "synthesize"]
 
 LineSet = Literal["all", "random-odd"]
+
+#: lines each input of an interleaved pair needs at the least: a not-a-knot cubic spline
+#: between them (:mod:`analysis.interleaved`) needs four
+INTERLEAVED_MIN_LINES = 4
 
 
 def band_lines(n: int, fs_hz: float, band_hz: tuple[float, float]) -> NDArray[np.int64]:
@@ -67,12 +71,11 @@ def interleave(lines: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Two inputs' lines for a line set: every second line from the first, and the others;
     an input without an end line of the set also gets the line one spacing beyond that end,
     so that every line of the set lies between two of each input's lines (an odd-sized set:
-    the first input has both ends, the second one line beyond each). At least eight lines:
-    four per input, for the cubic spline between them (:mod:`analysis.interleaved`)."""
+    the first input has both ends, the second one line beyond each)."""
     ks = np.sort(np.asarray(lines, dtype=int))
-    if ks.size < 8:
-        raise ValueError(f"interleaved inputs need at least {8} lines, got "
-                         f"{ks.size}")
+    if ks.size < 2 * INTERLEAVED_MIN_LINES:
+        raise ValueError(f"interleaved inputs need at least {2 * INTERLEAVED_MIN_LINES} "
+                         f"lines, got {ks.size}")
     below, above = 2 * ks[0] - ks[1], 2 * ks[-1] - ks[-2]
     if below < 1:
         raise ValueError(f"no line below the set's first, {ks[0]}: it starts too low")

@@ -178,7 +178,6 @@ def write_report(result, subject: dict[str, Any], path: Path,
                     for n in getattr(result, "notes", ()))
     if interleaved := _interleaved_note(frfs):
         notes += f'<p class="note">{html.escape(interleaved)}</p>'
-
     distortion = distortion_png(runs)
     if distortion is not None:
         figures.append(("Nonlinear distortion (random-odd multisine)", distortion))

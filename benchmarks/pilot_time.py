@@ -15,15 +15,15 @@ stimulus). Pilot time is the excitation time of the tests in which the pilot hol
 (FDFT + B2FOL + BDFT; combined: B2FOL + fdbt), from the excitation's start to its ramp-down's
 end, ramp, control and transient periods included; ``ratio`` is a combined row's pilot time over
 the separate multisine row's of the same seed, precision, match and drift (a separate row's
-without drift: over the paper protocol's). Errors are those of H_FDFT, of H_ADM (from CD and FDFT) and of the
-direct H_BDFT against the exact model with the pilot the simulated rig drew for *that* run, as
-the 90th percentile (and the median) over the band's lines of |error| in dB; ``inside F/B`` is
-the share of H_FDFT's and H_BDFT's lines whose exact value lies inside the estimate's 95 % bound
-(lever friction, in realism, makes the rig's best linear approximation differ from the linear
-model: without it the shares are 97–100 %). The reconstruction error (``rec.``) is the H_BDFT of
-eq. 2 against the direct H_BDFT, the decomposition's own check: the pilot's gains differ from
-test to test (realism's variability), so it grows when H_FDFT and H_BDFT come from different
-runs, and the combined campaign measures both in one.
+without drift: over the paper protocol's). Errors are those of H_FDFT, of H_ADM (from CD and
+FDFT) and of the direct H_BDFT against the exact model with the pilot the simulated rig drew for
+*that* run, as the 90th percentile (and the median) over the band's lines of |error| in dB;
+``inside F/B`` is the share of H_FDFT's and H_BDFT's lines whose exact value lies inside the
+estimate's 95 % bound (lever friction, in realism, makes the rig's best linear approximation
+differ from the linear model: without it the shares are 97–100 %). The reconstruction error
+(``rec.``) is the H_BDFT of eq. 2 against the direct H_BDFT, the decomposition's own check: the
+pilot's gains differ from test to test (realism's variability), so it grows when H_FDFT and
+H_BDFT come from different runs, and the combined campaign measures both in one.
 With ``--peak-precision-db`` the multisine also runs at the random test's *peak* (higher rms,
 the same actuator and envelope peaks) in the pilot's tests, on rows of its own (CD stays at
 equal rms: at equal peak its free lever passes the 8° angle limit); the combined campaign runs

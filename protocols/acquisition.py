@@ -101,8 +101,8 @@ class AcquiredFRFs:
     for the combined test."""
 
     def __init__(self, acc: WelchAccumulator | PeriodicAccumulator
-                 | TwoInputPeriodicAccumulator | InterleavedPeriodicAccumulator, inputs: tuple[str, ...], output: str,
-                 k0: int, averages_s: float) -> None:
+                 | TwoInputPeriodicAccumulator | InterleavedPeriodicAccumulator,
+                 inputs: tuple[str, ...], output: str, k0: int, averages_s: float) -> None:
         self.acc, self.inputs, self.output, self.k0 = acc, inputs, output, k0
         self.averages_s = averages_s  # rig time per average
         self._coherence: tuple[int, float | None] = (0, None)  # (at n_averages, value)
@@ -143,7 +143,8 @@ def acquisition_for(d: TestDefinition, fs_hz: float, parts: list[ExcitedPart], k
         inputs = (d.frf.input, d.second.frf.input)
         acc = InterleavedPeriodicAccumulator(
             fs_hz, acq.record_s, loop.excited, parts[1].loop.excited,
-            report_lines=loop.set_lines, inputs=tuple(_channel(name) for name in inputs), output=_channel(d.frf.output))
+            report_lines=loop.set_lines, inputs=tuple(_channel(name) for name in inputs),
+            output=_channel(d.frf.output))
         return AcquiredFRFs(acc, inputs, d.frf.output, k0, acq.record_s)
     if d.second is not None:
         acc = TwoInputPeriodicAccumulator(

@@ -94,22 +94,23 @@ class MultisineDrive:
 
     Interleaved lines (the combined test's ``interleaved`` design): ``share`` 0 plays every
     second line of the set from the first, ``share`` 1 the others and one line beyond each end
-    (:func:`~analysis.interleaved.interleave`), at the same rms over the band, so each of its
+    (:func:`~analysis.multisine.interleave`), at the same rms over the band, so each of its
     lines carries about twice the power. ``set_lines`` stays the whole set (the FRFs' lines).
     The loop is not coupled to the other actuator's: each controls its own lines, where the
     other plays nothing.
 
-    Experiments (the combined test's ``alternating`` design): with ``signs`` of length 2 and ``block_periods`` E, period
-    ``q`` belongs to experiment ``e = (q // E) % 2`` and plays ``signs[e]·g_q·D``. The first
-    ``settle_periods`` of a block follow a switch: they are not used. The two actuators' loops
-    are coupled (:attr:`partner`, set once both exist): each steady period adds, per line, the
-    signed spectra both actuators played, ``x = [u_own, u_other]``, to one least-squares
-    estimate of the controlled channel's two paths, ``C = G_own·u_own + G_other·u_other``
-    (normal equations forgotten by ``_FORGET`` per period, and drawn toward ``[G₀, 0]`` — the
-    initial gain, no coupling — by a ridge of 10⁻³ of each input's energy, which decides only
-    while one experiment alone cannot tell the two apart). The loop corrects its drive with ``G_own`` and judges its error on its own
-    part, ``C − G_other·u_other``: the other actuator's contribution is known, not averaged
-    out, so every steady period corrects, from the first block on.
+    Experiments (the combined test's ``alternating`` design): with ``signs`` of length 2 and
+    ``block_periods`` E, period ``q`` belongs to experiment ``e = (q // E) % 2`` and plays
+    ``signs[e]·g_q·D``. The first ``settle_periods`` of a block follow a switch: they are not
+    used. The two actuators' loops are coupled (:attr:`partner`, set once both exist): each
+    steady period adds, per line, the signed spectra both actuators played,
+    ``x = [u_own, u_other]``, to one least-squares estimate of the controlled channel's two
+    paths, ``C = G_own·u_own + G_other·u_other`` (normal equations forgotten by ``_FORGET``
+    per period, and drawn toward ``[G₀, 0]`` — the initial gain, no coupling — by a ridge of
+    10⁻³ of each input's energy, which decides only while one experiment alone cannot tell
+    the two apart). The loop corrects its drive with ``G_own`` and judges its error on its
+    own part, ``C − G_other·u_other``: the other actuator's contribution is known, not
+    averaged out, so every steady period corrects, from the first block on.
     """
 
     def __init__(self, excitation: Excitation, control: Control, record_s: float,

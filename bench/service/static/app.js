@@ -101,7 +101,8 @@
     if (!r.ok) { showError((await r.json()).detail); return; }
     const d = await r.json(), h = cplx(d.hv);
     window.BENCH.unit = d.output.unit + "/(" + d.input.unit + ")";
-    // a combined test's FRF on interleaved lines: how many come from the spline between its own
+    // a combined test's FRF on interleaved lines: how many come from the spline between its
+    // actuator's lines
     const between = d.interpolated_hz ? ", " + d.interpolated_hz.length + " of " + d.freq_hz.length +
       " lines between its actuator's (spline of 1/H)" : "";
     drawBode("run #" + id + " (final" + (name ? ", " + name : "") + "): " + d.output.name + " / " + d.input.name + ", " + d.n_averages + " averages" + between,
