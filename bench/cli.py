@@ -10,7 +10,7 @@ from rich.table import Table
 
 from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2
 from bench.commands.catalog import catalog_app
-from bench.commands.options import SCHEDULER, WORKERS
+from bench.commands.options import SCHEDULER, WORKERS, end_of_batch
 from bench.commands.study import study_app
 from icd.defaults import (CONTROL_PORT, DEFAULT_CAN_URL, DEFAULT_MAVLINK_URL, FS_HZ,
                           MAVLINK_PORT, SOCKETCAND_PORT)
@@ -724,10 +724,7 @@ def _run_sweep(file: str, out: Path, scheduler, workers, resume, serial, dashboa
                             + len(outcome.failed))
     finally:
         disconnect(client)
-    console.print(f"{len(outcome.done)} run, {len(outcome.skipped)} filed before, "
-                  f"{len(outcome.failed)} failed; results: {outcome.results}")
-    if outcome.failed:
-        raise typer.Exit(1)
+    end_of_batch(console, outcome, "run", f"; results: {outcome.results}")
 
 
 @app.command("export")

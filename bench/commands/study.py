@@ -8,7 +8,7 @@ import typer
 from rich.console import Console
 
 from analysis.subject import Anthropometry
-from bench.commands.options import SCHEDULER, WORKERS
+from bench.commands.options import SCHEDULER, WORKERS, end_of_batch
 from bench.study.design import StudyError, StudyFile, check_protocol, load_study, task_order
 
 __all__ = ["study_app"]
@@ -57,10 +57,7 @@ def study_run(
                                 f"{name}: {'done' if err is None else f'[red]failed[/red] {err}'}"))
     finally:
         disconnect(client)
-    console.print(f"{len(outcome.done)} sessions run, {len(outcome.skipped)} filed before, "
-                  f"{len(outcome.failed)} failed")
-    if outcome.failed:
-        raise typer.Exit(1)
+    end_of_batch(console, outcome, "sessions run")
     js, page = write_study_report(Path(out), study.name)
     console.print(f"study: {js}\nreport: {page}")
 
