@@ -12,8 +12,8 @@ from sqlalchemy import (JSON, Boolean, Date, DateTime, Float, ForeignKey, Index,
                         Text)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-__all__ = ["MAX_ROW_ID", "RUN_ROW_TRANSITIONS", "STORABLE_TEXT", "AuditRow", "Base", "ConsentRow", "ExposureRow",
-           "RunRevisionRow", "RunRow", "RunRowState", "SubjectRow"]
+__all__ = ["MAX_ROW_ID", "RUN_ROW_TRANSITIONS", "STORABLE_TEXT", "AuditRow", "Base", "ConsentRow",
+           "ExposureRow", "RunRevisionRow", "RunRow", "RunRowState", "SubjectRow", "names_a_row"]
 
 
 #: Text every engine stores: PostgreSQL's text columns cannot hold NUL (a JSON Schema pattern)
@@ -21,6 +21,11 @@ STORABLE_TEXT = r"^[^\x00]*$"
 #: The largest id an INTEGER key holds on every engine (PostgreSQL's is 32-bit): a larger one
 #: names no row
 MAX_ROW_ID = 2**31 - 1
+
+
+def names_a_row(row_id: int) -> bool:
+    """Whether ``row_id`` can be a row's id on every engine (a larger one is not looked up)."""
+    return 0 < row_id <= MAX_ROW_ID
 
 
 class RunRowState(StrEnum):

@@ -16,8 +16,8 @@ from sqlalchemy.engine import Engine
 from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError
 from sqlalchemy.orm import Session, sessionmaker
 
-from bench.catalog.schema import (MAX_ROW_ID, RUN_ROW_TRANSITIONS, AuditRow, ConsentRow, ExposureRow,
-                                  RunRevisionRow, RunRow, RunRowState, SubjectRow)
+from bench.catalog.schema import (RUN_ROW_TRANSITIONS, AuditRow, ConsentRow, ExposureRow,
+                                  RunRevisionRow, RunRow, RunRowState, SubjectRow, names_a_row)
 from bench.catalog.search import RunFilter
 from protocols.states import IllegalTransition
 
@@ -106,7 +106,7 @@ class Catalog:
             return row
 
     def subject(self, subject_id: int) -> SubjectRow | None:
-        if not 0 < subject_id <= MAX_ROW_ID:
+        if not names_a_row(subject_id):
             return None
         with self.session() as s:
             return s.get(SubjectRow, subject_id)
@@ -129,7 +129,7 @@ class Catalog:
             return row
 
     def consents(self, subject_id: int) -> list[ConsentRow]:
-        if not 0 < subject_id <= MAX_ROW_ID:
+        if not names_a_row(subject_id):
             return []
         with self.session() as s:
             return list(s.scalars(select(ConsentRow).where(ConsentRow.subject_id == subject_id)
@@ -148,13 +148,13 @@ class Catalog:
             return row
 
     def run(self, run_id: int) -> RunRow | None:
-        if not 0 < run_id <= MAX_ROW_ID:
+        if not names_a_row(run_id):
             return None
         with self.session() as s:
             return s.get(RunRow, run_id)
 
     def runs(self, subject_id: int | None = None) -> list[RunRow]:
-        if subject_id is not None and not 0 < subject_id <= MAX_ROW_ID:
+        if subject_id is not None and not names_a_row(subject_id):
             return []
         with self.session() as s:
             q = select(RunRow).order_by(RunRow.id)
@@ -204,7 +204,7 @@ class Catalog:
             return rev
 
     def revisions(self, run_id: int) -> list[RunRevisionRow]:
-        if not 0 < run_id <= MAX_ROW_ID:
+        if not names_a_row(run_id):
             return []
         with self.session() as s:
             return list(s.scalars(select(RunRevisionRow).where(RunRevisionRow.run_id == run_id)
@@ -220,7 +220,7 @@ class Catalog:
             return row
 
     def exposures(self, subject_id: int, day: dt.date) -> list[ExposureRow]:
-        if not 0 < subject_id <= MAX_ROW_ID:
+        if not names_a_row(subject_id):
             return []
         with self.session() as s:
             return list(s.scalars(select(ExposureRow).where(
@@ -240,7 +240,7 @@ class Catalog:
 
     def audit(self, run_id: int | None = None) -> list[AuditRow]:
         """The trail, oldest first; of one run if ``run_id`` is given."""
-        if run_id is not None and not 0 < run_id <= MAX_ROW_ID:
+        if run_id is not None and not names_a_row(run_id):
             return []
         with self.session() as s:
             q = select(AuditRow).order_by(AuditRow.id)
