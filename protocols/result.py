@@ -59,5 +59,6 @@ class RunResult:
         ended, on which lever."""
         return {"id": self.run_id, "test": self.test, "subject": subject,
                 "task": None if self.task is None else str(self.task),
-                "context": self.context, "started_at": self.started_at, "outcome": self.state, "reason": self.reason,
+                "context": self.context, "started_at": self.started_at, "outcome": self.state,
+                "reason": self.reason,
                 "software": SOFTWARE_VERSION, "lever": lever}

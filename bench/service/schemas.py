@@ -26,10 +26,12 @@ from bench.catalog.search import IsoDate, RunFilter
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
 
-__all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "StudyOut", "Confirmed", "Created", "Decomposition",
-           "ComplexLines", "ErrorItem", "ErrorOut", "EstopOut", "FrfName", "FrfOut", "GainBounds",
-           "LeverDeltasIn", "NewLeverIn", "PredictionIn", "PredictionOut", "PrototypeCdIn", "Health", "Id", "RigStatus",
-           "RunIn", "RunOut", "RunQuery", "ValidityIn", "RevisionOut", "ConsentIn", "ConsentOut", "ExposureOut", "TodayExposureOut", "SubjectIn", "SubjectOut", "error_responses"]
+__all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "ComplexLines", "Confirmed",
+           "ConsentIn", "ConsentOut", "Created", "Decomposition", "error_responses", "ErrorItem",
+           "ErrorOut", "EstopOut", "ExposureOut", "FrfName", "FrfOut", "GainBounds", "Health",
+           "Id", "LeverDeltasIn", "NewLeverIn", "PredictionIn", "PredictionOut", "PrototypeCdIn",
+           "RevisionOut", "RigStatus", "RunIn", "RunOut", "RunQuery", "StudyOut", "SubjectIn",
+           "SubjectOut", "TodayExposureOut", "ValidityIn"]
 
 MAX_ID = 2**53 - 1  # exact in every JSON parser (a float beyond it is ambiguous)
 #: A path id: a positive integer up to 2⁵³ − 1 (anything else is 422, never a database error).

@@ -116,7 +116,8 @@ def load_sessions(out: Path, error_rel: float = MEASUREMENT_ERROR_REL) -> list[S
                         raise StudyError(f"{folder}: the runs of {task} are not on CD's lines")
                 dec = decompose(cd, fdft, b2fol, lever.h_cdft)
                 e_cd, e_fdft = _errors(cd, error_rel), _errors(fdft, error_rel)
-                # H_ADM = 1/(1/H_CD − 1/H_FDFT): ∂/∂H_CD = H_ADM²/H_CD², ∂/∂H_FDFT = −H_ADM²/H_FDFT²
+                # H_ADM = 1/(1/H_CD − 1/H_FDFT):
+                # ∂/∂H_CD = H_ADM²/H_CD², ∂/∂H_FDFT = −H_ADM²/H_FDFT²
                 cov_adm, _ = propagate([dec.h_adm**2 / e_cd.value**2,
                                         -(dec.h_adm**2) / e_fdft.value**2], [e_cd, e_fdft])
                 data.frfs[task] = {

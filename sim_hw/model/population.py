@@ -9,9 +9,9 @@
 A subject's *true* pilot in a session and task is
 ``PilotParams.reference(anthropometry, task)`` times the subject's and the session's factors:
 :func:`session_factors` is what the rig's physics takes (``RigPhysics.neuromuscular``),
-and the study writes the resulting pilot with the runs so that fits can be scored. Every draw comes from a generator seeded by
-(population seed, subject index[, session]): a subject and its sessions do not change when the
-population grows.
+and the study writes the resulting pilot with the runs so that fits can be scored. Every draw
+comes from a generator seeded by (population seed, subject index[, session]): a subject and its
+sessions do not change when the population grows.
 """
 
 from __future__ import annotations

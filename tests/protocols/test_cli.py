@@ -54,7 +54,8 @@ def test_protocol_show_and_render(tmp_path):
         text = (tmp_path / f"{test}.md").read_text() + (tmp_path / f"{test}.html").read_text()
         assert "{instruction}" not in text, test
         assert ("resist its motion" in text) == (test != "cd"), test
-    assert "alternate lines of the set" in combined and "FRF h_bdft: seat_accel → theta_cd" in combined
+    assert "alternate lines of the set" in combined
+    assert "FRF h_bdft: seat_accel → theta_cd" in combined
 
 
 def test_run_then_recover_a_truncated_copy(tmp_path):

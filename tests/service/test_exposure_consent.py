@@ -85,7 +85,8 @@ def test_consent_and_the_daily_limit_refuse_before_anything_moves(tmp_path):
         wait_state(op, cd.json()["id"], {"done"})
         c = op.post(f"/subjects/{sid}/consents",
                     json={"date": dt.date.today().isoformat(), "protocol_version": "other/2"})
-        assert c.status_code == 201 and c.json()["recorded_by"] == TokenStore.id_of(server.tokens["operator"])
+        assert c.status_code == 201
+        assert c.json()["recorded_by"] == TokenStore.id_of(server.tokens["operator"])
         assert op.post("/runs", json={"test": "b2fol", **short}).status_code == 409
         op.post(f"/subjects/{sid}/consents", json={"date": "2026-12-01",
                                                    "protocol_version": "bdft-bench/1"})
