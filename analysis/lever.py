@@ -46,9 +46,16 @@ class LeverParams(BaseModel):
         None, ge=0, description="rotational spring stiffness k_ℓ; None means k·r²"
     )
     g_m_s2: float = Field(STANDARD_GRAVITY_M_S2, gt=0)
+    travel_deg: tuple[float, float] = Field(
+        (0.0, 44.0), description="the lever's travel above horizontal, bottom stop to top stop "
+        "(the paper's θ0 = 22° is its middle); the pilot's display scales the collective on it")
 
     @model_validator(mode="after")
     def _statically_stable(self) -> LeverParams:
+        lo, hi = self.travel_deg
+        if not -90.0 < lo < self.theta0_deg < hi < 90.0:
+            raise ValueError(f"travel_deg {lo:g}–{hi:g}° must hold the reference angle "
+                             f"θ0 = {self.theta0_deg:g}° strictly inside, within ±90°")
         if self.k_net_nm_per_rad <= 0:
             raise ValueError(
                 f"net stiffness k_ℓ − S g sin θ0 = {self.k_net_nm_per_rad:.4g} N m/rad is not "
@@ -59,6 +66,12 @@ class LeverParams(BaseModel):
     @property
     def theta0_rad(self) -> float:
         return math.radians(self.theta0_deg)
+
+    def travel_fraction(self, angle_deg: ArrayLike) -> NDArray[np.float64]:
+        """Where ``angle_deg`` (above horizontal) lies on the travel: 0 at the bottom stop,
+        1 at the top stop (outside [0, 1] past a stop)."""
+        lo, hi = self.travel_deg
+        return (np.asarray(angle_deg, dtype=float) - lo) / (hi - lo)
 
     @property
     def grip_arm_m(self) -> float:

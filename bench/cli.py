@@ -10,7 +10,8 @@ from rich.table import Table
 
 from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2
 from bench.commands.catalog import catalog_app
-from bench.commands.options import SCHEDULER, WORKERS, end_of_batch
+from bench.commands.options import (PILOT_DISPLAY, SCHEDULER, WORKERS, display_url,
+                                    end_of_batch, open_display)
 from bench.commands.study import study_app
 from icd.defaults import (CONTROL_PORT, DEFAULT_CAN_URL, DEFAULT_MAVLINK_URL, FS_HZ,
                           MAVLINK_PORT, SOCKETCAND_PORT)
@@ -315,6 +316,8 @@ def _progress_printer():
             bar["progress"] = None
 
     def on_event(e: dict) -> None:
+        if e["type"] == "display":
+            return  # the display says its losses itself (notify), once
         if e["type"] == "state":
             close_bar()
             console.print(f"  [bold]{e['state']}[/bold] {e.get('detail', '')}")
@@ -375,7 +378,7 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
              yes: bool = _YES, out: str = _OUT, sim_lever: str = _SIM_LEVER,
-             task: str = _TASK) -> None:
+             task: str = _TASK, pilot_display: str = PILOT_DISPLAY) -> None:
     """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json (the combined fdbt:
     OUT/<run id>.h_fdft.frf.json and OUT/<run id>.h_bdft.frf.json)."""
     _prestart_rig(sim, sim_transport, can_url, config)
@@ -386,14 +389,16 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
     if test not in ALL_TESTS:
         raise typer.BadParameter(f"one of {', '.join(ALL_TESTS)}", param_hint="TEST")
     pilot_task = _task(task)
+    display_url(pilot_display)
     definition = _definitions([test], averages, record_s, overlap, level, signal, lines,
                               precision_db, precision_deg, match)[test]
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
                                 sim_transport, sim_lever)
     run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{test}"
     with session:
+        display = open_display(console, session, pilot_display)
         runner = TestRunner(session.rig, session.operator, out, seed=seed,
-                            on_event=_progress_printer())
+                            on_event=_progress_printer(), display=display)
         result = runner.run(definition, subject.model_dump(), run_id, task=pilot_task)
     console.print(f"{test}: {result.state} {result.reason}".rstrip())
     if result.frf is not None:
@@ -416,7 +421,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
              yes: bool = _YES, out: str = _OUT, sim_lever: str = _SIM_LEVER,
-             task: str = _TASK,
+             task: str = _TASK, pilot_display: str = PILOT_DISPLAY,
              exposure_limit: float = typer.Option(
                  A8_ACTION_M_S2, "--exposure-limit", min=0.01, max=A8_LIMIT_M_S2,
                  help="refuse a campaign whose predicted A(8) (ISO 2631-1 W_k) exceeds this, "
@@ -436,6 +441,7 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
 
     protocol = "combined" if combined else "separate"
     pilot_task = _task(task)
+    display_url(pilot_display)
     if combined and signal == "random":
         console.print("[red]cannot run:[/red] the combined campaign measures with multisines: "
                       "drop --signal random")
@@ -451,8 +457,9 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
                                 sim_transport, sim_lever)
     t0 = time.perf_counter()
     with session:
+        display = open_display(console, session, pilot_display)
         runner = TestRunner(session.rig, session.operator, out, seed=seed,
-                            on_event=_progress_printer())
+                            on_event=_progress_printer(), display=display)
         grid = frf_lines_hz(definitions["cd"], session.rig.config.fs_hz)
         result = run_campaign(runner, definitions, subject.model_dump(),
                               run_prefix=time.strftime("%Y%m%d-%H%M%S"),

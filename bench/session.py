@@ -10,15 +10,16 @@ from __future__ import annotations
 import itertools
 import socket
 from dataclasses import dataclass
-from typing import Literal
+from typing import Callable, Literal
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from analysis.lever import LeverParams
 from analysis.pilot_model import PilotTask
-from drivers.config import RigConfig, load_rig_config
+from drivers.config import PilotDisplayConfig, RigConfig, load_rig_config
 from drivers.rig import RigConnection
+from protocols.pilot_display import PilotDisplay
 from protocols.operator import AutoConfirmOperator, Operator, SimulatedOperator, TerminalOperator
 from sim_hw.model.exact import exact_frfs
 from sim_hw.model.params import RealismParams, RigPhysics, Subject
@@ -47,6 +48,27 @@ class Session:
     subject: Subject
     sim: RigProcess | EmbeddedSimRig | None = None
     physics: RigPhysics | None = None
+    display: PilotDisplay | None = None  #: what the pilot sees (:meth:`open_display`)
+
+    def open_display(self, udp: str | None = None, *, page_required: bool | None = None,
+                     notify: Callable[[str], None] | None = None) -> PilotDisplay:
+        """The pilot's display on this rig: the rig configuration's ``[pilot_display]``, its
+        UDP display replaced by ``udp`` if given (``ValueError`` naming a bad address). The
+        page counts as the pilot's display where the configuration says so, by default on an
+        external rig only."""
+        cfg = self.rig.config
+        display_cfg = cfg.pilot_display
+        if udp is not None:
+            display_cfg = PilotDisplayConfig.model_validate(
+                {**display_cfg.model_dump(), "udp": udp})
+        if page_required is None:
+            page_required = (display_cfg.page_required if display_cfg.page_required is not None
+                             else self.sim is None)
+        if self.display is not None:
+            self.display.close()
+        self.display = PilotDisplay(self.rig.layer, cfg.calibration, cfg.lever, display_cfg,
+                                    cfg.fs_hz, page_required=page_required, notify=notify)
+        return self.display
 
     def exact(self, freq_hz: np.ndarray, task: PilotTask | None = None
               ) -> dict[str, np.ndarray] | None:
@@ -57,6 +79,8 @@ class Session:
         return exact_frfs(freq_hz, self.physics, self.physics.pilot_for(task))
 
     def close(self) -> None:
+        if self.display is not None:
+            self.display.close()
         self.rig.close()
         if self.sim is not None:
             self.sim.close()

@@ -171,6 +171,9 @@ class CanLayer:
             **{aid: self._on_status for aid in _STATUS_NODE},
         }
         self.link_error: str | None = None
+        #: called with each batch of data frames as it is filed, on the thread that files it
+        #: (a live view that must not wait for a run's poll: the pilot's display)
+        self._taps: list[Callable[[DataFrames], None]] = []
         self._clocked = False  # a CLOCK frame was just handled
         self._stop = threading.Event()
         self._receive = getattr(bus, "recv_array", None) or (
@@ -249,14 +252,20 @@ class CanLayer:
                 if self._clocked and self.k_now not in self._marks:
                     new_clocks.setdefault(self.k_now, j)
                 kref.append(-1 if self.k_now is None else self.k_now)
+            filed = None
             if len(control_at) < len(frames):
-                self._file_data(frames, stream, control_at, np.asarray(kref), new_clocks)
+                filed = self._file_data(frames, stream, control_at, np.asarray(kref),
+                                        new_clocks)
             else:
                 for k_now in new_clocks:
                     self._mark(k_now, self._filed)
+        if filed is not None:
+            for tap in self._taps:
+                tap(filed)
 
     def _file_data(self, frames: NDArray, stream: NDArray[np.int64], control_at: NDArray,
-                   kref: NDArray[np.int64], new_clocks: dict[int, int]) -> None:
+                   kref: NDArray[np.int64], new_clocks: dict[int, int]
+                   ) -> DataFrames | None:
         at = np.flatnonzero(stream >= 0)
         good = frames["len"][at] == 8
         ref = kref[np.searchsorted(control_at, at)]
@@ -266,10 +275,12 @@ class CanLayer:
         keep = good & synced
         at, ref, stream = at[keep], ref[keep], stream[at[keep]]
         filed_before = self._filed
+        chunk = None
         if at.size:
             rec = np.frombuffer(frames["data"][at].tobytes(), dtype=icd.TRIPLET_DTYPE)
             k = icd.unwrap_k16_array(rec["k"], ref)
-            self._chunks.append(DataFrames(stream, k, rec["v"]))
+            chunk = DataFrames(stream, k, rec["v"])
+            self._chunks.append(chunk)
             self._filed += at.size
             # each stream's last frame in the batch, and of those each node's last
             last_of = np.full(len(_STREAMS), -1)
@@ -286,6 +297,7 @@ class CanLayer:
                 self._data_k[node] = k_last
         for k_now, j in new_clocks.items():
             self._mark(k_now, filed_before + int(np.searchsorted(at, j)))
+        return chunk
 
     def _mark(self, k_now: int, filed: int) -> None:
         self._marks[k_now] = filed
@@ -339,6 +351,14 @@ class CanLayer:
         self._report_k[node] = st.k_now
 
     # -- consumers ---------------------------------------------------------------------------
+
+    def add_data_tap(self, tap: Callable[[DataFrames], None]) -> None:
+        """Have ``tap`` see every batch of data frames as it is filed (after, not instead of,
+        :meth:`take_data`'s consumers); it runs on the filing thread and must be quick."""
+        self._taps = [*self._taps, tap]
+
+    def remove_data_tap(self, tap: Callable[[DataFrames], None]) -> None:
+        self._taps = [t for t in self._taps if t != tap]
 
     @property
     def last_seen_k(self) -> dict[str, int]:

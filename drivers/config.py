@@ -17,8 +17,10 @@ from icd import HOST_WATCHDOG_S
 from analysis.lever import LeverParams
 from icd.calibration import Calibration
 from icd.defaults import DEFAULT_MAVLINK_URL, FS_HZ
+from drivers.rpctask import parse_udp_url
 
-__all__ = ["RigConfig", "RigConfigError", "SafetyLimits", "load_lever", "load_rig_config"]
+__all__ = ["PilotDisplayConfig", "RigConfig", "RigConfigError", "SafetyLimits", "load_lever",
+           "load_rig_config"]
 
 CAN_SCHEMES = ("socketcan", "virtual", "inproc", "socketcand")
 
@@ -65,6 +67,33 @@ class VirtualTimeConfig(BaseModel):
                           "(while the platform streams, the ICD's 100 ms applies)")
 
 
+class PilotDisplayConfig(BaseModel):
+    """The display in front of the pilot: the service's ``/pilot`` page and, if ``udp`` is
+    set, the lab's lidia ``rpctask`` display (:mod:`drivers.rpctask`)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    udp: str | None = Field(None, description="the lab's display: udp://HOST:PORT or HOST:PORT "
+                            "(lidia rpctask's port is 5004 by default)")
+    rate_hz: int = Field(50, ge=10, le=200, description="datagrams and page updates per second "
+                         "of rig time")
+    band_deg: float = Field(1.0, gt=0, le=10.0, description="the position task's tolerance "
+                            "band about θ0, ± degrees")
+    scale_deg: float = Field(5.0, gt=0, le=22.0, description="the page's scale, ± degrees "
+                             "about θ0")
+    page_timeout_s: float = Field(2.0, gt=0, le=60.0, description="a pilot test acquiring with "
+                                  "no page open this long counts the page display as lost")
+    page_required: bool | None = Field(None, description="count the page as the pilot's "
+                                       "display; None: on an external (real) rig only")
+
+    @field_validator("udp")
+    @classmethod
+    def _udp_url(cls, url: str | None) -> str | None:
+        if url is not None:
+            parse_udp_url(url)
+        return url
+
+
 class RigConfig(BaseModel):
     """Everything the drivers need to talk to one rig."""
 
@@ -80,6 +109,7 @@ class RigConfig(BaseModel):
     ack_timeout_s: float = Field(0.5, gt=0, le=10.0)
     setpoints: SetpointStreamConfig = SetpointStreamConfig()
     virtual_time: VirtualTimeConfig = VirtualTimeConfig()
+    pilot_display: PilotDisplayConfig = PilotDisplayConfig()
 
     @field_validator("can")
     @classmethod

@@ -193,6 +193,12 @@ class TestDefinition(_Model):
         """A pilot test (the hand on the grip) is run with a task; a hands-off one without."""
         return self.setup.hand_on_grip
 
+    @property
+    def tares_grip(self) -> bool:
+        """The test uses the grip's load cell (the hand on it, or it measures there): its run
+        tares it first, with the hand off."""
+        return self.setup.hand_on_grip or "grip" in self.frf.output
+
     def step_texts(self, task: PilotTask | None) -> tuple[str, ...]:
         """The physical steps as the operator reads them, the task's instruction filled in.
         Raises ``ValueError`` when a pilot test has no task or a hands-off test has one."""

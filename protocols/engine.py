@@ -19,7 +19,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from analysis.pilot_model import PilotTask
 from drivers.can_layer import RigLinkLost
@@ -33,6 +33,9 @@ from protocols.operator import Operator
 from protocols.recording import RunRecorder
 from protocols.result import RunResult
 from protocols.states import EXCITING, RunState, RunStateMachine
+
+if TYPE_CHECKING:
+    from protocols.pilot_display import PilotDisplay
 
 __all__ = ["RUN_ENDING_ERRORS", "Plan", "RunContext", "RunEngine", "Step"]
 
@@ -78,6 +81,7 @@ class RunContext:
     machine: RunStateMachine = field(default_factory=RunStateMachine)
     excitation: RunExcitation | None = None  #: set once an actuator is about to start
     acquisition: AcquiredFRFs | None = None  #: set once the control has converged
+    display: PilotDisplay | None = None  #: what the pilot sees, held by this run
 
     @property
     def state(self) -> RunState:

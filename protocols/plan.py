@@ -34,7 +34,7 @@ _PRECONDITIONS_WAIT_S = 2.0
 
 def plan_for(d: TestDefinition) -> Plan:
     """The steps of test ``d``, in order, and its clean-up."""
-    tare = (Step("tare", tare_grip),) if _uses_grip(d) else ()
+    tare = (Step("tare", tare_grip),) if d.tares_grip else ()
     return Plan(d.name, steps=(
         Step("describe", describe),
         Step("prepare", prepare),
@@ -45,10 +45,6 @@ def plan_for(d: TestDefinition) -> Plan:
         Step("control and acquire", control_and_acquire),
         Step("estimate", estimate),
     ), cleanup=(Step("ramp down", ramp_down), Step("finish", finish)))
-
-
-def _uses_grip(d: TestDefinition) -> bool:
-    return d.setup.hand_on_grip or "grip" in d.frf.output
 
 
 def describe(ctx: RunContext) -> None:
@@ -111,6 +107,8 @@ def finish(ctx: RunContext) -> None:
     """The FRF files, the outcome and audit trail, the final state; the recording closed."""
     rec, result = ctx.recorder, ctx.result
     _drain(ctx)
+    if ctx.display is not None:  # the rig seconds the pilot's display was lost, if it was
+        result.context["display_lost_s"] = ctx.display.end_run()
     doc = result.run_doc(ctx.subject, ctx.rig.config.lever.model_dump())
     several = len(result.frfs) > 1
     for name, frf in result.frfs.items():
@@ -123,7 +121,9 @@ def finish(ctx: RunContext) -> None:
                               else f"{result.run_id}.frf.json")
         path.write_text(strict_json.dumps(frf_doc))
         result.frf_paths[name] = path
-    rec.metadata("outcome", {"state": result.state, "reason": result.reason})
+    rec.metadata("outcome", {"state": result.state, "reason": result.reason,
+                             **({"display_lost_s": str(result.context["display_lost_s"])}
+                                if "display_lost_s" in result.context else {})})
     if ctx.trail is not None:
         rec.metadata("audit", {"trail": strict_json.dumps(ctx.trail())})
     ctx.enter(result.state, result.reason)

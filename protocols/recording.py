@@ -65,6 +65,10 @@ TOPICS: dict[str, dict[str, Any]] = {
     "/operator": {"type": "object", "properties": {
         "k": {"type": "integer"}, "step": {"type": "string"}, "confirmed_by": {"type": "string"}}},
     "/frf": {"type": "object", "properties": {"freq_hz": _NUMBER_ARRAY}},
+    "/pilot_display": {"type": "object", "properties": {  # what the pilot was shown, and when
+        "k": {"type": "array", "items": {"type": "integer"}}, "collective": _NUMBER_ARRAY,
+        "target": _NUMBER_ARRAY, "low": _NUMBER_ARRAY, "up": _NUMBER_ARRAY},
+        "required": ["k", "collective", "target", "low", "up"]},
     "/plot/means": {"type": "object", "properties": {
         "k": {"type": "integer"}, **{name: {"type": "number"} for name in _PLOTTED}}},
 }

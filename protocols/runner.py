@@ -30,6 +30,7 @@ from protocols.acquisition import estimate_summary
 from protocols.definition import TestDefinition
 from protocols.engine import RunContext, RunEngine
 from protocols.operator import Operator
+from protocols.pilot_display import PilotDisplay
 from protocols.plan import plan_for
 from protocols.recording import RunRecorder
 from protocols.result import RunResult
@@ -48,8 +49,11 @@ class TestRunner:
 
     def __init__(self, rig: RigConnection, operator: Operator, out_dir: str | Path, *,
                  seed: int = 0, on_event: Callable[[dict], None] | None = None,
-                 abort_event: threading.Event | None = None) -> None:
+                 abort_event: threading.Event | None = None,
+                 display: PilotDisplay | None = None) -> None:
+        """``display``: the pilot's display, which each run holds while it runs."""
         self.rig = rig
+        self.display = display
         self.operator = operator
         self.out_dir = Path(out_dir)
         self.seed = seed
@@ -82,10 +86,22 @@ class TestRunner:
         try:
             rec = RunRecorder(self.out_dir / f"{run_id}.mcap", self.rig.config.fs_hz)
             result.recording = rec.path
+            on_event, display = self.on_event, self.display
+            if display is not None:
+                display.begin_run(run_id, definition, task, rec, on_event=self.on_event)
+                self.rig.clock.add_hook(display.record_pending)
+
+                def on_event(e: dict, _emit=self.on_event) -> None:
+                    display.on_event(e)
+                    _emit(e)
             ctx = RunContext(self.rig, self.operator, definition, rec, result, subject,
-                             self.out_dir, task=task, seed=self.seed, on_event=self.on_event,
+                             self.out_dir, task=task, seed=self.seed, on_event=on_event,
                              abort_event=self.abort_event, extra_checks=extra_checks,
-                             trail=trail)
-            return RunEngine().execute(plan_for(definition), ctx)
+                             trail=trail, display=display)
+            try:
+                return RunEngine().execute(plan_for(definition), ctx)
+            finally:
+                if display is not None:
+                    self.rig.clock.remove_hook(display.record_pending)
         finally:
             self.rig.lock.release()

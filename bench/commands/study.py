@@ -8,7 +8,8 @@ import typer
 from rich.console import Console
 
 from analysis.subject import Anthropometry
-from bench.commands.options import SCHEDULER, WORKERS, end_of_batch
+from bench.commands.options import (PILOT_DISPLAY, SCHEDULER, WORKERS, display_url,
+                                    end_of_batch, open_display)
 from bench.study.design import StudyError, StudyFile, check_protocol, load_study, task_order
 
 __all__ = ["study_app"]
@@ -75,12 +76,14 @@ def study_session(
     signal: str = typer.Option(None, "--signal", help="must be the study's"),
     averages: int = typer.Option(None, "--averages", help="must be the study's"),
     precision_db: float = typer.Option(None, "--precision-db", help="must be the study's"),
+    pilot_display: str = PILOT_DISPLAY,
 ) -> None:
     """One session of a listed subject on a rig: CD, then the pilot tests of every task in
     the subject's counterbalanced order, filed under the study."""
     from bench.session import open_session
     from bench.study.runner import SessionFailed, run_session
 
+    display_url(pilot_display)
     study = _load(file)
     try:
         check_protocol(study, {"signal": signal, "averages": averages,
@@ -101,6 +104,7 @@ def study_session(
     external = can_url is not None or config is not None
     with open_session(sim=None if external else "fast", can_url=can_url, mavlink_url=mavlink,
                       config_path=config, yes=yes) as rig_session:
+        open_display(console, rig_session, pilot_display)
         try:
             doc = run_session(study, rig_session, subject,
                               Anthropometry(**listed.model_dump(exclude={"code"})), session,

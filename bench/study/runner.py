@@ -44,7 +44,8 @@ def run_session(study: StudyFile, session: Session, code: str, anthropometry: An
     returns the session document. :class:`SessionFailed` when a run does not finish."""
     folder = session_dir(out, code, session_no)
     definitions = study_definitions(study)
-    runner = TestRunner(session.rig, session.operator, folder, seed=seed)
+    runner = TestRunner(session.rig, session.operator, folder, seed=seed,
+                        display=session.display)
     context = {"study": study.name, "session": session_no}
     who = {"code": code, **anthropometry.model_dump()}
     fs, k0 = session.rig.config.fs_hz, session.rig.clock.k
