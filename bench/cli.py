@@ -539,6 +539,7 @@ def serve(
     sim_lever: str = _SIM_LEVER,
     study: list[str] = typer.Option(None, "--study", help="a study file runs may be filed "
                                     "under (repeat for several)"),
+    pilot_display: str = PILOT_DISPLAY,
 ) -> None:
     """Serve the REST API (uvicorn) on loopback unless told otherwise."""
     import uvicorn
@@ -551,7 +552,8 @@ def serve(
         cfg = with_overrides(base, host=host, port=port, data_dir=data, tokens_file=tokens,
                              database_url=database_url, sim=sim, sim_transport=sim_transport,
                              rig_config=config, sim_lever=sim_lever,
-                             studies=tuple(study) if study else None)
+                             studies=tuple(study) if study else None,
+                             pilot_display=pilot_display)
         if cfg.sim_lever is not None:
             from drivers.config import load_lever
 
@@ -766,7 +768,8 @@ _TOKENS = typer.Option("tokens.json", "--tokens", help="tokens file")
 
 
 @token_app.command("add")
-def token_add(role: str = typer.Option(..., "--role", help="viewer, operator or admin"),
+def token_add(role: str = typer.Option(..., "--role", help="display (the pilot's page "
+                                       "only), viewer, operator or admin"),
               label: str = typer.Option("", "--label", help="who holds it, e.g. a name"),
               tokens: str = _TOKENS) -> None:
     """Create a token; it is printed once (alone on the last line) and stored hashed."""

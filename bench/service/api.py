@@ -27,8 +27,8 @@ from bench.service.errors import MAX_BODY_BYTES, BodyLimit, install_error_handle
 from bench.service.manager import RunManager
 from bench.service.responses import StrictJSONResponse
 from bench.service.predictions import PredictionStore
-from bench.service.routers import (events, health, page, predictions, rig, runs, studies,
-                                   subjects)
+from bench.service.routers import (events, health, page, pilot, predictions, rig, runs,
+                                   studies, subjects)
 from bench.study.design import load_studies
 from protocols.version import SOFTWARE_VERSION
 
@@ -55,7 +55,7 @@ def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> F
     app.state.actions = Actions(catalog, mgr, load_studies(config.studies))
     app.state.predictions = PredictionStore(config.data_dir / "predictions", app.state.actions)
     install_error_handlers(app)
-    for module in (health, rig, subjects, studies, runs, predictions, events, page):
+    for module in (health, rig, subjects, studies, runs, predictions, events, page, pilot):
         app.include_router(module.router)
     static = resources.files("bench.service") / "static"
     app.mount("/static", StaticFiles(directory=str(static)), name="static")

@@ -21,8 +21,10 @@ from typing import Literal
 
 __all__ = ["ROLES", "SESSION_COOKIE", "Principal", "Role", "TokenStore", "may"]
 
-Role = Literal["viewer", "operator", "admin"]
-ROLES: dict[str, int] = {"viewer": 0, "operator": 1, "admin": 2}
+Role = Literal["display", "viewer", "operator", "admin"]
+#: Each role has the rights of those below it: a display reads the pilot's page (``/pilot``)
+#: and nothing else, a viewer reads everything.
+ROLES: dict[str, int] = {"display": 0, "viewer": 1, "operator": 2, "admin": 3}
 
 #: The control-room page's sign-in cookie (HttpOnly, SameSite=Strict, for the browser session).
 SESSION_COOKIE = "bdft_token"

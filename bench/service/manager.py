@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import logging
 import queue
 import threading
 import time
@@ -42,6 +43,8 @@ from protocols.version import SOFTWARE_VERSION
 from sim_hw.model.params import Subject
 
 __all__ = ["DROP", "Busy", "EventHub", "LiveRun", "PreconditionFailed", "RunManager"]
+
+log = logging.getLogger(__name__)
 
 
 class Busy(Exception):
@@ -129,10 +132,12 @@ class RunManager:
             lever = load_lever(self.config.sim_lever) if self.config.sim_lever else None
             self.session = open_session(sim=self.config.sim, seed=self.config.seed,
                                         transport=self.config.sim_transport, lever=lever)
-            if self.config.sim == "fast":  # virtual time: let the nodes report once
-                clock = self.session.rig.clock
-                with self.session.rig.lock:
-                    clock.advance(clock.seconds(0.3))
+        # before the first grant: the display sees the nodes' first frames too
+        self.session.open_display(self.config.pilot_display, notify=log.warning)
+        if self.config.rig_config is None and self.config.sim == "fast":
+            clock = self.session.rig.clock  # virtual time: let the nodes report once
+            with self.session.rig.lock:
+                clock.advance(clock.seconds(0.3))
 
     def stop(self) -> None:
         cur = self._current
@@ -251,7 +256,7 @@ class RunManager:
 
         runner = TestRunner(self.session.rig, operator, self.config.data_dir,
                             seed=self.config.seed + run_id, on_event=on_event,
-                            abort_event=abort)
+                            abort_event=abort, display=self.session.display)
         try:
             result = runner.run(definition, subject, run_key,
                                 trail=(lambda: trail(run_id)) if trail else None,
@@ -271,6 +276,8 @@ class RunManager:
                        "stop_reason": result.stop_reason, "crest_factor": result.crest_factor,
                        "distortion_db": getattr(frf, "distortion_level_db", None),
                        "frfs": list(result.frf_paths)}
+        if "display_lost_s" in result.context:
+            summary["display_lost_s"] = result.context["display_lost_s"]
         exposure = self._file_exposure(run_id, definition, result)
         if exposure is not None:
             summary["exposure"] = exposure

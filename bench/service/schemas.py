@@ -251,6 +251,9 @@ class RunSummary(_Out):
         None, description="the run's FRFs (GET /runs/{id}/frf?name=…), the first the default")
     exposure: ExposureOut | None = Field(None, description="the seat vibration it exposed "
                                          "its subject to (a test that moves the seat)")
+    display_lost_s: float | None = Field(
+        None, ge=0, description="rig seconds of the run with the pilot's display lost (its "
+        "UDP display refused, or no /pilot page open while a pilot test acquired)")
 
 
 class AuditEntry(_Out):

@@ -279,7 +279,7 @@ def test_runs_are_filed_under_a_study_they_follow_with_their_task(tmp_path):
         doc = op.get(f"/runs/{run['id']}/frf").json()
         frf_run = json.loads(open(server.manager.catalog.run(run["id"]).frf_path).read())["run"]
         assert frf_run["task"] == "force"
-        assert frf_run["context"] == {"study": "lab-2027", "session": 2}
+        assert frf_run["context"] == {"study": "lab-2027", "session": 2, "display_lost_s": 0.0}
         assert doc["estimator"] == "periodic"
     finally:
         server.stop()

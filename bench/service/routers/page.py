@@ -22,7 +22,7 @@ from pydantic import BaseModel, ValidationError
 
 from analysis import strict_json
 from analysis.pilot_model import PilotTask
-from bench.service.auth import SESSION_COOKIE, Principal
+from bench.service.auth import SESSION_COOKIE, Principal, may
 from bench.service.deps import ActionsDep, CatalogDep, ManagerDep, Operator, TokensDep, Viewer
 from bench.service.manager import DROP
 from bench.service.page import PageViews, can_act, env, render, sse
@@ -54,12 +54,14 @@ def _form(model: type[BaseModel], data: dict[str, Any]) -> Any:
                                   for e in exc.errors(include_url=False)]) from exc
 
 
-@router.get("/")
-def page(request: Request, tokens: TokensDep, views: Views) -> HTMLResponse:
+@router.get("/", response_model=None)
+def page(request: Request, tokens: TokensDep, views: Views) -> HTMLResponse | RedirectResponse:
     token = request.cookies.get(SESSION_COOKIE)
     who = tokens.authenticate(token) if token else None
     if who is None:
         return HTMLResponse(render("signin.html", error=request.query_params.get("e")))
+    if not may(who.role, "viewer"):  # a display token shows the pilot's page only
+        return RedirectResponse("/pilot", status_code=303)
     subjects = [s.to_dict() for s in views.catalog.subjects()]
     return HTMLResponse(render(
         "index.html", who=who, can_act=can_act(who), busy=views.mgr.busy, tests=ALL_TESTS,
@@ -69,11 +71,17 @@ def page(request: Request, tokens: TokensDep, views: Views) -> HTMLResponse:
         subject_panel=views.subjects(who), simulated=views.mgr.session.sim is not None))
 
 
+#: where a sign-in may go back to: the control room or the pilot's page
+_SIGNIN_PAGES = ("/", "/pilot")
+
+
 @router.post("/ui/signin")
-def signin(tokens: TokensDep, token: str = Form(..., max_length=200)) -> RedirectResponse:
+def signin(tokens: TokensDep, token: str = Form(..., max_length=200),
+           next: str = Form("/", max_length=20)) -> RedirectResponse:
+    page = next if next in _SIGNIN_PAGES else "/"
     if tokens.authenticate(token.strip()) is None:
-        return RedirectResponse("/?e=unknown+token", status_code=303)
-    resp = RedirectResponse("/", status_code=303)
+        return RedirectResponse(f"{page}?e=unknown+token", status_code=303)
+    resp = RedirectResponse(page, status_code=303)
     resp.set_cookie(SESSION_COOKIE, token.strip(), httponly=True, samesite="strict", path="/")
     return resp
 
