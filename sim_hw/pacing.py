@@ -94,6 +94,7 @@ class SimRigRunner:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"sim-rig-{mode}", daemon=True)
         self.error: BaseException | None = None
+        self._epoch_k0: float | None = None  # real time: the epoch time of sample 0
 
     def start(self) -> SimRigRunner:
         self._thread.start()
@@ -155,10 +156,18 @@ class SimRigRunner:
                     self.rig.advance(k_until - self.rig.k)
                 self._flush(clock=True)
 
+    def sample_time_s(self, k: int) -> float | None:
+        """Real time: the wall-clock time (epoch seconds) at which this rig simulates sample
+        ``k``, as a real rig would measure it; None in virtual time or before the start."""
+        if self._epoch_k0 is None:
+            return None
+        return self._epoch_k0 + k / self.rig.fs_hz
+
     def _run_realtime(self) -> None:
         t0 = time.monotonic()
         k_start = self.rig.k
         fs = self.rig.fs_hz
+        self._epoch_k0 = time.time() - (time.monotonic() - t0) - k_start / fs
 
         def wall_k() -> float:  # the platform's own clock: arrivals are stamped on it
             return k_start + (time.monotonic() - t0) * fs
