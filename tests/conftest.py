@@ -19,6 +19,7 @@ FS_HZ = 512.0
 SLOWEST_MODULES = (
     "tests/study/test_study.py",  # 135 (a whole 3-pilot study)
     "tests/protocols/test_record_lengths.py",  # 53
+    "tests/ui/test_pilot_page.py",  # 53, real time
     "tests/ui/test_page.py",  # 41
     "tests/service/test_api.py",  # 39
     "tests/protocols/test_combined.py",  # 33
