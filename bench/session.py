@@ -32,6 +32,9 @@ __all__ = ["REALISM_ON", "Session", "free_loopback_port", "open_session"]
 #: ``--realism on``: remnant, per-test variability and lever friction (seeded).
 REALISM_ON = RealismParams(remnant_torque_nm=0.02, variability=0.15, coulomb_friction_nm=0.02)
 _channels = itertools.count()
+#: virtual time: the pilot's display makes its samples every this much rig time, not as each
+#: grant's frames are filed (nobody watches it live; a batch shares the work per datagram)
+VIRTUAL_DISPLAY_BATCH_S = 0.5
 
 
 def free_loopback_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -67,7 +70,9 @@ class Session:
         if self.display is not None:
             self.display.close()
         self.display = PilotDisplay(self.rig.layer, cfg.calibration, cfg.lever, display_cfg,
-                                    cfg.fs_hz, page_required=page_required, notify=notify)
+                                    cfg.fs_hz, page_required=page_required, notify=notify,
+                                    batch_s=VIRTUAL_DISPLAY_BATCH_S
+                                    if self.rig.clock.simulated else 0.0)
         return self.display
 
     def exact(self, freq_hz: np.ndarray, task: PilotTask | None = None

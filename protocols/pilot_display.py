@@ -19,6 +19,7 @@ through ``notify`` and counted in rig seconds (:attr:`PilotDisplay.lost_s`); the
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from contextlib import contextmanager
@@ -32,15 +33,15 @@ from numpy.typing import NDArray
 import icd
 from analysis.lever import LeverParams
 from analysis.pilot_model import PilotTask
-from drivers.can_layer import CanLayer, DataFrames
+from drivers.can_layer import DATA_IDS, CanLayer, DataFrames
 from drivers.config import PilotDisplayConfig
-from drivers.rpctask import UdpDisplay, collective_rows, pack_rows
+from drivers.rpctask import UdpDisplay, rpctask_datagrams
 from icd.calibration import Calibration
 from protocols.definition import TestDefinition
 from protocols.states import RunState
 
 __all__ = ["LET_GO", "PHASE_OF_STATE", "PILOT_INSTRUCTIONS", "Cue", "PilotDisplay",
-           "PilotPhase", "display_ticks"]
+           "PilotPhase"]
 
 
 class PilotPhase(StrEnum):
@@ -111,20 +112,14 @@ class Cue:
                 "detail": self.detail}
 
 
-def display_ticks(k: NDArray[np.int64], fs_hz: int, rate_hz: int) -> NDArray[np.bool_]:
-    """Which sample indices ``k`` are display samples: ``k = ⌊n·fs/rate⌋`` for some n (one
-    every ``1/rate`` s of rig time, the latest sample at or before each)."""
-    k = np.asarray(k, dtype=np.int64)
-    n = -((-k * rate_hz) // fs_hz)  # ⌈k·rate/fs⌉
-    return n * fs_hz < (k + 1) * rate_hz
-
-
 class PilotDisplay:
     """The pilot's display of one rig connection (see the module docstring)."""
 
     def __init__(self, layer: CanLayer, calibration: Calibration, lever: LeverParams,
                  config: PilotDisplayConfig, fs_hz: int, *, page_required: bool = False,
-                 notify: Callable[[str], None] | None = None) -> None:
+                 notify: Callable[[str], None] | None = None, batch_s: float = 0.0) -> None:
+        """``batch_s``: in virtual time, how much rig time of encoder frames to take before
+        making their display samples (0: as they are filed, for a display watched live)."""
         self.layer = layer
         self.cal = calibration
         self.lever = lever
@@ -136,13 +131,21 @@ class PilotDisplay:
         self._lock = threading.Lock()
         self._changed = threading.Condition(self._lock)
         self._cue = Cue()
-        self._last_k = -1  # the last display sample made
+        self._cue_doc = self._cue.to_dict()
+        self._marks: tuple[float, float, float] | None = None  # target, low, up on the travel
+        self._enc_stream = DATA_IDS.index(icd.ENC_DATA)
+        self._deg_per_count = math.degrees(calibration.angle_rad_per_count)
+        self._n_next = 0  # the next display sample: k = ⌊n·fs/rate⌋
+        self._last_k = -1  # the last one made
+        self._batch_n = round(batch_s * fs_hz)
+        self._frames: list[tuple[NDArray[np.int64], NDArray[np.int16]]] = []
         self._view: dict[str, Any] | None = None
         self.version = 0
         self.samples = 0
-        # the run holding the display
+        # the run holding the display, and its samples not yet recorded: k and four columns
         self._recorder = None
-        self._pending: list[tuple[NDArray, NDArray, NDArray, NDArray, NDArray]] = []
+        self._pending: tuple[list[int], list[float], list[float], list[float], list[float]] \
+            = ([], [], [], [], [])
         self._lost_samples = 0
         self._said: set[str] = set()
         self._on_event: Callable[[dict], None] | None = None
@@ -167,13 +170,13 @@ class PilotDisplay:
         pilot_test = definition.needs_task and task is not None
         band = self.config.band_deg if pilot_test and task is PilotTask.POSITION else None
         with self._lock:
-            self._cue = Cue(
+            self._set_cue(Cue(
                 PilotPhase.WAITING, self._instruction(definition, task, hands_off=True),
                 target_deg=self.cal.theta0_deg, band_deg=band, run_id=run_id,
                 test=definition.name, task=None if task is None else str(task),
-                pilot_test=pilot_test)
+                pilot_test=pilot_test))
             self._definition, self._task = definition, task
-            self._recorder, self._pending = recorder, []
+            self._recorder, self._pending = recorder, ([], [], [], [], [])
             self._lost_samples, self._said = 0, set()
             self._on_event = on_event
             self._ended_wall = None
@@ -187,7 +190,9 @@ class PilotDisplay:
         return PILOT_INSTRUCTIONS[task]
 
     def on_event(self, e: dict[str, Any]) -> None:
-        """A run event (state, control, progress): the cue follows it."""
+        """A run event (state, control, progress): the cue follows it (from the samples
+        after the ones already filed)."""
+        self._show_frames()
         kind = e.get("type")
         with self._lock:
             cue = self._cue
@@ -208,35 +213,36 @@ class PilotDisplay:
                 if phase in _OVER:
                     changes["instruction"] = LET_GO
                     self._ended_wall = time.monotonic()
-                self._cue = replace(cue, **changes)
+                self._set_cue(replace(cue, **changes))
             elif kind == "control" and cue.phase is PilotPhase.RAMPING \
                     and not e.get("converged", False):
                 d = self._definition
                 frame_n = round(max(p.control.frame_s for p in d.parts) * self.fs_hz)
                 at = max(cue.acquire_at_k or 0, self._last_k + frame_n)
-                self._cue = replace(cue, acquire_at_k=at)
+                self._set_cue(replace(cue, acquire_at_k=at))
             elif kind == "progress":
-                self._cue = replace(cue, averages=e.get("averages"), of=e.get("of"),
-                                    rig_s_left=e.get("rig_s_left"))
+                self._set_cue(replace(cue, averages=e.get("averages"), of=e.get("of"),
+                                      rig_s_left=e.get("rig_s_left")))
             else:
                 return
             self._touch()
 
     def record_pending(self, k_from: int = 0, k_to: int = 0) -> None:
-        """Write the display samples made since the last call into the run's recording (a
-        clock hook: on the run's thread, which owns the recorder)."""
+        """Write the display samples made since the last call into the run's recording, as
+        one message (a clock hook: on the run's thread, which owns the recorder)."""
         with self._lock:
-            pending, self._pending = self._pending, []
+            pending, self._pending = self._pending, ([], [], [], [], [])
             recorder = self._recorder
-        if recorder is None:
+        ks, coll, target, low, up = pending
+        if recorder is None or not ks:
             return
-        for ks, coll, target, low, up in pending:
-            recorder.write("/pilot_display", int(ks[0]), {
-                "k": ks, "collective": coll, "target": target, "low": low, "up": up})
+        recorder.write("/pilot_display", ks[0], {
+            "k": ks, "collective": coll, "target": target, "low": low, "up": up})
 
     def end_run(self) -> float:
         """The run lets the display go: its last samples recorded; the rig seconds it spent
         with the pilot's display lost."""
+        self._show_frames()
         self.record_pending()
         with self._lock:
             self._recorder, self._on_event = None, None
@@ -272,10 +278,22 @@ class PilotDisplay:
             self._changed.wait_for(lambda: self.version != version, timeout_s)
             return self.version, self._view
 
+    def _set_cue(self, cue: Cue) -> None:
+        """Show ``cue`` from now on (the lock held)."""
+        self._cue, self._cue_doc = cue, cue.to_dict()
+        if cue.target_deg is None:
+            self._marks = None
+        else:
+            band = cue.band_deg or 0.0
+            lo, hi = self.lever.travel_deg
+            self._marks = tuple((a - lo) / (hi - lo) for a in (
+                cue.target_deg, cue.target_deg - band if band else lo,
+                cue.target_deg + band if band else hi))
+
     def _touch(self) -> None:
         """A new view (the lock held): the latest sample with the latest cue."""
         if self._view is not None:
-            self._view = {**self._view, **self._cue.to_dict(),
+            self._view = {**self._view, **self._cue_doc,
                           "countdown_s": self._countdown_s(self._view["k"])}
         self.version += 1
         self._changed.notify_all()
@@ -289,55 +307,78 @@ class PilotDisplay:
     # -- the display samples (the filing thread) ---------------------------------------------
 
     def _on_frames(self, frames: DataFrames) -> None:
-        k, v = frames.of(icd.ENC_DATA)
-        if not k.size:
+        """Take the batch's encoder frames: at once in real time; in virtual time, kept until
+        they span ``batch_s`` of rig time (or a cue changes, or the run ends), so that the
+        work per display sample, the datagrams' system calls among it, is shared."""
+        at = np.flatnonzero(frames.stream == self._enc_stream)
+        if not at.size:
             return
-        ks = (k[:, None] + np.arange(3)).ravel()
-        counts = v.astype(np.int64).ravel()
-        tick = display_ticks(ks, self.fs_hz, self.config.rate_hz) & (ks > self._last_k)
-        if not tick.any():
-            return
-        ks = ks[tick]
-        order = np.argsort(ks, kind="stable")
-        ks, counts = ks[order], counts[tick][order]
-        angle_deg = np.degrees(counts * self.cal.angle_rad_per_count)
-        self._emit(ks, angle_deg)
+        self._frames.append((frames.k[at], frames.v[at]))
+        if int(frames.k[at[-1]]) - int(self._frames[0][0][0]) >= self._batch_n:
+            self._show_frames()
 
-    def _emit(self, ks: NDArray[np.int64], angle_deg: NDArray[np.float64]) -> None:
+    def _show_frames(self) -> None:
+        """The display samples the encoder frames taken so far hold (on the filing thread, or
+        on the run's, which files them in virtual time)."""
+        chunks, self._frames = self._frames, []
+        if not chunks:
+            return
+        k = np.concatenate([c[0] for c in chunks]) if len(chunks) > 1 else chunks[0][0]
+        v = np.concatenate([c[1] for c in chunks]) if len(chunks) > 1 else chunks[0][1]
+        if k.size > 1 and (k[1:] < k[:-1]).any():
+            order = np.argsort(k, kind="stable")
+            k, v = k[order], v[order]
+        fs, rate = self.fs_hz, self.config.rate_hz
+        k_hi = int(k[-1]) + 2  # an encoder frame carries three samples
+        n_lo = max(self._n_next, -((-int(k[0]) * rate) // fs))  # ⌈k0·rate/fs⌉
+        n_hi = ((k_hi + 1) * rate - 1) // fs  # the last n with ⌊n·fs/rate⌋ ≤ k_hi
+        if n_hi < n_lo:
+            return
+        self._n_next = n_hi + 1
+        ticks = np.arange(n_lo, n_hi + 1, dtype=np.int64) * fs // rate
+        frame = np.searchsorted(k, ticks, side="right") - 1
+        offset = ticks - k[frame]
+        held = offset <= 2  # a tick in a frame that did not arrive is not shown
+        if not held.all():
+            ticks, frame, offset = ticks[held], frame[held], offset[held]
+        if ticks.size:
+            self._emit(ticks, v[frame, offset] * self._deg_per_count)
+
+    def _emit(self, ks: NDArray[np.int64], angles_deg: NDArray[np.float64]) -> None:
+        lo, hi = self.lever.travel_deg
+        coll = (angles_deg - lo) / (hi - lo)
         with self._lock:
             self._expire_end()
-            cue = self._cue
-            self._last_k = int(ks[-1])
-            coll = self.lever.travel_fraction(angle_deg)
-            if cue.target_deg is None:  # the lever alone: no target, no band
-                target, low, up = coll, np.zeros_like(coll), np.ones_like(coll)
+            marks = self._marks
+            if marks is None:  # the lever alone: no target, no band
+                target, low, up = coll, 0.0, 1.0
             else:
-                target = np.full_like(coll, float(self.lever.travel_fraction(cue.target_deg)))
-                band = cue.band_deg
-                low, up = (np.zeros_like(coll), np.ones_like(coll)) if band is None else (
-                    np.full_like(coll, float(self.lever.travel_fraction(cue.target_deg - band))),
-                    np.full_like(coll, float(self.lever.travel_fraction(cue.target_deg + band))))
+                target, low, up = marks
             if self._recorder is not None:
-                self._pending.append((ks, coll, target, low, up))
-            k_last = int(ks[-1])
+                n = ks.size
+                for column, values in zip(self._pending, (
+                        ks.tolist(), coll.tolist(), np.broadcast_to(target, n).tolist(),
+                        [low] * n, [up] * n)):
+                    column.extend(values)
+            k_last = self._last_k = int(ks[-1])
             self._view = {"type": "pilot", "k": k_last, "t_rig_s": k_last / self.fs_hz,
-                          "angle_deg": float(angle_deg[-1]),
+                          "angle_deg": float(angles_deg[-1]),
                           "theta0_deg": self.cal.theta0_deg,
                           "scale_deg": self.config.scale_deg,
-                          "travel_deg": list(self.lever.travel_deg),
-                          **cue.to_dict(), "countdown_s": self._countdown_s(k_last),
-                          "lost": False}
+                          "travel_deg": list(self.lever.travel_deg), **self._cue_doc,
+                          "countdown_s": self._countdown_s(k_last), "lost": False}
             self.samples += ks.size
         sent_ok = True
         if self.udp is not None:
-            sent_ok = self.udp.send(pack_rows(collective_rows(coll, target, low, up)))
+            sent_ok = self.udp.send(rpctask_datagrams(coll, target, low, up))
         self._account(ks, sent_ok)
 
     def _expire_end(self) -> None:
         """A run's end shown long enough: back to the lever alone (the lock held)."""
         if self._ended_wall is not None and self._recorder is None and \
                 time.monotonic() - self._ended_wall > _END_SHOWN_S:
-            self._cue, self._ended_wall = Cue(), None
+            self._set_cue(Cue())
+            self._ended_wall = None
 
     def _account(self, ks: NDArray[np.int64], sent_ok: bool) -> None:
         """Count the run's samples shown on no display, and say each loss once."""
@@ -347,9 +388,9 @@ class PilotDisplay:
                 self._udp_lost_until_k = int(ks[-1]) + round(_UDP_LOST_S * self.fs_hz)
             cue = self._cue
             in_run = self._recorder is not None
-            lost = np.zeros(ks.size, dtype=bool)
+            lost = 0
             if self.udp is not None:
-                lost |= ks <= self._udp_lost_until_k
+                lost = int(np.count_nonzero(ks <= self._udp_lost_until_k))
                 if not sent_ok and in_run and "udp" not in self._said:
                     self._said.add("udp")
                     said.append(f"pilot display {self.udp.url}: its host refuses the datagrams "
@@ -357,20 +398,20 @@ class PilotDisplay:
             if self.page_required and cue.pilot_test and cue.phase is PilotPhase.ACQUIRING \
                     and self._clients == 0 and \
                     time.monotonic() - self._last_client_wall >= self.config.page_timeout_s:
-                lost[:] = True
+                lost = ks.size
                 if in_run and "page" not in self._said:
                     self._said.add("page")
                     said.append(f"pilot page: no /pilot page open for "
                                 f"{self.config.page_timeout_s:g} s while the pilot test "
                                 "acquires; the run goes on")
             if in_run:
-                self._lost_samples += int(np.count_nonzero(lost))
+                self._lost_samples += lost
             if self._view is not None:
-                self._view["lost"] = bool(lost[-1])
+                self._view["lost"] = lost > 0 and (int(ks[-1]) <= self._udp_lost_until_k
+                                                   or lost == ks.size)
             self._touch()
             on_event = self._on_event
         for message in said:
             self.notify(message)
             if on_event is not None:
-                on_event({"type": "display", "state": "lost", "detail": message})
-
+                on_event({"type": "display", "display_lost": message})

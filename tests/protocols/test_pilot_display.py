@@ -20,10 +20,14 @@ from analysis.lever import LeverParams
 from bench.cli import app
 from bench.session import free_loopback_port, open_session
 from drivers.config import PilotDisplayConfig
-from drivers.rpctask import RPCTASK_FIELDS, collective_rows, pack_rows, parse_udp_url
+import icd
+from analysis.pilot_model import PilotTask
+from drivers import rpctask
+from drivers.can_layer import DATA_IDS, DataFrames
+from drivers.rpctask import RPCTASK_FIELDS, UdpDisplay, parse_udp_url, rpctask_datagrams
+from icd.calibration import Calibration
 from protocols.definition import load_definition
-from protocols.pilot_display import (PILOT_INSTRUCTIONS, PilotDisplay, PilotPhase,
-                                     display_ticks)
+from protocols.pilot_display import PILOT_INSTRUCTIONS, PilotDisplay, PilotPhase
 from protocols.recording import read_channel
 from protocols.runner import TestRunner
 from tests.conftest import short_frames
@@ -71,18 +75,68 @@ def _shown(recording: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return np.array(ks), {c: np.array(v) for c, v in cols.items()}
 
 
-def test_display_samples_are_the_latest_sample_of_each_fiftieth_of_a_second():
-    k = np.arange(0, 20 * FS)
-    got = np.flatnonzero(display_ticks(k, FS, 50))
-    want = np.array(sorted({int(np.floor(n * FS / 50)) for n in range(0, 20 * 50)}))
-    assert np.array_equal(got, want)
-    assert got.size == 1000 and set(np.diff(got)) == {10, 11}  # 512/50 = 10.24 samples
+class _Layer:
+    """What a display needs of a CAN layer: a tap, fed by the test."""
+
+    def add_data_tap(self, tap) -> None:
+        self.tap = tap
+
+    def remove_data_tap(self, tap) -> None:
+        pass
+
+
+class _Recorder:
+    """What a display needs of a run's recorder: its messages, kept."""
+
+    def __init__(self) -> None:
+        self.messages: list[tuple[str, int, dict]] = []
+
+    def write(self, topic: str, k: int, doc: dict) -> None:
+        self.messages.append((topic, k, doc))
+
+
+@pytest.mark.parametrize("batch_s", [0.0, 0.5])
+def test_display_samples_are_the_latest_sample_of_each_fiftieth_of_a_second(batch_s):
+    """Encoder frames (three samples each, among other streams' frames) in batches of random
+    length, one frame lost: a display sample at every ⌊n·512/50⌋ that arrived, with that
+    sample's angle, whether made as filed or in half-second batches."""
+    layer, cal = _Layer(), Calibration()
+    display = PilotDisplay(layer, cal, LeverParams(), PilotDisplayConfig(), FS,
+                           batch_s=batch_s)
+    recorder = _Recorder()
+    display.begin_run("r", load_definition("bdft"), PilotTask.POSITION, recorder=recorder)
+    n_frames = 20 * FS // 3
+    k = 3 * np.arange(n_frames)
+    counts = (1000 * np.sin(np.arange(3 * n_frames) / 50)).astype(np.int16).reshape(-1, 3)
+    lost = 1234
+    keep = np.arange(n_frames) != lost
+    enc = DATA_IDS.index(icd.ENC_DATA)
+    rng = np.random.default_rng(0)
+    start = 0
+    kept = np.flatnonzero(keep)
+    while start < kept.size:
+        stop = start + int(rng.integers(1, 40))
+        idx = kept[start:stop]
+        other = np.full(idx.size, DATA_IDS.index(icd.FORCE_DATA))
+        layer.tap(DataFrames(np.concatenate([np.full(idx.size, enc), other]),
+                             np.concatenate([k[idx], k[idx]]),
+                             np.concatenate([counts[idx], 0 * counts[idx]])))
+        start = stop
+    display.end_run()
+    ks = [k for _, _, doc in recorder.messages for k in doc["k"]]
+    coll = np.array([c for _, _, doc in recorder.messages for c in doc["collective"]])
+    assert {topic for topic, _, _ in recorder.messages} == {"/pilot_display"}
+    want = [n * FS // 50 for n in range(20 * 50) if n * FS // 50 < 3 * n_frames]
+    want = [t for t in want if t // 3 != lost]
+    assert ks == want
+    angle = np.degrees(counts.ravel()[want] * cal.angle_rad_per_count)
+    np.testing.assert_allclose(coll, angle / 44.0, rtol=1e-12)
 
 
 def test_rpctask_datagram_is_lidias_fourteen_big_endian_doubles():
-    rows = collective_rows([0.25, 0.75], 0.5, 0.45, 0.55)
-    datagrams = pack_rows(rows)
-    assert [len(d) for d in datagrams] == [112, 112]
+    payload = rpctask_datagrams([0.25, 0.75], 0.5, 0.45, 0.55)
+    datagrams = [payload[:112], payload[112:]]
+    assert len(payload) == 224
     fields = dict(zip(RPCTASK_FIELDS, struct.unpack(">14d", datagrams[1])))
     assert fields == {"pitch_ctrl": 0.5, "roll_ctrl": 0.5, "pwr_ctrl": 0.75,
                       "pitch_target": 0.5, "roll_target": 0.5, "pwr_target": 0.5,
@@ -91,6 +145,20 @@ def test_rpctask_datagram_is_lidias_fourteen_big_endian_doubles():
                       "low_bdr_coll": 0.45}
     # lidia's rpctask reads the first eight with unpack_from(">8d") and the borders at 64
     assert struct.unpack_from(">6d", datagrams[0], 64)[4:] == (0.55, 0.45)
+
+
+@pytest.mark.parametrize("sendmmsg", [True, False])
+def test_udp_display_sends_every_datagram_whole(sendmmsg, monkeypatch):
+    if not sendmmsg:
+        monkeypatch.setattr(rpctask, "_SENDMMSG", None)
+    listener = Listener()
+    display = UdpDisplay(f"udp://127.0.0.1:{listener.port}")
+    payload = rpctask_datagrams(np.linspace(0, 1, 150), 0.5, 0.4, 0.6)  # > one batch
+    assert display.send(payload)
+    time.sleep(0.2)
+    got = listener.close()
+    display.close()
+    assert display.sent == 150 and b"".join(got) == payload
 
 
 @pytest.mark.parametrize(("url", "why"), [
