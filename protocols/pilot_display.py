@@ -99,17 +99,29 @@ class Cue:
     task: str | None = None
     pilot_test: bool = False  #: the pilot holds the grip for the measurement
     acquire_at_k: int | None = None  #: earliest sample acquisition can start (ramping)
+    acquire_from_k: int | None = None  #: where acquisition started
+    acquire_s: float | None = None  #: how long it lasts at most, rig s (every average)
     averages: int | None = None
     of: int | None = None
-    rig_s_left: float | None = None
     detail: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {"phase": str(self.phase), "instruction": self.instruction,
                 "target_deg": self.target_deg, "band_deg": self.band_deg,
                 "run_id": self.run_id, "test": self.test, "task": self.task,
-                "averages": self.averages, "of": self.of, "rig_s_left": self.rig_s_left,
-                "detail": self.detail}
+                "averages": self.averages, "of": self.of, "detail": self.detail}
+
+    def timing(self, k: int, fs_hz: float) -> dict[str, float | None]:
+        """At sample ``k``: the rig seconds to the measurement (ramping), the share of it
+        done and the rig seconds left (acquiring; a precision stop may end it sooner)."""
+        countdown = progress = left = None
+        if self.phase is PilotPhase.RAMPING and self.acquire_at_k is not None:
+            countdown = max(0.0, (self.acquire_at_k - k) / fs_hz)
+        elif self.phase is PilotPhase.ACQUIRING and self.acquire_s and \
+                self.acquire_from_k is not None:
+            done_s = max(0.0, (k - self.acquire_from_k) / fs_hz)
+            progress, left = min(1.0, done_s / self.acquire_s), max(0.0, self.acquire_s - done_s)
+        return {"countdown_s": countdown, "progress": progress, "rig_s_left": left}
 
 
 class PilotDisplay:
@@ -190,10 +202,11 @@ class PilotDisplay:
         return PILOT_INSTRUCTIONS[task]
 
     def on_event(self, e: dict[str, Any]) -> None:
-        """A run event (state, control, progress): the cue follows it (from the samples
-        after the ones already filed)."""
-        self._show_frames()
+        """A run event (state, control, progress): the cue follows it (a new state from the
+        samples after the ones already filed)."""
         kind = e.get("type")
+        if kind == "state":
+            self._show_frames()
         with self._lock:
             cue = self._cue
             if cue.run_id is None:
@@ -205,6 +218,8 @@ class PilotDisplay:
                 if state is RunState.TARED or phase in (PilotPhase.RAMPING,):
                     changes["instruction"] = self._instruction(self._definition, self._task,
                                                                hands_off=False)
+                if state is RunState.ACQUIRING:
+                    changes["acquire_from_k"] = int(e.get("k", self._last_k))
                 if state is RunState.RAMPING:
                     d = self._definition
                     frames = d.excitation.ramp_frames + 1
@@ -221,8 +236,11 @@ class PilotDisplay:
                 at = max(cue.acquire_at_k or 0, self._last_k + frame_n)
                 self._set_cue(replace(cue, acquire_at_k=at))
             elif kind == "progress":
-                self._set_cue(replace(cue, averages=e.get("averages"), of=e.get("of"),
-                                      rig_s_left=e.get("rig_s_left")))
+                n, of, left = e.get("averages"), e.get("of"), e.get("rig_s_left")
+                total = cue.acquire_s
+                if total is None and None not in (n, of, left) and of > n:
+                    total = left * of / (of - n)  # every average's rig time
+                self._set_cue(replace(cue, averages=n, of=of, acquire_s=total))
             else:
                 return
             self._touch()
@@ -294,15 +312,9 @@ class PilotDisplay:
         """A new view (the lock held): the latest sample with the latest cue."""
         if self._view is not None:
             self._view = {**self._view, **self._cue_doc,
-                          "countdown_s": self._countdown_s(self._view["k"])}
+                          **self._cue.timing(self._view["k"], self.fs_hz)}
         self.version += 1
         self._changed.notify_all()
-
-    def _countdown_s(self, k: int) -> float | None:
-        at = self._cue.acquire_at_k
-        if self._cue.phase is not PilotPhase.RAMPING or at is None:
-            return None
-        return max(0.0, (at - k) / self.fs_hz)
 
     # -- the display samples (the filing thread) ---------------------------------------------
 
@@ -366,7 +378,7 @@ class PilotDisplay:
                           "theta0_deg": self.cal.theta0_deg,
                           "scale_deg": self.config.scale_deg,
                           "travel_deg": list(self.lever.travel_deg), **self._cue_doc,
-                          "countdown_s": self._countdown_s(k_last), "lost": False}
+                          **self._cue.timing(k_last, self.fs_hz), "lost": False}
             self.samples += ks.size
         sent_ok = True
         if self.udp is not None:

@@ -283,6 +283,7 @@ def test_the_cue_follows_the_run_and_says_the_task(tmp_path):
         display = session.open_display()
         phases: list[str] = []
         instructions: set[str] = set()
+        progress: list[tuple[float, float]] = []
 
         def watch(e: dict) -> None:
             _, view = display.view()
@@ -290,6 +291,8 @@ def test_the_cue_follows_the_run_and_says_the_task(tmp_path):
                 phases.append(view["phase"])
             if view is not None:
                 instructions.add(view["instruction"])
+                if view["phase"] == "acquiring" and view["progress"] is not None:
+                    progress.append((view["progress"], view["rig_s_left"]))
 
         runner = TestRunner(session.rig, session.operator, tmp_path, on_event=watch,
                             display=display)
@@ -303,3 +306,8 @@ def test_the_cue_follows_the_run_and_says_the_task(tmp_path):
     assert PILOT_INSTRUCTIONS["force"] in instructions
     assert "Let go of the grip" in instructions  # the tare, and the end
     assert final["band_deg"] is None and final["target_deg"] == 22.0  # force: no band
+    # acquiring: the share done grows to the end of the 2 × 5 s of records, the time left
+    # falls with it
+    done, left = np.array(progress).T
+    assert np.all(np.diff(done) >= 0) and done[-1] > 0.8 and done[0] < 0.2
+    np.testing.assert_allclose(done * 10.0 + left, 10.0, atol=1e-9)

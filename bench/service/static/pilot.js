@@ -76,7 +76,7 @@
     $("instruction").textContent = v.instruction || "";
     $("phase").textContent = phaseText(v);
     const fill = $("progress-fill");
-    const frac = v.phase === "acquiring" && v.of ? Math.min(1, (v.averages || 0) / v.of)
+    const frac = v.phase === "acquiring" && v.progress != null ? v.progress
       : v.phase === "done" || v.phase === "stopping" ? 1 : 0;
     fill.style.width = `${(frac * 100).toFixed(1)}%`;
     $("progress-bar").style.visibility = v.phase === "acquiring" || v.phase === "stopping"
