@@ -22,6 +22,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 __all__ = ["STANDARD_GRAVITY_M_S2", "LeverParams"]
 
 STANDARD_GRAVITY_M_S2 = 9.80665
+#: half the paper's lever travel (0–44° about θ0 = 22°): the travel of a lever that names none
+_HALF_TRAVEL_DEG = 22.0
 
 
 class LeverParams(BaseModel):
@@ -46,14 +48,15 @@ class LeverParams(BaseModel):
         None, ge=0, description="rotational spring stiffness k_ℓ; None means k·r²"
     )
     g_m_s2: float = Field(STANDARD_GRAVITY_M_S2, gt=0)
-    travel_deg: tuple[float, float] = Field(
-        (0.0, 44.0), description="the lever's travel above horizontal, bottom stop to top stop "
-        "(the paper's θ0 = 22° is its middle); the pilot's display scales the collective on it")
+    travel_deg: tuple[float, float] | None = Field(
+        None, description="the lever's travel above horizontal, bottom stop to top stop; the "
+        "pilot's display scales the collective on it. None: θ0 ± 22° (the paper's lever, "
+        "θ0 = 22° in the middle of 0–44°)")
 
     @model_validator(mode="after")
     def _statically_stable(self) -> LeverParams:
-        lo, hi = self.travel_deg
-        if not -90.0 < lo < self.theta0_deg < hi < 90.0:
+        lo, hi = self.travel_range_deg
+        if not -90.0 <= lo < self.theta0_deg < hi <= 90.0:
             raise ValueError(f"travel_deg {lo:g}–{hi:g}° must hold the reference angle "
                              f"θ0 = {self.theta0_deg:g}° strictly inside, within ±90°")
         if self.k_net_nm_per_rad <= 0:
@@ -67,10 +70,18 @@ class LeverParams(BaseModel):
     def theta0_rad(self) -> float:
         return math.radians(self.theta0_deg)
 
+    @property
+    def travel_range_deg(self) -> tuple[float, float]:
+        """The travel, bottom stop to top stop, above horizontal (``travel_deg``, or θ0 ± 22°
+        where it is not given)."""
+        if self.travel_deg is not None:
+            return self.travel_deg
+        return (self.theta0_deg - _HALF_TRAVEL_DEG, self.theta0_deg + _HALF_TRAVEL_DEG)
+
     def travel_fraction(self, angle_deg: ArrayLike) -> NDArray[np.float64]:
         """Where ``angle_deg`` (above horizontal) lies on the travel: 0 at the bottom stop,
         1 at the top stop (outside [0, 1] past a stop)."""
-        lo, hi = self.travel_deg
+        lo, hi = self.travel_range_deg
         return (np.asarray(angle_deg, dtype=float) - lo) / (hi - lo)
 
     @property

@@ -825,7 +825,8 @@ def demo(out: str = _OUT) -> None:
              pilot="", averages=None, record_s=None, overlap=None, level=None, signal=None,
              lines=None, match=None, precision_db=None, precision_deg=None, seed=0,
              realism="off", yes=False, out=out, sim_lever=None, task="relax",
-             exposure_limit=A8_ACTION_M_S2, combined=False)  # every option, by name
+             pilot_display=None, exposure_limit=A8_ACTION_M_S2,
+             combined=False)  # every option, by name
 
 
 if __name__ == "__main__":

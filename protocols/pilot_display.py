@@ -303,7 +303,7 @@ class PilotDisplay:
             self._marks = None
         else:
             band = cue.band_deg or 0.0
-            lo, hi = self.lever.travel_deg
+            lo, hi = self.lever.travel_range_deg
             self._marks = tuple((a - lo) / (hi - lo) for a in (
                 cue.target_deg, cue.target_deg - band if band else lo,
                 cue.target_deg + band if band else hi))
@@ -357,7 +357,7 @@ class PilotDisplay:
             self._emit(ticks, v[frame, offset] * self._deg_per_count)
 
     def _emit(self, ks: NDArray[np.int64], angles_deg: NDArray[np.float64]) -> None:
-        lo, hi = self.lever.travel_deg
+        lo, hi = self.lever.travel_range_deg
         coll = (angles_deg - lo) / (hi - lo)
         with self._lock:
             self._expire_end()
@@ -377,7 +377,7 @@ class PilotDisplay:
                           "angle_deg": float(angles_deg[-1]),
                           "theta0_deg": self.cal.theta0_deg,
                           "scale_deg": self.config.scale_deg,
-                          "travel_deg": list(self.lever.travel_deg), **self._cue_doc,
+                          "travel_deg": list(self.lever.travel_range_deg), **self._cue_doc,
                           **self._cue.timing(k_last, self.fs_hz), "lost": False}
             self.samples += ks.size
         sent_ok = True

@@ -180,7 +180,10 @@ def test_a_malformed_display_address_is_refused_naming_it(url, why):
 
 
 def test_the_lever_travel_holds_the_reference_angle():
+    assert LeverParams().travel_range_deg == (0.0, 44.0)  # the paper's lever
     assert LeverParams().travel_fraction(22.0) == 0.5
+    assert LeverParams(theta0_deg=10.0).travel_range_deg == (-12.0, 32.0)
+    assert LeverParams(travel_deg=(10.0, 50.0)).travel_fraction(20.0) == 0.25
     with pytest.raises(ValueError, match="travel_deg 25–44° must hold the reference angle"):
         LeverParams(travel_deg=(25.0, 44.0))
 
