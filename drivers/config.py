@@ -17,7 +17,7 @@ from icd import HOST_WATCHDOG_S
 from analysis.lever import LeverParams
 from icd.calibration import Calibration
 from icd.defaults import DEFAULT_MAVLINK_URL, FS_HZ
-from drivers.rpctask import parse_udp_url
+from drivers.rpctask import UdpUrl
 
 __all__ = ["PilotDisplayConfig", "RigConfig", "RigConfigError", "SafetyLimits", "load_lever",
            "load_rig_config"]
@@ -73,8 +73,8 @@ class PilotDisplayConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    udp: str | None = Field(None, description="the lab's display: udp://HOST:PORT or HOST:PORT "
-                            "(lidia rpctask's port is 5004 by default)")
+    udp: UdpUrl | None = Field(None, description="the lab's display: udp://HOST:PORT or "
+                               "HOST:PORT (lidia rpctask's port is 5004 by default)")
     rate_hz: int = Field(50, ge=10, le=200, description="datagrams and page updates per second "
                          "of rig time")
     band_deg: float = Field(1.0, gt=0, le=10.0, description="the position task's tolerance "
@@ -85,13 +85,6 @@ class PilotDisplayConfig(BaseModel):
                                   "no page open this long counts the page display as lost")
     page_required: bool | None = Field(None, description="count the page as the pilot's "
                                        "display; None: on an external (real) rig only")
-
-    @field_validator("udp")
-    @classmethod
-    def _udp_url(cls, url: str | None) -> str | None:
-        if url is not None:
-            parse_udp_url(url)
-        return url
 
 
 class RigConfig(BaseModel):

@@ -29,12 +29,14 @@ import os
 import socket
 import struct
 import sys
+from typing import Annotated
 from urllib.parse import urlsplit
 
 import numpy as np
 from numpy.typing import ArrayLike
+from pydantic import AfterValidator
 
-__all__ = ["RPCTASK", "RPCTASK_FIELDS", "RPCTASK_PORT", "UdpDisplay", "parse_udp_url",
+__all__ = ["RPCTASK", "RPCTASK_FIELDS", "RPCTASK_PORT", "UdpDisplay", "UdpUrl", "parse_udp_url",
            "rpctask_datagrams"]
 
 RPCTASK_FIELDS: tuple[str, ...] = (
@@ -137,6 +139,16 @@ def parse_udp_url(url: str) -> tuple[str, int]:
     if parts.path.strip("/") or parts.query or parts.fragment or parts.username:
         raise ValueError(f"pilot display {url!r}: only udp://HOST:PORT, nothing after it")
     return parts.hostname, port
+
+
+def _checked_udp_url(url: str) -> str:
+    parse_udp_url(url)
+    return url
+
+
+#: A configuration field holding a display's address, refused (naming it) unless
+#: :func:`parse_udp_url` reads it.
+UdpUrl = Annotated[str, AfterValidator(_checked_udp_url)]
 
 
 class UdpDisplay:

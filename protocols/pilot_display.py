@@ -151,6 +151,7 @@ class PilotDisplay:
         self._last_k = -1  # the last one made
         self._batch_n = round(batch_s * fs_hz)
         self._frames: list[tuple[NDArray[np.int64], NDArray[np.int16]]] = []
+        self._frames_lock = threading.Lock()  # taken before ``_lock``, never after
         self._view: dict[str, Any] | None = None
         self.version = 0
         self.samples = 0
@@ -325,13 +326,20 @@ class PilotDisplay:
         at = np.flatnonzero(frames.stream == self._enc_stream)
         if not at.size:
             return
-        self._frames.append((frames.k[at], frames.v[at]))
-        if int(frames.k[at[-1]]) - int(self._frames[0][0][0]) >= self._batch_n:
-            self._show_frames()
+        with self._frames_lock:
+            self._frames.append((frames.k[at], frames.v[at]))
+            if int(frames.k[at[-1]]) - int(self._frames[0][0][0]) >= self._batch_n:
+                self._show_taken()
 
     def _show_frames(self) -> None:
-        """The display samples the encoder frames taken so far hold (on the filing thread, or
-        on the run's, which files them in virtual time)."""
+        """The display samples the encoder frames taken so far hold (the run's thread: before
+        a new state, and at its end)."""
+        with self._frames_lock:
+            self._show_taken()
+
+    def _show_taken(self) -> None:
+        """The display samples of the encoder frames taken (``_frames_lock`` held: the filing
+        thread takes frames while the run's shows them)."""
         chunks, self._frames = self._frames, []
         if not chunks:
             return

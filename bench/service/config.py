@@ -6,10 +6,10 @@ import tomllib
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2
-from drivers.rpctask import parse_udp_url
+from drivers.rpctask import UdpUrl
 
 __all__ = ["ServiceConfig", "load_service_config", "with_overrides"]
 
@@ -37,19 +37,12 @@ class ServiceConfig(BaseModel):
     require_consent: bool | None = Field(None, description=(
         "refuse a pilot test without consent; None: on an external (real) rig only — the "
         "simulated rig's virtual pilots consent by construction"))
-    pilot_display: str | None = Field(None, description=(
+    pilot_display: UdpUrl | None = Field(None, description=(
         "the lab's lidia display, udp://HOST:PORT; default the rig configuration's "
         "[pilot_display] udp"))
     exposure_limit_a8_m_s2: float = Field(A8_ACTION_M_S2, gt=0, le=A8_LIMIT_M_S2, description=(
         "a subject's daily vibration exposure A(8) no run may take them past, m/s² (default: "
         "the 2002/44/EC action value; at most its limit value)"))
-
-    @field_validator("pilot_display")
-    @classmethod
-    def _display_url(cls, url: str | None) -> str | None:
-        if url is not None:
-            parse_udp_url(url)
-        return url
 
     @property
     def db_url(self) -> str:

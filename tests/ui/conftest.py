@@ -15,6 +15,16 @@ CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-q
                  "--disable-component-update", "--disable-sync"]
 
 
+def watched_page(ctx):
+    """A new page of ``ctx`` that keeps every console error and uncaught exception in
+    ``page.console_errors``, for the tests to assert on."""
+    page = ctx.new_page()
+    page.console_errors = []
+    page.on("console", lambda m: m.type == "error" and page.console_errors.append(m.text))
+    page.on("pageerror", lambda exc: page.console_errors.append(f"uncaught: {exc}"))
+    return page
+
+
 @pytest.fixture(scope="module")
 def browser():
     path = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -40,11 +50,7 @@ def page_as(browser, server, tmp_path):
     def open_page(role: str, width: int = 1280, height: int = 800):
         ctx = browser.new_context(viewport={"width": width, "height": height})
         contexts.append(ctx)
-        page = ctx.new_page()
-        # every console error and uncaught exception of the page, for the tests to assert on
-        page.console_errors = []
-        page.on("console", lambda m: m.type == "error" and page.console_errors.append(m.text))
-        page.on("pageerror", lambda exc: page.console_errors.append(f"uncaught: {exc}"))
+        page = watched_page(ctx)
         page.goto(server.url + "/")
         page.fill("input[name=token]", server.tokens[role])
         page.click("text=Sign in")

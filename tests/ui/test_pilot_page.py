@@ -14,6 +14,7 @@ from protocols.pilot_display import LET_GO, PILOT_INSTRUCTIONS
 from protocols.recording import read_channel
 from tests.service.conftest import LiveServer
 from tests.service.test_api import wait_state
+from tests.ui.conftest import watched_page
 
 #: the page's scale: ±5° about θ0 over the SVG's 1000 units, a 20-unit marker
 _SCALE_DEG, _H, _MARKER_H = 5.0, 1000.0, 20.0
@@ -28,10 +29,7 @@ def realtime_server(tmp_path_factory):
 
 def _sign_in(browser, server, role: str):
     ctx = browser.new_context(viewport={"width": 1920, "height": 1080})
-    page = ctx.new_page()
-    page.console_errors = []
-    page.on("console", lambda m: m.type == "error" and page.console_errors.append(m.text))
-    page.on("pageerror", lambda exc: page.console_errors.append(f"uncaught: {exc}"))
+    page = watched_page(ctx)
     page.goto(server.url + "/pilot")
     page.fill("input[name=token]", server.tokens[role])
     page.click("text=Show")
