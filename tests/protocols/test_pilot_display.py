@@ -5,6 +5,7 @@ they were made from, the display samples' times, bad addresses, and a display th
 from __future__ import annotations
 
 import json
+import re
 import socket
 import struct
 import threading
@@ -61,6 +62,11 @@ class Listener:
         self._thread.join(timeout=5)
         self.sock.close()
         return self.datagrams
+
+
+def _flat(output: str) -> str:
+    """A command's output without rich's panel borders and line breaks."""
+    return " ".join(re.sub("[│╭╮╰╯─]", " ", output).split())
 
 
 def _shown(recording: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -227,8 +233,36 @@ def test_a_malformed_display_is_refused_before_anything_moves(tmp_path):
     result = CliRunner().invoke(app, ["run", "bdft", "--pilot-display", "udp://127.0.0.1:0",
                                       "--sim-transport", "thread", "--out", str(tmp_path)])
     assert result.exit_code == 2
-    assert "--pilot-display" in result.output and "udp://127.0.0.1:0" in result.output
+    assert "--pilot-display" in _flat(result.output) and "udp://127.0.0.1:0" in result.output
     assert not list(tmp_path.glob("*.mcap"))
+
+
+@pytest.mark.parametrize("command", [
+    ["campaign"], ["study", "session", "study.toml", "--subject", "S1", "--session", "1",
+                   "--out", "study"]])
+def test_every_command_that_moves_a_seat_refuses_a_malformed_display(command, tmp_path):
+    result = CliRunner().invoke(app, [*command, "--pilot-display", "udp://127.0.0.1"])
+    assert result.exit_code == 2, result.output
+    said = _flat(result.output)
+    assert "--pilot-display" in said and "'udp://127.0.0.1': the port must be 1–65535" in said
+
+
+def test_an_aborted_run_tells_the_pilot_to_let_go(tmp_path):
+    with open_session(sim="fast") as session:
+        display = session.open_display()
+        abort = threading.Event()
+
+        def abort_when_acquiring(e: dict) -> None:
+            if e.get("state") == "acquiring":
+                abort.set()
+
+        runner = TestRunner(session.rig, session.operator, tmp_path,
+                            on_event=abort_when_acquiring, abort_event=abort, display=display)
+        d = short_frames(load_definition("bdft")).with_acquisition(averages=4)
+        result = runner.run(d, {}, "aborted", task="position")
+        _, view = display.view()
+    assert result.state == "aborted"
+    assert view["phase"] == "aborted" and view["instruction"] == "Let go of the grip"
 
 
 def _bdft_run(tmp_path: Path, **display) -> tuple:

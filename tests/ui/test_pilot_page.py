@@ -59,6 +59,12 @@ def test_the_pilot_page_follows_a_bdft_run(browser, realtime_server, tmp_path):
     op = server.client("operator")
     sid = op.post("/subjects", json={"code": "P1", "sex": "female", "age_years": 26,
                                      "mass_kg": 53, "height_m": 1.72}).json()["id"]
+    # kiosk: nothing to scroll, the words readable from 1 m (≥ 48 px)
+    assert page.evaluate("document.scrollingElement.scrollHeight <= window.innerHeight")
+    for part in ("#instruction", "#phase", "#readout"):
+        size = page.evaluate(f"parseFloat(getComputedStyle(document.querySelector('{part}'))"
+                             ".fontSize)")
+        assert size >= 48, (part, size)
     assert page.inner_text("#instruction") == ""  # no run: the lever alone
     assert page.evaluate("document.getElementById('target').getAttribute('visibility')") \
         == "hidden"
