@@ -22,6 +22,7 @@ app = typer.Typer(
     help="bdft-bench: acquisition service of the collective-lever BDFT test bench.",
     no_args_is_help=True,
     add_completion=False,
+    rich_markup_mode=None,  # help texts name TOML tables, [lever]: not rich's markup
 )
 console = Console(width=120)
 
