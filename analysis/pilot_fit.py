@@ -2,10 +2,14 @@
 
 Frequency-domain weighted least squares: the residual of each line is the complex misfit of
 both FRFs, real and imaginary parts, divided by that line's standard deviation (from the
-estimator's own variance), so a noisy line counts less. Levenberg–Marquardt in parameters
-scaled to order one. The 95 % intervals come from the Jacobian at the solution,
-``C = s² (JᵀJ)⁻¹`` with ``s²`` the reduced χ², evaluated through the singular values so that a
-direction the data do not reach gives an infinite variance instead of a small one.
+estimator's own variance), so a noisy line counts less. Least squares in parameters
+scaled to order one, solved by ``scipy.optimize.least_squares`` (trust region reflective);
+the fit is *converged* only when the solver met one of its tolerances, and says why it
+stopped. The 95 % intervals come from the Jacobian at the solution, ``C = max(s², 1)
+(JᵀJ)⁻¹`` with ``s²`` the reduced χ² (as the impedance fit's: the estimator's variances
+scaled up when the misfit says they are too small, never down), evaluated through the singular
+values so that a direction the data do not reach gives an infinite variance instead of a
+small one.
 
 Fitted: the intrinsic arm stiffness and damping, the hand's effective mass, the spine mode's
 frequency and damping, and the reflex gains. Fixed, and reported as fixed: the torso mass
@@ -29,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats
+from scipy import optimize, stats
 
 from analysis.pilot_model import PilotParams, h_adm, h_b2fol
 
@@ -66,8 +70,9 @@ class PilotFit:
     parameters: dict[str, FittedParameter]
     covariance: NDArray[np.float64]  #: of :data:`FIT_PARAMETERS`, SI units squared
     chi2_reduced: float
-    iterations: int
-    converged: bool
+    iterations: int  #: residual evaluations the solver made
+    converged: bool  #: the solver met a tolerance (not: it ran out of evaluations)
+    stop: str  #: why it stopped, as the solver says
     #: FRF name → band name → rms misfit (dB in gain, degrees in phase)
     residual: dict[str, dict[str, dict[str, float]]]
     fixed: dict[str, tuple[float, str]]
@@ -80,7 +85,7 @@ class PilotFit:
             "fixed": {n: {"value": v, "why": why} for n, (v, why) in self.fixed.items()},
             "covariance": self.covariance.tolist(), "names": list(FIT_PARAMETERS),
             "chi2_reduced": self.chi2_reduced, "iterations": self.iterations,
-            "converged": self.converged, "residual": self.residual,
+            "converged": self.converged, "stop": self.stop, "residual": self.residual,
         }
 
 
@@ -97,6 +102,10 @@ def _residuals(x: NDArray, scale: NDArray, start: PilotParams, f: NDArray, grip_
     adm, b2fol = _model(f, _with(start, x * scale), grip_arm_m)
     r = np.concatenate([(adm - data[0]) / sigma[0], (b2fol - data[1]) / sigma[1]])
     return np.concatenate([r.real, r.imag])
+
+
+#: the solver's own finite differences (the covariance's Jacobian is :func:`_jacobian`'s)
+_JACOBIAN = "2-point"
 
 
 def _jacobian(x: NDArray, r0: NDArray, fun) -> NDArray:
@@ -148,35 +157,21 @@ def fit_pilot(freq_hz: ArrayLike, adm: ArrayLike, adm_variance: ArrayLike, b2fol
     def fun(x: NDArray) -> NDArray:
         return _residuals(x, scale, start, f, grip_arm_m, data, sigma)
 
-    x = p0 / scale
-    r = fun(x)
-    cost, lam, converged, it = float(r @ r), 1e-3, False, 0
-    for it in range(1, max_iterations + 1):
-        jac = _jacobian(x, r, fun)
-        g, a = jac.T @ r, jac.T @ jac
-        while True:
-            step = np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), -g)
-            r_new = fun(x + step)
-            cost_new = float(r_new @ r_new)
-            if np.isfinite(cost_new) and cost_new < cost:
-                break
-            lam *= 10.0
-            if lam > 1e12:
-                break
-        if lam > 1e12:
-            converged = True  # no step lowers the cost: a minimum to working precision
-            break
-        improvement = (cost - cost_new) / max(cost, 1e-300)
-        x, r, cost, lam = x + step, r_new, cost_new, max(lam / 10.0, 1e-12)
-        if improvement < 1e-10 and np.max(np.abs(step)) < 1e-8:
-            converged = True
-            break
+    sol = optimize.least_squares(fun, p0 / scale, jac=_JACOBIAN, method="trf",
+                                 x_scale=1.0, max_nfev=max_iterations * (p0.size + 1),
+                                 ftol=1e-12, xtol=1e-10, gtol=1e-10)
+    x, r = sol.x, sol.fun
+    cost = float(r @ r)
+    converged = bool(sol.success and sol.status > 0)  # 0: it ran out of evaluations
     jac = _jacobian(x, r, fun)
     dof = max(r.size - x.size, 1)
     s2 = cost / dof
+    # as the impedance fit's (analysis.prediction.fit_impedance): the weights are the
+    # estimator's variances, scaled up by a χ² that says they are too small, never down
+    spread = max(s2, 1.0)
     _, sv, vt = np.linalg.svd(jac, full_matrices=False)
     null = sv <= _RANK_TOL * sv[0]
-    cov_x = (vt[~null].T / sv[~null] ** 2) @ vt[~null] * s2
+    cov_x = (vt[~null].T / sv[~null] ** 2) @ vt[~null] * spread
     # a parameter with a component on a direction the data do not reach has no finite bound
     reached = ~np.any(np.abs(vt[null]) > 1e-6, axis=0)
     values = x * scale
@@ -195,7 +190,7 @@ def fit_pilot(freq_hz: ArrayLike, adm: ArrayLike, adm_variance: ArrayLike, b2fol
     model = _model(f, pilot, grip_arm_m)
     return PilotFit(
         pilot=pilot, parameters=params, covariance=cov, chi2_reduced=float(s2),
-        iterations=it, converged=converged,
+        iterations=int(sol.nfev), converged=converged, stop=str(sol.message),
         residual={"h_adm": _band_misfit(f, model[0], data[0], bands),
                   "h_b2fol": _band_misfit(f, model[1], data[1], bands)},
         fixed={n: (float(getattr(start, n)), why) for n, why in FIXED_PARAMETERS.items()})
