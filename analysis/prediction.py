@@ -281,6 +281,26 @@ def _draw(x: LineErrors, n: int, rng: np.random.Generator) -> NDArray[np.complex
     return x.value + (e[..., 0] + 1j * e[..., 1]) * scale
 
 
+def _draw_pair(g: LineErrors, f: LineErrors, cross: NDArray[np.float64], n: int,
+               rng: np.random.Generator) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+    """``n`` joint draws of ``g`` and ``f`` whose (Re, Im) cross-covariance per line is
+    ``cross`` (lines × 2 × 2, ``E[δg δfᵀ]``): one Gaussian of the 4 × 4 covariance per line
+    (its negative eigenvalues, an estimate's noise, clipped to zero), scaled per draw by one
+    ``sqrt(ν/χ²_ν)`` with ν the smaller of the two degrees of freedom."""
+    lines = g.value.size
+    cov = np.zeros((lines, 4, 4))
+    cov[:, :2, :2], cov[:, 2:, 2:] = g.cov, f.cov
+    cov[:, :2, 2:], cov[:, 2:, :2] = cross, np.swapaxes(cross, 1, 2)
+    w, v = np.linalg.eigh(cov)
+    factor = v * np.sqrt(np.clip(w, 0.0, None))[:, None, :]
+    e = np.einsum("lab,nlb->nla", factor, rng.standard_normal((n, lines, 4)))
+    dof = np.minimum(np.where(np.isfinite(g.dof), g.dof, 1e12),
+                     np.where(np.isfinite(f.dof), f.dof, 1e12))
+    scale = np.sqrt(dof / rng.chisquare(dof, size=(n, lines)))
+    return (g.value + (e[..., 0] + 1j * e[..., 1]) * scale,
+            f.value + (e[..., 2] + 1j * e[..., 3]) * scale)
+
+
 def _intervals(draws: NDArray[np.complex128], center: NDArray[np.complex128]) -> McIntervals:
     r = np.quantile(np.abs(draws - center), 0.95, axis=0)
     gain = np.quantile(np.abs(draws), [0.025, 0.975], axis=0)
@@ -290,12 +310,18 @@ def _intervals(draws: NDArray[np.complex128], center: NDArray[np.complex128]) ->
 
 
 def monte_carlo(g0: LineErrors, f0: LineErrors, change: LeverChange, freq_hz: ArrayLike, *,
-                n: int = 10_000, seed: int = 0) -> dict[str, McIntervals]:
+                n: int = 10_000, seed: int = 0,
+                joint_g0_f0: NDArray[np.float64] | None = None) -> dict[str, McIntervals]:
     """The direct route's G₁ and F₁ over ``n`` draws of the inputs from the distributions of
-    the first-order analysis (ΔZ from its fits' Gaussian when fitted)."""
+    the first-order analysis (ΔZ from its fits' Gaussian when fitted); G₀ and F₀ drawn
+    together where ``joint_g0_f0`` gives their cross-covariance (one run measured both, the
+    combined test), else independently."""
     f = np.asarray(freq_hz, dtype=float)
     rng = np.random.default_rng(seed)
-    gd, fd = _draw(g0, n, rng), _draw(f0, n, rng)
+    if joint_g0_f0 is None:
+        gd, fd = _draw(g0, n, rng), _draw(f0, n, rng)
+    else:
+        gd, fd = _draw_pair(g0, f0, np.asarray(joint_g0_f0, dtype=float), n, rng)
     if change.cov is None:
         dz = change.delta_z(f)[None, :]
     else:

@@ -148,21 +148,23 @@ def run_prediction(inputs: PredictionInputs, change: LeverChange, *, mc_draws: i
     freq = inputs.check()
     change.check_stable(inputs.bdft.lever)
     g0, f0 = line_errors(inputs.bdft.frf), line_errors(inputs.fdft.frf)
-    p = predict(g0, f0, change, freq, joint_g0_f0=_joint(inputs))
-    mc = monte_carlo(g0, f0, change, freq, n=mc_draws, seed=seed) if mc_draws else {}
+    joint = _joint(inputs)
+    p = predict(g0, f0, change, freq, joint_g0_f0=joint)
+    mc = monte_carlo(g0, f0, change, freq, n=mc_draws, seed=seed,
+                     joint_g0_f0=joint) if mc_draws else {}
     return Prediction(p.freq_hz, p.h_bdft, p.h_fdft, p.kappa, p.change, p.route, mc)
 
 
 def agreement(p: Prediction, direct: AnyFRF) -> dict[str, Any]:
     """Per band: max and median |Δ| of gain (dB) and phase (°) between the predicted and a
-    directly measured H_BDFT, and the share of lines where |predicted − direct| is within the
-    sum of the two 95 % radii."""
+    directly measured H_BDFT, and the share of lines where |predicted − direct| is within
+    √(r₁² + r₂²) of the two 95 % radii (two independent errors; their sum would be looser)."""
     if direct.freq_hz.shape != p.freq_hz.shape or not np.allclose(direct.freq_hz, p.freq_hz):
         raise ValueError("the direct measurement is on another frequency grid")
     pred, meas = p.h_bdft.hv, direct.hv
     d_db = 20 * np.log10(np.abs(pred) / np.abs(meas))
     d_deg = np.degrees(np.angle(pred / meas))
-    inside = np.abs(pred - meas) <= p.h_bdft.ci95_radius() + direct.ci95_radius()
+    inside = np.abs(pred - meas) <= np.hypot(p.h_bdft.ci95_radius(), direct.ci95_radius())
     out = {}
     for name, lo, hi in DEFAULT_BANDS_HZ:
         m = (p.freq_hz >= lo - 1e-9) & (p.freq_hz <= hi + 1e-9)

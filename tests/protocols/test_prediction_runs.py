@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy import stats
 from typer.testing import CliRunner
 
 from analysis.decomposition import decompose
@@ -23,6 +24,13 @@ from protocols.runner import TestRunner
 from tests.test_prediction import OLD, REDESIGNS, redesign
 
 AVERAGES = 8
+
+
+def coverage_floor(n_lines: int) -> float:
+    """The share of lines inside their 95 % region that a correct error analysis falls below
+    only 2.5 % of the time (binomial): asked for 95 % itself, a right estimate would fail
+    about half the time on a band of 71 lines."""
+    return float(stats.binom.ppf(0.025, n_lines, 0.95)) / n_lines
 
 
 def _run(out, test, *, lever=None, seed=0, signal=None, averages=AVERAGES):
@@ -63,7 +71,7 @@ def test_each_redesign_predicted_then_measured_agrees_within_both_bands(measured
     direct = read_input("h_bdft", measured["new"][name])
     assert direct.lever == redesign(**REDESIGNS[name])
     whole = agreement(p, direct.frf)["0.5-7.5 Hz"]
-    assert whole["inside_share"] >= 0.95, whole
+    assert whole["inside_share"] >= coverage_floor(whole["n_lines"]), whole
     # first order and Monte Carlo agree on the half-widths wherever κ < 10
     calm = p.kappa < 10
     for frf in ("h_bdft", "h_fdft"):
@@ -95,9 +103,20 @@ def test_from_the_combined_tests_two_frfs_with_their_cross_covariance(measured):
                               read_input("h_fdft", measured["fdbt"]["h_fdft"]))
     assert inputs.bdft.frf.estimator == "mimo-interleaved"
     change = LeverChange.between(OLD, redesign(**REDESIGNS["all four"]))
-    p = run_prediction(inputs, change, mc_draws=0)
+    p = run_prediction(inputs, change, mc_draws=4000)
     direct = load_frf(measured["new"]["all four"])
-    assert agreement(p, direct)["0.5-7.5 Hz"]["inside_share"] >= 0.95
+    whole = agreement(p, direct)["0.5-7.5 Hz"]
+    assert whole["inside_share"] >= coverage_floor(whole["n_lines"]), whole
+    # the cross-covariance matters here, and both error analyses take it: the first-order
+    # radius with it differs from the one without, and the Monte Carlo follows the former
+    g0, f0 = line_errors(inputs.bdft.frf), line_errors(inputs.fdft.frf)
+    apart = predict(g0, f0, change, p.freq_hz).h_bdft.ci95_radius()
+    together = p.h_bdft.ci95_radius()
+    assert np.median(np.abs(together / apart - 1)) > 0.05
+    mc_apart = monte_carlo(g0, f0, change, p.freq_hz, n=4000).get("h_bdft").radius95
+    assert np.median(np.abs(p.mc["h_bdft"].radius95 / together - 1)) < \
+        np.median(np.abs(mc_apart / together - 1))
+    assert np.median(np.abs(p.mc["h_bdft"].radius95 / together - 1)) < 0.1
 
 
 def test_from_a_prototypes_cd_run(measured):
@@ -113,8 +132,8 @@ def test_from_a_prototypes_cd_run(measured):
                             sd):
         assert abs(got - want) < 4 * s + 1e-9, (got, want, s)
     p = run_prediction(_inputs(measured), change, mc_draws=0)
-    assert agreement(p, load_frf(measured["new"]["all four"]))["0.5-7.5 Hz"][
-        "inside_share"] >= 0.95
+    whole = agreement(p, load_frf(measured["new"]["all four"]))["0.5-7.5 Hz"]
+    assert whole["inside_share"] >= coverage_floor(whole["n_lines"]), whole
 
 
 def test_the_command_writes_a_prediction_every_frf_reader_reads(measured, tmp_path):
@@ -132,7 +151,8 @@ def test_the_command_writes_a_prediction_every_frf_reader_reads(measured, tmp_pa
         frf = load_frf(json.dumps(doc[name]))
         assert frf.estimator == "prediction" and frf.hv.size == len(doc["freq_hz"])
     assert doc["inputs"]["h_bdft"]["run"] and doc["change"]["d_damping_nms"] > 0
-    assert doc["comparison"]["0.5-7.5 Hz"]["inside_share"] >= 0.95
+    whole = doc["comparison"]["0.5-7.5 Hz"]
+    assert whole["inside_share"] >= coverage_floor(whole["n_lines"]), whole
     assert "data:image/png;base64," in (tmp_path / "p" / "lever.prediction.html").read_text()
 
 
