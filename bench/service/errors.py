@@ -11,6 +11,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import BaseRoute, Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from bench.service.manager import RunsApart
 from bench.service.schemas import ErrorItem, ErrorOut
 
 __all__ = ["MAX_BODY_BYTES", "BodyLimit", "error_response", "install_error_handlers"]
@@ -99,6 +100,11 @@ async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
     return error_response(exc.status_code, str(exc.detail), headers=headers or None)
 
 
+async def _apart(request: Request, exc: RunsApart) -> JSONResponse:
+    return error_response(409, str(exc))
+
+
 def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, _invalid)
     app.add_exception_handler(StarletteHTTPException, _http)
+    app.add_exception_handler(RunsApart, _apart)  # runs that cannot be combined: 409

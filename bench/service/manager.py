@@ -22,6 +22,7 @@ from mcap.reader import make_reader
 
 from analysis.exposure import daily_a8, daily_vdv, exposure
 from analysis.frf_io import load_frf
+from analysis.lever import LeverParams
 from bench.catalog import Catalog, RunRow, RunRowState
 from bench.service.config import ServiceConfig
 from bench.session import Session, open_session
@@ -42,7 +43,8 @@ from protocols.states import RunState
 from protocols.version import SOFTWARE_VERSION
 from sim_hw.model.params import Subject
 
-__all__ = ["DROP", "Busy", "EventHub", "LiveRun", "PreconditionFailed", "RunManager"]
+__all__ = ["DROP", "TOGETHER_FIELDS", "Busy", "EventHub", "LiveRun", "PreconditionFailed",
+           "RunManager", "RunsApart", "check_together"]
 
 log = logging.getLogger(__name__)
 
@@ -360,7 +362,7 @@ class RunManager:
         return op.pending if isinstance(op, ConfirmedOperator) else None
 
     def decomposition_ready(self, subject_id: int) -> bool:
-        done = {r.test for r in self.catalog.runs(subject_id) if r.state == RunRowState.DONE}
+        done = set(self.latest_runs(subject_id))
         return any(set(tests) <= done for tests in PROTOCOLS.values())
 
     def exact_decomposition(self, freq_hz: list[float]) -> dict[str, dict] | None:
@@ -399,27 +401,30 @@ class RunManager:
             "current_run": self._current["id"] if self.busy else None,
         }
 
-    def latest_runs(self, subject_id: int) -> dict[str, RunResult]:
-        """The subject's latest done run of each test, with its FRF(s) read back."""
-        out: dict[str, RunResult] = {}
+    def latest_runs(self, subject_id: int) -> dict[str, RunRow]:
+        """The subject's latest done and valid run of each test whose FRF files are there."""
+        out: dict[str, RunRow] = {}
         for row in self.catalog.runs(subject_id):
-            if row.state != RunRowState.DONE:
+            if row.state != RunRowState.DONE or not row.valid:
                 continue
-            names = (row.summary or {}).get("frfs") or [f"h_{row.test}"]
-            files = {name: _frf_file(row, name) for name in names}
-            if not all(p is not None and p.exists() for p in files.values()):
-                continue
-            out[row.test] = RunResult(f"run-{row.id}-{row.test}", row.test, RunState.DONE,
-                                      frfs={name: load_frf(Path(p)) for name, p in files.items()})
+            if all(p is not None and p.exists() for p in _frf_files(row).values()):
+                out[row.test] = row
         return out
 
     def decomposition(self, subject_id: int) -> CampaignResult | None:
-        """The decomposition of the subject's latest runs: the four separate tests if all are
-        done, else the combined protocol's three; None if neither is complete."""
-        runs = self.latest_runs(subject_id)
+        """The decomposition of the subject's latest done and valid runs: the four separate
+        tests if all are there, else the combined protocol's three; None if neither is
+        complete. :class:`RunsApart` when they do not belong together (another task, lever
+        or study session)."""
+        rows = self.latest_runs(subject_id)
         for protocol, tests in PROTOCOLS.items():
-            if set(tests) <= set(runs):
-                result = CampaignResult(runs={t: runs[t] for t in tests}, protocol=protocol)
+            if set(tests) <= set(rows):
+                chosen = [rows[t] for t in tests]
+                check_together(chosen)
+                runs = {r.test: RunResult(f"run-{r.id}-{r.test}", r.test, RunState.DONE,
+                                          frfs={n: load_frf(p) for n, p in
+                                                _frf_files(r).items()}) for r in chosen}
+                result = CampaignResult(runs=runs, protocol=protocol)
                 decompose_runs(result)
                 return result
         return None
@@ -434,6 +439,40 @@ class RunManager:
             return None
         return Subject(sex=row.sex, age_years=row.age_years, mass_kg=row.mass_kg,
                        height_m=row.height_m)
+
+
+#: What every run one decomposition combines must share (the task: its pilot tests only).
+TOGETHER_FIELDS = ("task", "lever_name", "lever", "study", "session")
+
+
+class RunsApart(Exception):
+    """Runs asked to be combined that do not belong together; the message names both and
+    the field that differs."""
+
+
+def check_together(rows: list[RunRow]) -> None:
+    """Refuse (:class:`RunsApart`) runs that differ in any of :data:`TOGETHER_FIELDS`:
+    a decomposition of one subject's tests is of one task, one lever (name and parameters)
+    and, inside a study, one session."""
+    def value(row: RunRow, name: str) -> Any:
+        v = getattr(row, name)
+        # a lever filed before a field existed is that field's default
+        return LeverParams.model_validate(v) if name == "lever" and v is not None else v
+
+    for name in TOGETHER_FIELDS:
+        have = [r for r in rows if name != "task" or load_definition(r.test).needs_task]
+        for other in have[1:]:
+            a, b = value(have[0], name), value(other, name)
+            if a != b:
+                raise RunsApart(f"run {have[0].id} ({have[0].test}) and run {other.id} "
+                                f"({other.test}) do not belong together: {name} {a!r} "
+                                f"against {b!r}")
+
+
+def _frf_files(row: RunRow) -> dict[str, Path | None]:
+    """Each of the run's FRFs and its file."""
+    names = (row.summary or {}).get("frfs") or [f"h_{row.test}"]
+    return {name: _frf_file(row, name) for name in names}
 
 
 def _readable(path: Path) -> bool:

@@ -142,6 +142,21 @@ def test_decomposition_and_report_after_four_tests(live):
     assert adm[0] < 0
     html = op.get(f"/subjects/{sid}/report")
     assert html.status_code == 200 and html.text.count("data:image/png") == 5
+    # a B2FOL of another task is the latest: the runs no longer belong together
+    other = op.post("/runs", json={"test": "b2fol", "subject_id": sid, "task": "position",
+                                   **SHORT}).json()["id"]
+    assert wait_state(op, other, {"done", "aborted", "failed"})["state"] == "done"
+    first = min(r["id"] for r in op.get("/runs", params={"subject": SUBJECT["code"],
+                                                          "test": "fdft"}).json())
+    for path in ("decomposition", "report"):
+        r = op.get(f"/subjects/{sid}/{path}")
+        assert r.status_code == 409, r.text
+        assert r.json()["detail"] == (f"run {first} (fdft) and run {other} (b2fol) do not "
+                                      "belong together: task 'relax' against 'position'")
+    # invalidated, it is left out: the four that belong together are combined again
+    assert op.post(f"/runs/{other}/validity", json={"valid": False, "reason": "wrong task"}
+                   ).status_code == 200
+    assert op.get(f"/subjects/{sid}/decomposition").json()["h_adm"]["re"] == doc["h_adm"]["re"]
 
 
 def test_the_service_runs_its_rig_in_a_process_and_ends_it_on_stop(tmp_path):
