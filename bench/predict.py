@@ -82,25 +82,61 @@ def input_from_document(role: str, doc: dict[str, Any], where: Path) -> Input:
     return Input(role, p, frf, doc.get("run") or {})
 
 
+#: The FRF a prediction takes for each role, from a separate campaign's runs or the
+#: combined one's.
+_CAMPAIGN_FRFS = {"h_bdft": (("bdft", "h_bdft"), ("fdbt", "h_bdft")),
+                  "h_fdft": (("fdft", "h_fdft"), ("fdbt", "h_fdft")),
+                  "h_cd": (("cd", "h_cd"),)}
+#: What the runs of one campaign share (the task: its pilot tests only).
+_SHARED = ("subject", "task", "lever")
+
+
 def campaign_inputs(folder: str | Path) -> dict[str, Input]:
     """H_BDFT, H_FDFT and H_CD of the newest campaign in ``folder`` (separate tests, or the
-    combined test's two FRFs)."""
+    combined test's two FRFs), paired by what each FRF file says of its run — the campaign
+    it was filed under, or, written before runs said so, its run's id less the test — never
+    by the files' names. ``ValueError`` when the newest campaign lacks one, or when its runs
+    differ in subject, task or lever (naming both)."""
     d = Path(folder)
     if not d.is_dir():
         raise ValueError(f"{d}: no such campaign folder")
+    campaigns: dict[str, dict[tuple[str, str], tuple[Path, dict[str, Any]]]] = {}
+    for path in sorted(d.glob("*.frf.json")):
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{path}: not an FRF file ({exc})") from None
+        run = doc.get("run") or {}
+        test, name = run.get("test"), doc.get("name") or f"h_{run.get('test')}"
+        if not test or not run.get("id"):
+            continue  # not a run's FRF (a prediction, an export)
+        key = (run.get("context") or {}).get("campaign") or \
+            str(run["id"]).removesuffix(f"-{test}")
+        campaigns.setdefault(key, {})[(test, name)] = (path, doc)
+    ready = {key: files for key, files in campaigns.items()
+             if all(any(f in files for f in _CAMPAIGN_FRFS[r]) for r in ("h_bdft", "h_fdft"))}
+    if not ready:
+        raise ValueError(f"{d}: no campaign with both an H_BDFT and an H_FDFT (a campaign's "
+                         "BDFT and FDFT runs, or the combined test's)")
+    files = ready[max(ready, key=lambda k: max(doc["run"].get("started_at") or ""
+                                               for _, doc in ready[k].values()))]
+    chosen = {role: next(files[f] for f in want if f in files)
+              for role, want in _CAMPAIGN_FRFS.items() if any(f in files for f in want)}
+    _check_one_campaign(chosen)
+    return {role: input_from_document(role, doc, path) for role, (path, doc) in chosen.items()}
 
-    def newest(pattern: str) -> Path | None:
-        files = sorted(d.glob(pattern))
-        return files[-1] if files else None
 
-    found = {"h_bdft": newest("*-fdbt.h_bdft.frf.json") or newest("*-bdft.frf.json"),
-             "h_fdft": newest("*-fdbt.h_fdft.frf.json") or newest("*-fdft.frf.json"),
-             "h_cd": newest("*-cd.frf.json")}
-    missing = [role for role in ("h_bdft", "h_fdft") if found[role] is None]
-    if missing:
-        raise ValueError(f"{d}: no FRF file for {', '.join(missing)} (a campaign's "
-                         "<run>-bdft.frf.json / <run>-fdft.frf.json, or the combined test's)")
-    return {role: read_input(role, p) for role, p in found.items() if p is not None}
+def _check_one_campaign(chosen: dict[str, tuple[Path, dict[str, Any]]]) -> None:
+    for field in _SHARED:
+        have = [(path, doc["run"].get(field)) for path, doc in chosen.values()
+                if field != "task" or doc["run"].get("task") is not None]  # hands-off: none
+        if field == "lever":
+            have = [(p, LeverParams.model_validate(v) if isinstance(v, dict) else v)
+                    for p, v in have]
+        for path, value in have[1:]:
+            if value != have[0][1]:
+                raise ValueError(f"{have[0][0].name} and {path.name} are not of one "
+                                 f"campaign: {field} {have[0][1]!r} against {value!r}")
 
 
 def change_from_cd(old_cd: Input, new_cd: Input, d_static_moment_kgm: float,

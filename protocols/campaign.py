@@ -142,11 +142,13 @@ def run_campaign(runner: TestRunner, definitions: dict[str, TestDefinition],
                  ) -> CampaignResult:
     """Run the protocol's tests (:data:`PROTOCOLS`); stop at the first that does not finish;
     decompose and write ``decomposition.json``. The pilot tests run with ``task``; every run
-    is filed with ``context``. The caller draws the report (:func:`bench.report.write_report`)."""
+    is filed with ``context`` and the campaign's name, ``run_prefix`` (``campaign``). The caller draws the report (:func:`bench.report.write_report`)."""
     if protocol not in PROTOCOLS:
         raise ValueError(f"unknown campaign protocol {protocol!r}: one of {', '.join(PROTOCOLS)}")
     result = CampaignResult(protocol=protocol, notes=list(notes))
     out = runner.out_dir
+    # the campaign each run belongs to: what pairs its FRFs again (bench predict --campaign)
+    context = {**(context or {}), "campaign": run_prefix}
     for test in PROTOCOLS[protocol]:
         if on_test:
             on_test(test)

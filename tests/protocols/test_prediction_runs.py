@@ -5,6 +5,7 @@ from the combined test's two FRFs and from a prototype's CD run; bad input refus
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +17,8 @@ from analysis.frf_io import load_frf
 from analysis.line_errors import line_errors
 from analysis.prediction import LeverChange, monte_carlo, predict, predict_via_decomposition
 from bench.cli import app
-from bench.predict import (PredictionInputs, agreement, change_from_cd, read_input,
-                           run_prediction)
+from bench.predict import (PredictionInputs, agreement, campaign_inputs, change_from_cd,
+                           read_input, run_prediction)
 from bench.session import open_session
 from protocols.definition import load_definition
 from protocols.runner import TestRunner
@@ -206,3 +207,33 @@ def test_monte_carlo_draws_are_reproducible(measured):
     a = monte_carlo(g0, f0, change, inputs.bdft.frf.freq_hz, n=500, seed=3)
     b = monte_carlo(g0, f0, change, inputs.bdft.frf.freq_hz, n=500, seed=3)
     np.testing.assert_array_equal(a["h_bdft"].radius95, b["h_bdft"].radius95)
+
+
+def _file_as(src: Path, folder: Path, name: str, **run: object) -> Path:
+    """``src``'s FRF file copied to ``folder/name`` with its run document changed."""
+    doc = json.loads(Path(src).read_text())
+    doc["run"] = {**doc["run"], **run}
+    path = folder / name
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_a_campaign_folder_is_paired_by_its_runs_not_by_file_names(measured, tmp_path):
+    """Two campaigns in one folder, named so that sorting the names would pair the newer
+    BDFT with the older FDFT: the FRFs are paired by the campaign their runs say."""
+    old = measured["old"]
+    a = {"context": {"campaign": "A"}, "started_at": "2026-12-01T10:00:00+0000"}
+    b = {"context": {"campaign": "B"}, "started_at": "2026-12-02T10:00:00+0000"}
+    _file_as(old["bdft"], tmp_path, "z-bdft.frf.json", **a)
+    newest_bdft = _file_as(old["bdft"], tmp_path, "a-bdft.frf.json", **b)
+    _file_as(old["fdft"], tmp_path, "z-fdft.frf.json", **b)
+    _file_as(old["fdft"], tmp_path, "a-fdft.frf.json", **a)
+    got = campaign_inputs(tmp_path)
+    assert got["h_bdft"].path == newest_bdft
+    assert got["h_fdft"].path.name == "z-fdft.frf.json"
+    assert {got[r].run["context"]["campaign"] for r in ("h_bdft", "h_fdft")} == {"B"}
+    # one campaign whose runs held the pilot to other tasks is refused, naming both
+    _file_as(old["fdft"], tmp_path, "z-fdft.frf.json", task="position", **b)
+    with pytest.raises(ValueError, match=r"a-bdft.frf.json and z-fdft.frf.json are not of one "
+                       r"campaign: task 'relax' against 'position'"):
+        campaign_inputs(tmp_path)
