@@ -1,4 +1,5 @@
-"""Read a TOML file into a pydantic model, every error naming the file and the key."""
+"""Read a TOML file into a pydantic model, every error naming the file, the key and the
+value."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from pathlib import Path
 from typing import TypeVar
 
 from pydantic import BaseModel, ValidationError
+
+from analysis.validation import describe_invalid
 
 __all__ = ["load_model"]
 
@@ -26,7 +29,4 @@ def load_model(path: str | Path, model: type[M], error: type[Exception]) -> M:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise error("\n".join(
-            f"{p}: {'.'.join(map(str, e['loc'])) or '(top level)'}: "
-            f"{e['msg'].removeprefix('Value error, ')}"
-            for e in exc.errors(include_url=False))) from None
+        raise error(describe_invalid(exc, str(p))) from None

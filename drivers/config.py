@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from icd import HOST_WATCHDOG_S
 from analysis.lever import LeverParams
+from analysis.validation import describe_invalid
 from icd.calibration import Calibration
 from icd.defaults import DEFAULT_MAVLINK_URL, FS_HZ
 from drivers.rpctask import UdpUrl
@@ -133,14 +134,6 @@ class RigConfig(BaseModel):
         return RigConfig.model_validate({**self.model_dump(), **given}) if given else self
 
 
-def _describe(exc: ValidationError, source: str) -> str:
-    lines = []
-    for err in exc.errors(include_url=False):
-        key = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        lines.append(f"{source}: {key}: {err['msg']}")
-    return "\n".join(lines)
-
-
 def _read_toml(path: Path) -> dict:
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
@@ -160,7 +153,7 @@ def load_lever(path: str | Path) -> LeverParams:
     try:
         return LeverParams.model_validate(data["lever"])
     except ValidationError as exc:
-        raise RigConfigError(_describe(exc, f"{p}: lever")) from exc
+        raise RigConfigError(describe_invalid(exc, f"{p}: lever")) from exc
 
 
 def load_rig_config(path: str | Path) -> RigConfig:
@@ -170,4 +163,4 @@ def load_rig_config(path: str | Path) -> RigConfig:
     try:
         return RigConfig.model_validate(data.get("rig", data))
     except ValidationError as exc:
-        raise RigConfigError(_describe(exc, str(p))) from exc
+        raise RigConfigError(describe_invalid(exc, str(p))) from exc

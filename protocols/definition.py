@@ -12,6 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from analysis.band import DEFAULT_BAND_HZ
 from analysis.multisine import interleave, multisine_lines
 from analysis.pilot_model import PilotTask
+from analysis.validation import describe_invalid
 
 __all__ = ["ALL_TESTS", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TASK_INSTRUCTIONS", "TEST_NAMES",
            "Part", "TestDefinition", "builtin_definitions", "load_definition"]
@@ -333,9 +334,7 @@ def _read(source: str, text: str) -> TestDefinition:
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{source}: not valid TOML: {exc}") from exc
     except ValidationError as exc:
-        msgs = [f"{source}: {'.'.join(map(str, e['loc']))}: {e['msg']}"
-                for e in exc.errors(include_url=False)]
-        raise ValueError("\n".join(msgs)) from exc
+        raise ValueError(describe_invalid(exc, source)) from exc
 
 
 def _builtin_texts() -> dict[str, str]:

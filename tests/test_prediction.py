@@ -62,10 +62,12 @@ def test_a_change_of_posture_or_an_unstable_lever_is_refused():
 
 
 def _noisy(h, rel, dof, rng):
-    """An estimate of ``h`` with a circular error of total variance (rel·|h|)² and ``dof``."""
+    """An estimate of ``h``: ``h`` plus a draw of a circular complex Gaussian error of total
+    variance (rel·|h|)² per line, with that variance and ``dof``."""
     var = (rel * np.abs(h)) ** 2
-    x = LineErrors.circular(h, var, dof)
-    return x
+    error = np.sqrt(var / 2) * (rng.standard_normal(h.shape) + 1j * rng.standard_normal(h.shape))
+    assert np.all(error != 0)
+    return LineErrors.circular(h + error, var, dof)
 
 
 def test_first_order_matches_monte_carlo_where_kappa_is_small():

@@ -9,6 +9,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2
+from analysis.validation import describe_invalid
 from drivers.rpctask import UdpUrl
 
 __all__ = ["ServiceConfig", "load_service_config", "with_overrides"]
@@ -57,8 +58,7 @@ def load_service_config(path: str | Path) -> ServiceConfig:
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ValueError(f"{p}: {exc}") from exc
     except ValidationError as exc:
-        raise ValueError("\n".join(f"{p}: {'.'.join(map(str, e['loc']))}: {e['msg']}"
-                                   for e in exc.errors(include_url=False))) from exc
+        raise ValueError(describe_invalid(exc, str(p))) from exc
 
 
 def with_overrides(base: ServiceConfig, **options: object) -> ServiceConfig:
@@ -70,5 +70,4 @@ def with_overrides(base: ServiceConfig, **options: object) -> ServiceConfig:
     try:
         return ServiceConfig.model_validate({**base.model_dump(), **given})
     except ValidationError as exc:
-        raise ValueError("; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}"
-                                   for e in exc.errors(include_url=False))) from exc
+        raise ValueError(describe_invalid(exc, sep="; ")) from exc

@@ -23,15 +23,15 @@ def test_example_configuration_loads_with_icd_defaults():
 @pytest.mark.parametrize("load, body, match", [(load_rig_config, *case) for case in [
     ("[rig]\ncan = 'udp_multicast://x'\n", r"can: .*scheme"),
     ("[rig]\ncan = 'socketcand://127.0.0.1/can0'\n", r"can: .*HOST:PORT/CHANNEL"),
-    ("[rig.limits]\ndrive_v = -1\n", r"limits\.drive_v: Input should be greater than 0"),
-    ("[rig.limits]\nheave_m = 0.5\n", r"limits\.heave_m: Input should be less than or equal"),
+    ("[rig.limits]\ndrive_v = -1\n", r"limits\.drive_v: -1 is not allowed: Input should be greater than 0"),
+    ("[rig.limits]\nheave_m = 0.5\n", r"limits\.heave_m: 0\.5 is not allowed: Input should be less than or equal"),
     ("[rig.calibration]\ngrip_matrix = [[1.0]]\n", r"calibration\.grip_matrix"),
-    ("[rig]\ncolour = 'red'\n", r"colour: Extra inputs are not permitted"),
+    ("[rig]\ncolour = 'red'\n", r"colour: 'red' is not allowed: Extra inputs are not permitted"),
     ("[rig\n", r"not valid TOML"),
     ("[rig]\nmavlink = 'serial:/dev/ttyS0'\n", r"mavlink: .*udpout"),
-    ("[rig.virtual_time]\nstep_s = 0.25\n", r"virtual_time\.step_s: Input should be less than 0\.25"),
+    ("[rig.virtual_time]\nstep_s = 0.25\n", r"virtual_time\.step_s: 0\.25 is not allowed: Input should be less than 0\.25"),
 ]] + [(load_lever, *case) for case in [  # a lever file: a prototype's, or the simulated rig's
-    ("[lever]\nmass_kg = -1\n", r"lever: mass_kg: Input should be greater than 0"),
+    ("[lever]\nmass_kg = -1\n", r"lever: mass_kg: -1 is not allowed: Input should be greater than 0"),
     ("mass_kg = 4\n", r"a lever file has a \[lever\] table"),
     ("[lever]\nk_lever_nm_per_rad = 0.1\n", r"not positive: the lever would fall over"),
 ]])
