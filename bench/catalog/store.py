@@ -21,7 +21,8 @@ from bench.catalog.schema import (RUN_ROW_TRANSITIONS, AuditRow, ConsentRow, Exp
 from bench.catalog.search import RunFilter
 from protocols.states import IllegalTransition
 
-__all__ = ["FIRST_REVISION", "Catalog", "CatalogError", "head_revision"]
+__all__ = ["FIRST_REVISION", "Catalog", "CatalogError", "CatalogOutdated", "head_revision",
+           "schema_revision"]
 
 #: The schema before the catalog was versioned (what an unversioned catalog is stamped as).
 FIRST_REVISION = "0001"
@@ -29,6 +30,11 @@ FIRST_REVISION = "0001"
 
 class CatalogError(RuntimeError):
     """The catalog cannot be opened: a URL that names no driver or cannot connect."""
+
+
+class CatalogOutdated(CatalogError):
+    """The catalog's schema is older than this software's: only ``bench catalog migrate``
+    (or ``bench serve``, which says so) upgrades it."""
 
 
 def _alembic(connection) -> Config:
@@ -67,7 +73,16 @@ def _safe(url: str) -> str:
         return url
 
 
-def migrate(engine: Engine) -> str:
+def schema_revision(engine: Engine) -> str | None:
+    """The catalog's schema revision: ``""`` for an empty database, the first revision for
+    an unversioned catalog (tables, no version)."""
+    with engine.connect() as conn:
+        tables = set(inspect(conn).get_table_names())
+        current = MigrationContext.configure(conn).get_current_revision() or ""
+    return FIRST_REVISION if not current and "runs" in tables else current
+
+
+def _migrate(engine: Engine) -> str:
     """Bring the database to the head schema; an unversioned catalog (tables, no version) is
     the first schema. Returns the revision it was at (``""`` for an empty database)."""
     with engine.begin() as conn:
@@ -82,12 +97,24 @@ def migrate(engine: Engine) -> str:
 
 
 class Catalog:
-    """Subjects, consents, runs, revisions, exposures and the audit trail on one database."""
+    """Subjects, consents, runs, revisions, exposures and the audit trail on one database.
 
-    def __init__(self, url: str) -> None:
+    Opening never changes an existing schema unless asked (``migrate=True``: ``bench catalog
+    migrate``, ``bench serve``); a catalog older than this software is refused with
+    :class:`CatalogOutdated`, which names the command that upgrades it. An empty database is
+    given the schema (a new catalog, nothing to migrate)."""
+
+    def __init__(self, url: str, *, migrate: bool = False) -> None:
         self.engine = _engine(url)
+        head = head_revision()
         try:
-            self.migrated_from = migrate(self.engine)
+            found = schema_revision(self.engine)
+            if found not in ("", head) and not migrate:
+                raise CatalogOutdated(
+                    f"the catalog {_safe(url)!r} has schema revision {found}, this software "
+                    f"works on {head}: upgrade it first with `bench catalog migrate "
+                    f"--database-url {_safe(url)}` (or start `bench serve`, which does)")
+            self.migrated_from = _migrate(self.engine) if found != head else head
         except DBAPIError as exc:
             raise CatalogError(f"database {_safe(url)!r} cannot be opened: "
                                f"{str(exc.orig).strip().splitlines()[0]}") from None
@@ -163,8 +190,11 @@ class Catalog:
             return list(s.scalars(q))
 
     def update_run(self, run_id: int, **fields) -> None:
+        """Change a run's columns in one transaction; a state change holds the run's row
+        (``SELECT … FOR UPDATE`` where the database has it) from the check to the commit, so
+        of two concurrent transitions one wins and the other sees its result."""
         with self.session() as s:
-            row = s.get(RunRow, run_id)
+            row = s.get(RunRow, run_id, with_for_update="state" in fields)
             if row is None:
                 return
             if "state" in fields:  # refused unless the table allows it
@@ -189,10 +219,12 @@ class Catalog:
             return list(s.scalars(q)), int(total or 0)
 
     def set_validity(self, run_id: int, valid: bool, why: str, *, token_id: str,
-                     role: str) -> RunRevisionRow:
-        """Mark a run valid or not; the state before is kept as a revision (who, when, why)."""
+                     role: str, label: str = "", audit_action: str | None = None
+                     ) -> RunRevisionRow:
+        """Mark a run valid or not; the state before is kept as a revision (who, when, why),
+        and with ``audit_action`` the audit entry is written in the same transaction."""
         with self.session() as s:
-            row = s.get(RunRow, run_id)
+            row = s.get(RunRow, run_id, with_for_update=True)
             if row is None:
                 raise KeyError(f"no run {run_id}")
             rev = RunRevisionRow(run_id=run_id, token_id=token_id, role=role,
@@ -200,6 +232,9 @@ class Catalog:
                                  valid_after=valid, why=why)
             row.valid, row.valid_reason = valid, "" if valid else why
             s.add(rev)
+            if audit_action is not None:
+                s.add(AuditRow(token_id=token_id, role=role, label=label, action=audit_action,
+                               subject_id=row.subject_id, run_id=run_id))
             s.commit()
             return rev
 

@@ -1,4 +1,5 @@
-"""``bench catalog``: search the catalog, export what a search selects, mark runs invalid."""
+"""``bench catalog``: search the catalog, export what a search selects, mark runs invalid,
+and upgrade its schema (the only command besides ``bench serve`` that changes it)."""
 
 from __future__ import annotations
 
@@ -11,12 +12,13 @@ from rich.console import Console
 from rich.table import Table
 
 from bench.catalog.search import EXPORT_COLUMNS, RunFilter, export_csv, export_parquet, table_rows
-from bench.catalog.store import Catalog, CatalogError
+from bench.catalog.store import Catalog, CatalogError, head_revision
 
 __all__ = ["catalog_app"]
 
 console = Console(width=160)
-catalog_app = typer.Typer(help="The catalog: search, export, validity.", no_args_is_help=True)
+catalog_app = typer.Typer(help="The catalog: search, export, validity, migrate.",
+                          no_args_is_help=True)
 
 _URL = typer.Option(None, "--database-url", help="SQLAlchemy URL, e.g. postgresql+psycopg://"
                     "USER@HOST/DB [default: the service's: DATA/catalog.sqlite]")
@@ -27,7 +29,8 @@ _OPTION = {"study": "--study", "subject": "--subject", "task": "--task", "test":
            "lever": "--lever", "since": "--since", "valid": "--valid"}
 
 
-def _open(url: str | None, data: str, service_config: str | None) -> Catalog:
+def _open(url: str | None, data: str, service_config: str | None, *,
+          migrate: bool = False) -> Catalog:
     try:
         if url is None and service_config is not None:
             from bench.service.config import load_service_config
@@ -40,7 +43,7 @@ def _open(url: str | None, data: str, service_config: str | None) -> Catalog:
                 raise CatalogError(f"no catalog at {db} (give --data, --database-url or "
                                    "--service-config)")
             url = f"sqlite:///{db.resolve()}"
-        return Catalog(url)
+        return Catalog(url, migrate=migrate)
     except (CatalogError, ValueError) as exc:
         console.print(f"[red]cannot open the catalog:[/red] {exc}")
         raise typer.Exit(2) from exc
@@ -110,6 +113,20 @@ def _set_validity(run: int, valid: bool, reason: str, database_url, data, servic
 
 
 _REASON = typer.Option(..., "--reason", help="why (kept with the revision)")
+
+
+@catalog_app.command("migrate")
+def migrate(database_url: str = _URL, data: str = _DATA, service_config: str = _SERVICE
+            ) -> None:
+    """Upgrade the catalog's schema to this software's (every other command but bench serve
+    refuses an older one)."""
+    cat = _open(database_url, data, service_config, migrate=True)
+    head = head_revision()
+    if cat.migrated_from == head:
+        console.print(f"the catalog is at schema revision {head}: nothing to do")
+    else:
+        console.print(f"the catalog was migrated from schema revision "
+                      f"{cat.migrated_from or '(empty)'} to {head}")
 
 
 @catalog_app.command("invalidate")

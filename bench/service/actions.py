@@ -135,10 +135,9 @@ class Actions:
         if row.state in ("queued", "running"):
             raise HTTPException(409, f"run {run_id} is {row.state}: its validity is set once "
                                 "it has ended")
-        rev = self.catalog.set_validity(run_id, valid, why, token_id=who.token_id,
-                                        role=who.role)
-        self._audit(who, "validity_changed", subject_id=row.subject_id, run_id=run_id)
-        return rev
+        return self.catalog.set_validity(run_id, valid, why, token_id=who.token_id,
+                                         role=who.role, label=who.label,
+                                         audit_action="validity_changed")
 
     def confirm(self, run_id: int, who: Principal) -> None:
         self.run(run_id)

@@ -13,6 +13,7 @@ and role.
 from __future__ import annotations
 
 import asyncio
+import logging
 from contextlib import asynccontextmanager
 from importlib import resources
 
@@ -22,6 +23,7 @@ from fastapi.staticfiles import StaticFiles
 from bench.service.actions import Actions
 from bench.service.auth import TokenStore
 from bench.catalog import Catalog
+from bench.catalog.store import head_revision
 from bench.service.config import ServiceConfig
 from bench.service.errors import MAX_BODY_BYTES, BodyLimit, install_error_handlers
 from bench.service.manager import RunManager
@@ -34,11 +36,17 @@ from protocols.version import SOFTWARE_VERSION
 
 __all__ = ["create_app"]
 
+log = logging.getLogger(__name__)
+
 
 def create_app(config: ServiceConfig, *, manager: RunManager | None = None) -> FastAPI:
     """The service: its parts on ``app.state``, the routers, the error layout, the page."""
     config.data_dir.mkdir(parents=True, exist_ok=True)
-    catalog = Catalog(config.db_url) if manager is None else manager.catalog
+    # the one place that upgrades an older catalog, and says so (bench catalog migrate too)
+    catalog = Catalog(config.db_url, migrate=True) if manager is None else manager.catalog
+    if catalog.migrated_from not in ("", head_revision()):
+        log.warning("catalog %s: schema migrated from revision %s to %s", config.db_url,
+                    catalog.migrated_from, head_revision())
     mgr = manager or RunManager(config, catalog)
 
     @asynccontextmanager

@@ -18,7 +18,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column
 from bench.catalog import Catalog, CatalogError, RunRow
 from bench.catalog.schema import Base
 from bench.catalog.search import RunFilter
-from bench.catalog.store import head_revision
+from bench.catalog.store import CatalogOutdated, head_revision
 
 UTC = dt.timezone.utc
 STUDIES, TASKS, TESTS, LEVERS = ("s-a", "s-b", None), ("position", "relax", "force"), \
@@ -146,8 +146,8 @@ class _OldAudit(_Old):
     run_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
 
-def test_a_catalog_written_before_migrations_opens_migrated_with_nothing_lost(database_url,
-                                                                             tmp_path):
+def test_a_catalog_written_before_migrations_is_migrated_on_demand_with_nothing_lost(
+        database_url, tmp_path):
     frf = tmp_path / "run-2-bdft.frf.json"
     frf.write_text(json.dumps({"run": {"task": "force", "software": "0.1.0",
                                        "lever": {"length_m": 0.5}}}))
@@ -171,7 +171,13 @@ def test_a_catalog_written_before_migrations_opens_migrated_with_nothing_lost(da
         s.commit()
     engine.dispose()
 
-    cat = Catalog(database_url)
+    # a read (a search, bench catalog …) never migrates: it says what to run instead
+    with pytest.raises(CatalogOutdated, match=r"schema revision 0001, this software works "
+                       rf"on {head_revision()}: upgrade it first with `bench catalog migrate"):
+        Catalog(database_url)
+    with create_engine(database_url).connect() as conn:
+        assert MigrationContext.configure(conn).get_current_revision() is None  # untouched
+    cat = Catalog(database_url, migrate=True)
     assert cat.migrated_from == "0001"
     with cat.engine.connect() as conn:
         assert MigrationContext.configure(conn).get_current_revision() == head_revision()
@@ -226,3 +232,43 @@ def test_runs_keep_their_context(database_url):
     assert back.excitation["h_b2fol"]["level_rms"] == 0.5
     assert back.calibration == {"angle_rad_per_count": 1e-4}
     assert isinstance(back, RunRow)
+
+
+def test_of_two_concurrent_transitions_of_a_run_one_wins(database_url):
+    """A transition holds the run's row from its check to its commit: while another
+    transaction holds it (here, marking the run aborted), a transition to done waits, then
+    sees the run aborted and is refused (the API's 409), instead of overwriting it."""
+    if not database_url.startswith("postgresql"):
+        pytest.skip("row locks: SQLite serialises whole transactions instead")
+    import threading
+
+    from sqlalchemy import select
+
+    from bench.catalog import RunRowState
+    from protocols.states import IllegalTransition
+
+    cat = Catalog(database_url)
+    subject = cat.add_subject(code="S1", sex="female", age_years=30, mass_kg=60, height_m=1.7)
+    run = cat.add_run("cd", subject.id, {})
+    cat.update_run(run.id, state=RunRowState.RUNNING)
+    outcome: dict[str, object] = {}
+
+    def finish() -> None:
+        try:
+            cat.update_run(run.id, state=RunRowState.DONE)
+            outcome["done"] = "won"
+        except IllegalTransition as exc:
+            outcome["done"] = exc
+
+    with cat.session() as s:  # the abort, holding the row
+        row = s.scalars(select(RunRow).where(RunRow.id == run.id).with_for_update()).one()
+        worker = threading.Thread(target=finish)
+        worker.start()
+        worker.join(timeout=1.0)
+        assert worker.is_alive()  # the other transition waits for the row
+        row.state = str(RunRowState.ABORTED)
+        s.commit()
+    worker.join(timeout=10)
+    assert isinstance(outcome["done"], IllegalTransition), outcome
+    assert "aborted cannot be followed by done" in str(outcome["done"])
+    assert cat.run(run.id).state == "aborted"

@@ -73,3 +73,47 @@ def test_bad_input_is_said_plainly(tmp_path):
     assert out.exit_code == 2 and "cannot be opened" in out.output and "pw" not in out.output
     out = cli.invoke(app, ["catalog", "search", "--data", str(tmp_path / "none")])
     assert out.exit_code == 2 and "no catalog at" in " ".join(out.output.split())
+
+
+def test_only_migrate_upgrades_an_older_catalog(tmp_path):
+    """A catalog of the first schema: a search refuses it (exit 2, naming the command to
+    run) and leaves it as it was; ``bench catalog migrate`` upgrades it; a search then works."""
+    from alembic import command
+
+    from bench.catalog.store import _alembic, head_revision, schema_revision
+
+    url = f"sqlite:///{tmp_path / 'old.sqlite'}"
+    cat = _catalog(url)
+    with cat.engine.begin() as conn:  # back to the first schema, runs and all
+        command.downgrade(_alembic(conn), "0001")
+    cli = CliRunner()
+    out = cli.invoke(app, ["catalog", "search", "--database-url", url])
+    assert out.exit_code == 2
+    said = " ".join(out.output.split())
+    assert "schema revision 0001" in said and "bench catalog migrate --database-url" in said
+    assert schema_revision(cat.engine) == "0001"  # a read changed nothing
+    out = cli.invoke(app, ["catalog", "migrate", "--database-url", url])
+    assert out.exit_code == 0, out.output
+    assert f"migrated from schema revision 0001 to {head_revision()}" in out.output
+    out = cli.invoke(app, ["catalog", "search", "--database-url", url])
+    assert out.exit_code == 0, out.output
+    assert "nothing to do" in cli.invoke(app, ["catalog", "migrate", "--database-url",
+                                               url]).output
+
+
+def test_the_service_upgrades_an_older_catalog_at_start_and_says_so(tmp_path, caplog):
+    from alembic import command
+
+    from bench.catalog.store import _alembic, head_revision, schema_revision
+    from bench.service.api import create_app
+    from bench.service.config import ServiceConfig
+
+    url = f"sqlite:///{tmp_path / 'old.sqlite'}"
+    cat = _catalog(url)
+    with cat.engine.begin() as conn:
+        command.downgrade(_alembic(conn), "0001")
+    with caplog.at_level("WARNING", logger="bench.service.api"):
+        create_app(ServiceConfig(data_dir=tmp_path / "data", database_url=url,
+                                 tokens_file=tmp_path / "tokens.json"))
+    assert schema_revision(cat.engine) == head_revision()
+    assert f"schema migrated from revision 0001 to {head_revision()}" in caplog.text
