@@ -47,9 +47,12 @@ def open_display(console: Console, session: Any, url: str | None) -> Any:
 
 
 def end_of_batch(console: Console, outcome: Any, ran: str, more: str = "") -> None:
-    """Say how many of a batch's tasks (a sweep's runs, a study's sessions) ran, were filed
-    before and failed, then ``more``; exit 1 if any failed."""
-    console.print(f"{len(outcome.done)} {ran}, {len(outcome.skipped)} filed before, "
+    """Say how many of a batch's tasks (a sweep's runs, a study's sessions) ran (of those,
+    how many again, filed before by another software version or protocol), were filed before
+    and failed, then ``more``; exit 1 if any failed."""
+    again = f" ({len(outcome.stale)} of them again: filed by another software version or " \
+        "protocol)" if outcome.stale else ""
+    console.print(f"{len(outcome.done)} {ran}{again}, {len(outcome.skipped)} filed before, "
                   f"{len(outcome.failed)} failed{more}")
     if outcome.failed:
         raise typer.Exit(1)

@@ -8,6 +8,8 @@ simulated rig — the session's true pilot per task (``truth``), for the report 
 
 from __future__ import annotations
 
+import json
+
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,7 +74,9 @@ def run_session(study: StudyFile, session: Session, code: str, anthropometry: An
            "protocol": study.protocol.model_dump(), "lever": session.rig.config.lever.model_dump(),
            "runs": runs, "truth": truth, "pilot_s": pilot_s,
            "rig_s": (session.rig.clock.k - k0) / fs}
-    (folder / SESSION_FILE).write_text(strict_json.dumps(doc))
+    tmp = folder / f".{SESSION_FILE}.tmp"  # whole or not at all: a resume trusts it
+    tmp.write_text(strict_json.dumps(doc))
+    tmp.replace(folder / SESSION_FILE)
     return doc
 
 
@@ -101,19 +105,41 @@ class StudyRun:
     done: list[str] = field(default_factory=list)  #: sessions run this time
     skipped: list[str] = field(default_factory=list)  #: filed before (resume)
     failed: dict[str, str] = field(default_factory=dict)
+    #: filed before by another software version or protocol: run again (resume)
+    stale: list[str] = field(default_factory=list)
 
 
-def _jobs(study: StudyFile, out: Path, resume: bool) -> tuple[list[tuple], list[str]]:
+def _filed_as_now(path: Path, study: StudyFile) -> bool | None:
+    """Whether the session document at ``path`` was filed by this software version under
+    this study's protocol (None: there is none)."""
+    if not path.exists():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    protocol = json.loads(strict_json.dumps(study.protocol.model_dump()))
+    return doc.get("software") == SOFTWARE_VERSION and doc.get("protocol") == protocol
+
+
+def _jobs(study: StudyFile, out: Path, resume: bool
+          ) -> tuple[list[tuple], list[str], list[str]]:
+    """The sessions to run, those filed before, and those filed before by another software
+    version or protocol (run again)."""
     assert study.population is not None
-    todo, skipped = [], []
+    todo, skipped, stale = [], [], []
     for pilot in draw_population(study.population.size, study.population.seed):
         for s in range(1, study.design.sessions + 1):
             name = f"{pilot.code}/session-{s}"
-            if resume and (session_dir(out, pilot.code, s) / SESSION_FILE).exists():
+            now = _filed_as_now(session_dir(out, pilot.code, s) / SESSION_FILE, study) \
+                if resume else None
+            if now:
                 skipped.append(name)
-            else:
-                todo.append((name, pilot, s))
-    return todo, skipped
+                continue
+            if now is False:
+                stale.append(name)
+            todo.append((name, pilot, s))
+    return todo, skipped, stale
 
 
 def run_study(study: StudyFile, out: Path, *, client=None, resume: bool = False,
@@ -123,8 +149,8 @@ def run_study(study: StudyFile, out: Path, *, client=None, resume: bool = False,
     if study.population is None:
         raise ValueError("run_study runs virtual pilots: the study has no [population]")
     out.mkdir(parents=True, exist_ok=True)
-    todo, skipped = _jobs(study, out, resume)
-    result = StudyRun(skipped=skipped)
+    todo, skipped, stale = _jobs(study, out, resume)
+    result = StudyRun(skipped=skipped, stale=stale)
     study_doc = study.model_dump(mode="json")
     args = [(name, (study_doc, p.model_dump(mode="json"), s, str(out))) for name, p, s in todo]
 

@@ -23,6 +23,7 @@ from typing import Any
 from analysis import strict_json
 from bench.sweep.design import SweepError, SweepFile, Task
 from bench.sweep.task import run_task
+from protocols.version import SOFTWARE_VERSION
 
 __all__ = ["disconnect", "SweepOutcome", "assemble", "connect", "rows", "run_serially", "run_sweep"]
 
@@ -37,6 +38,8 @@ class SweepOutcome:
     skipped: list[str] = field(default_factory=list)  #: keys filed before (--resume)
     failed: dict[str, str] = field(default_factory=dict)  #: key → error
     results: Path | None = None
+    #: keys filed before by another software version, run again (--resume)
+    stale: list[str] = field(default_factory=list)
 
 
 def connect(scheduler: str | None = None, *, n_workers: int | None = None,
@@ -75,12 +78,27 @@ def _file(folder: Path, key: str, doc: dict[str, Any]) -> None:
     tmp.replace(folder / f"{key}.json")
 
 
-def _todo(tasks: list[Task], out: Path, resume: bool) -> tuple[list[Task], list[str]]:
-    filed = {p.stem for p in (out / "rows").glob("*.json")}
+def _filed_by(path: Path) -> str | None:
+    """The software version that filed a row (None: unreadable, so it is run again)."""
+    try:
+        return json.loads(path.read_text()).get("software")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def _todo(tasks: list[Task], out: Path, resume: bool
+          ) -> tuple[list[Task], list[str], list[str]]:
+    """The tasks to run, the keys filed before, and those filed by another software version
+    (or unreadable), which are run again: a row's key is its parameters; what filed it is in
+    the row."""
+    filed = {p.stem: p for p in (out / "rows").glob("*.json")}
     if filed and not resume:
         raise SweepError(f"{out}: holds rows of an earlier sweep: --resume to run only the "
                          "missing keys, or another --out")
-    return [t for t in tasks if t.key not in filed], [t.key for t in tasks if t.key in filed]
+    current = {k for k, p in filed.items() if _filed_by(p) == SOFTWARE_VERSION}
+    stale = [t.key for t in tasks if t.key in filed and t.key not in current]
+    return ([t for t in tasks if t.key not in current], [t.key for t in tasks if t.key in current],
+            stale)
 
 
 def run_sweep(sweep: SweepFile, tasks: list[Task], out: Path, client, *, resume: bool = False,
@@ -89,8 +107,8 @@ def run_sweep(sweep: SweepFile, tasks: list[Task], out: Path, client, *, resume:
     """Every task not yet filed, on ``client``; rows filed as their futures complete."""
     from distributed import as_completed
 
-    todo, skipped = _todo(tasks, out, resume)
-    outcome = SweepOutcome(skipped=skipped)
+    todo, skipped, stale = _todo(tasks, out, resume)
+    outcome = SweepOutcome(skipped=skipped, stale=stale)
     (out / "failed").mkdir(parents=True, exist_ok=True)
     by_key = {t.key: t for t in todo}
     futures = [client.submit(run_task, t, transport, key=f"bdft-sweep-{t.key}", pure=False)
@@ -118,11 +136,12 @@ def run_serially(sweep: SweepFile, tasks: list[Task], out: Path, *, resume: bool
                  on_event: Callable[[str, Task, Any], None] | None = None) -> SweepOutcome:
     """The same, one task after the other in this process (the reference the cluster's rows
     must equal)."""
-    todo, skipped = _todo(tasks, out, resume)
-    outcome = SweepOutcome(skipped=skipped)
+    todo, skipped, stale = _todo(tasks, out, resume)
+    outcome = SweepOutcome(skipped=skipped, stale=stale)
     for task in todo:
         try:
             _file(out / "rows", task.key, run_task(task))
+            (out / "failed" / f"{task.key}.json").unlink(missing_ok=True)
             outcome.done.append(task.key)
             if on_event:
                 on_event("done", task, None)

@@ -5,6 +5,8 @@ a wrong address fails within seconds."""
 
 from __future__ import annotations
 
+import json
+
 import os
 import signal
 import subprocess
@@ -19,6 +21,7 @@ from typer.testing import CliRunner
 from bench.cli import app
 from bench.sweep.design import SweepError, design, load_sweep
 from bench.sweep.engine import connect, run_serially, run_sweep
+from protocols.version import SOFTWARE_VERSION
 from tests.sim.host import free_port
 
 _SERIAL_OUT: list[Path] = []
@@ -155,6 +158,27 @@ def test_resume_runs_only_the_missing_keys(sweep, serial_rows, tmp_path):
     assert sorted(again.done) == sorted(t.key for t in tasks[2:])
     assert sorted(again.skipped) == sorted(t.key for t in tasks[:2])
     assert pq.read_table(again.results).to_pylist() == serial_rows
+
+
+def test_resume_runs_again_a_row_another_version_filed_and_clears_a_stale_failure(
+        sweep, serial_rows, tmp_path):
+    """A resume after the code changed: the row filed by another version is run again
+    (results.parquet holds one version), the others are kept; a success clears the task's
+    old failed/ entry."""
+    s, tasks = sweep
+    run_serially(s, tasks, tmp_path)
+    old = tmp_path / "rows" / f"{tasks[0].key}.json"
+    doc = json.loads(old.read_text())
+    old.write_text(json.dumps({**doc, "software": "0.0.1"}))
+    failed = tmp_path / "failed" / f"{tasks[0].key}.json"
+    failed.parent.mkdir(exist_ok=True)
+    failed.write_text(json.dumps({"key": tasks[0].key, "error": "from an earlier try"}))
+    again = run_serially(s, tasks, tmp_path, resume=True)
+    assert again.done == again.stale == [tasks[0].key]
+    assert sorted(again.skipped) == sorted(t.key for t in tasks[1:])
+    assert not failed.exists()
+    table = pq.read_table(again.results).to_pylist()
+    assert {r["software"] for r in table} == {SOFTWARE_VERSION} and table == serial_rows
 
 
 def test_a_wrong_scheduler_address_fails_within_seconds_naming_it(tmp_path):
