@@ -180,6 +180,7 @@ class PilotDisplay:
                   recorder=None, on_event: Callable[[dict], None] | None = None) -> None:
         """A run takes the display: its test and task, and the recording that keeps what the
         pilot is shown (``/pilot_display``)."""
+        self._show_frames()  # what came before the run, with what was shown then
         pilot_test = definition.needs_task and task is not None
         band = self.config.band_deg if pilot_test and task is PilotTask.POSITION else None
         with self._lock:

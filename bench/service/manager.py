@@ -252,7 +252,7 @@ class RunManager:
             progress.update({k: v for k, v in e.items()
                              if k not in ("type", "error_db", "freq_hz", "tolerance_db",
                                           "abort_db")})
-            if kind in ("state", "progress", "control"):
+            if kind in ("state", "progress", "control", "display"):  # the operator sees each
                 self.catalog.update_run(run_id, progress=dict(progress))
             self.hub.publish({"run_id": run_id, **e})
 

@@ -227,6 +227,8 @@ class RunProgress(BaseModel):
     max_error_db: float | None = None
     rms_error_db: float | None = None
     converged: bool | None = None
+    display_lost: str | None = Field(None, description="the pilot's display was lost, and "
+                                     "how (said once; the run goes on)")
 
 
 class ExposureOut(_Out):

@@ -205,7 +205,7 @@ def _newest(batch: list[dict]) -> tuple[list[dict], bool, bool]:
         kind = e.get("type")
         if kind in ("estimate", "control"):
             newest[(kind, e.get("part", 0))] = e
-        changed |= kind in ("run", "state")
+        changed |= kind in ("run", "state", "display")  # a lost pilot display: said at once
         progressed |= kind == "progress"
     return list(newest.values()), changed, progressed
 
