@@ -39,6 +39,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.sim_rig
 	$(BIN)/python -m benchmarks.drivers --check-s 60
 	$(BIN)/python -m benchmarks.campaign
+	$(BIN)/python -m benchmarks.pilot_display
 	$(BIN)/python -m benchmarks.api
 	$(BIN)/python -m benchmarks.prediction_coverage
 	$(BIN)/python -m benchmarks.sweep
