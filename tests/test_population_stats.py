@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from analysis.population_stats import min_max_confidence, phase_about_median_deg, repeatability
 
@@ -28,7 +27,20 @@ def test_wilks_and_repeatability_against_closed_forms():
     r = repeatability(x)
     assert r.dof == 200 and r.coefficient == pytest.approx(1.96 * np.sqrt(2) * r.s_w)
     assert r.ci95[0] < 2.77 * s_w < r.ci95[1]
-    lo = r.coefficient * np.sqrt(200 / stats.chi2.ppf(0.975, 200))
-    assert r.ci95[0] == pytest.approx(lo)
     with pytest.raises(ValueError, match="two sessions"):
         repeatability(x[:, :1])
+
+
+def test_the_repeatability_interval_holds_the_truth_95_percent_of_the_time():
+    """1 000 simulated studies of 30 subjects × 2 sessions with a known within-subject
+    spread: the 95 % interval of the repeatability coefficient holds its true value
+    1.96·√2·s_w in 93–97 % of them (binomial: 95 % ± 2 s.d.)."""
+    rng = np.random.default_rng(11)
+    s_w, n_subjects, n = 0.7, 30, 1000
+    truth = 1.96 * np.sqrt(2) * s_w
+    inside = 0
+    for _ in range(n):
+        x = rng.normal(0, 3, (n_subjects, 1)) + rng.normal(0, s_w, (n_subjects, 2))
+        lo, hi = repeatability(x).ci95
+        inside += lo <= truth <= hi
+    assert 0.93 <= inside / n <= 0.97, inside / n

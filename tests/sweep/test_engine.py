@@ -24,13 +24,6 @@ from bench.sweep.engine import connect, run_serially, run_sweep
 from protocols.version import SOFTWARE_VERSION
 from tests.sim.host import free_port
 
-_SERIAL_OUT: list[Path] = []
-
-
-def serial_rows_out() -> Path:
-    return _SERIAL_OUT[-1]
-
-
 SWEEP = """name = "engine-test"
 seed = 3
 [grid]
@@ -51,13 +44,19 @@ def sweep(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def serial_rows(sweep, tmp_path_factory):
+def serial_sweep(sweep, tmp_path_factory) -> tuple[Path, list[dict]]:
+    """The sweep run serially: its folder and its rows (the reference every path must
+    equal)."""
     s, tasks = sweep
     out = tmp_path_factory.mktemp("serial")
     outcome = run_serially(s, tasks, out)
     assert not outcome.failed and len(outcome.done) == 4
-    _SERIAL_OUT.append(out)
-    return pq.read_table(outcome.results).to_pylist()
+    return out, pq.read_table(outcome.results).to_pylist()
+
+
+@pytest.fixture(scope="module")
+def serial_rows(serial_sweep) -> list[dict]:
+    return serial_sweep[1]
 
 
 def _cluster_rows(sweep, out, client):
@@ -193,8 +192,8 @@ def test_a_wrong_scheduler_address_fails_within_seconds_naming_it(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_the_report_names_the_least_pilot_time_meeting_the_target(serial_rows):
-    out = serial_rows_dir = serial_rows_out()
+def test_the_report_names_the_least_pilot_time_meeting_the_target(serial_sweep):
+    out = serial_rows_dir = serial_sweep[0]
     r = CliRunner().invoke(app, ["sweep", "report", str(out), "--target-db", "5"])
     assert r.exit_code == 0, r.output
     text = " ".join(r.output.split())
