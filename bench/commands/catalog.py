@@ -105,9 +105,8 @@ def _set_validity(run: int, valid: bool, reason: str, database_url, data, servic
         console.print(f"[red]run {run} is {row.state}[/red]: its validity is set once it ends")
         raise typer.Exit(2)
     who = f"cli:{getpass.getuser()}"[:16]
-    cat.set_validity(run, valid, reason, token_id=who, role="cli")
-    cat.add_audit(token_id=who, role="cli", label="bench catalog", action="validity_changed",
-                  subject_id=row.subject_id, run_id=run)
+    cat.set_validity(run, valid, reason, token_id=who, role="cli", label="bench catalog",
+                     audit_action="validity_changed")  # one transaction
     console.print(f"run {run}: {'valid' if valid else 'invalid'} ({reason}); the state before "
                   f"is kept as revision {len(cat.revisions(run))}")
 

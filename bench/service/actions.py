@@ -34,8 +34,9 @@ class Actions:
         self.catalog, self.mgr = catalog, manager
         self.studies = studies or {}
 
-    def _audit(self, who: Principal, action: str, *, subject_id: int | None = None,
-               run_id: int | None = None) -> None:
+    def audit(self, who: Principal, action: str, *, subject_id: int | None = None,
+              run_id: int | None = None) -> None:
+        """File ``who`` did ``action`` (to the subject, to the run) in the audit trail."""
         self.catalog.add_audit(token_id=who.token_id, role=who.role, label=who.label,
                                action=action, subject_id=subject_id, run_id=run_id)
 
@@ -59,7 +60,7 @@ class Actions:
         if self.catalog.subject_by_code(body.code) is not None:
             raise HTTPException(409, f"subject code {body.code!r} exists")
         row = self.catalog.add_subject(**body.model_dump())
-        self._audit(who, "subject_created", subject_id=row.id)
+        self.audit(who, "subject_created", subject_id=row.id)
         return row
 
     def _check_study(self, body: RunIn, subject: SubjectRow) -> None:
@@ -119,14 +120,14 @@ class Actions:
             raise HTTPException(409, str(exc)) from exc
         except ValueError as exc:  # a combination of settings the test cannot run with
             raise HTTPException(422, [{"loc": ["body"], "msg": str(exc)}]) from exc
-        self._audit(who, "run_started", subject_id=body.subject_id, run_id=row.id)
+        self.audit(who, "run_started", subject_id=body.subject_id, run_id=row.id)
         return row
 
     def add_consent(self, subject_id: int, date: dt.date, protocol_version: str,
                     who: Principal) -> ConsentRow:
         self.subject(subject_id)
         row = self.catalog.add_consent(subject_id, date, protocol_version, who.token_id)
-        self._audit(who, "consent_recorded", subject_id=subject_id)
+        self.audit(who, "consent_recorded", subject_id=subject_id)
         return row
 
     def set_validity(self, run_id: int, valid: bool, why: str, who: Principal
@@ -143,15 +144,15 @@ class Actions:
         self.run(run_id)
         if not self.mgr.confirm(run_id):
             raise HTTPException(409, f"run {run_id} is not waiting for a confirmation")
-        self._audit(who, "step_confirmed", run_id=run_id)
+        self.audit(who, "step_confirmed", run_id=run_id)
 
     def abort(self, run_id: int, who: Principal) -> None:
         self.run(run_id)
         if not self.mgr.abort(run_id):
             raise HTTPException(409, f"run {run_id} is not running")
-        self._audit(who, "run_aborted", run_id=run_id)
+        self.audit(who, "run_aborted", run_id=run_id)
 
     def estop(self, who: Principal) -> int | None:
         aborted = self.mgr.estop()
-        self._audit(who, "estop", run_id=aborted)
+        self.audit(who, "estop", run_id=aborted)
         return aborted

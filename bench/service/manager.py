@@ -441,8 +441,9 @@ class RunManager:
                        height_m=row.height_m)
 
 
-#: What every run one decomposition combines must share (the task: its pilot tests only).
-TOGETHER_FIELDS = ("task", "lever_name", "lever", "study", "session")
+#: What every run one decomposition or prediction combines must share (the task: its pilot
+#: tests only).
+TOGETHER_FIELDS = ("subject_id", "task", "lever_name", "lever", "study", "session")
 
 
 class RunsApart(Exception):

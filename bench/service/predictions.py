@@ -19,7 +19,7 @@ from bench.predict import (Input, PredictionInputs, agreement, change_from_cd,
                            input_from_document, prediction_document, run_prediction)
 from bench.service.actions import Actions
 from bench.service.auth import Principal
-from bench.service.manager import frf_document
+from bench.service.manager import check_together, frf_document
 from bench.service.schemas import LeverDeltasIn, NewLeverIn, PredictionIn
 
 __all__ = ["PredictionStore"]
@@ -58,6 +58,13 @@ class PredictionStore:
     def create(self, body: PredictionIn, who: Principal) -> dict[str, Any]:
         inputs = PredictionInputs(self._input("h_bdft", body.bdft_run),
                                   self._input("h_fdft", body.fdft_run))
+        measured = [self.actions.run(body.bdft_run), self.actions.run(body.fdft_run)]
+        for row in measured:  # what a prediction starts from: done, valid, one pilot's
+            if row.state != "done" or not row.valid:
+                raise HTTPException(409, f"run {row.id} ({row.test}) is "
+                                    f"{row.state if row.state != 'done' else 'invalid'}: a "
+                                    "prediction starts from done and valid runs")
+        check_together(measured)
         direct = self._input("h_bdft", body.compare_run).frf if body.compare_run else None
         try:
             change = self._change(body, inputs.bdft.lever)
@@ -74,6 +81,8 @@ class PredictionStore:
                 "*.prediction.json")), default=0)
             doc = {"id": pid, "created": dt.datetime.now(dt.timezone.utc).isoformat(), **doc}
             (self.folder / f"{pid}.prediction.json").write_text(strict_json.dumps(doc))
+        self.actions.audit(who, "prediction_made", subject_id=measured[0].subject_id,
+                           run_id=body.bdft_run)
         return doc
 
     def get(self, prediction_id: int) -> dict[str, Any]:

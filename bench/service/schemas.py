@@ -264,7 +264,7 @@ class AuditEntry(_Out):
     role: str
     label: str
     action: Literal["subject_created", "run_started", "step_confirmed", "run_aborted", "estop",
-                    "consent_recorded", "validity_changed"]
+                    "consent_recorded", "validity_changed", "prediction_made"]
     subject_id: int | None
     run_id: int | None
 

@@ -241,6 +241,20 @@ def test_a_prediction_from_the_runs_of_a_campaign(live):
     assert posture.status_code == 422 and "theta0_deg" in posture.text
     assert live.client("viewer").post("/predictions", json=body).status_code == 403
     assert op.get("/predictions/77").status_code == 404
+    # audited like every other action, on the run it started from
+    assert [a["action"] for a in op.get(f"/runs/{ids['bdft']}").json()["trail"]] == [
+        "run_started", "prediction_made"]
+    # an FDFT of another task does not belong with this BDFT; an invalid run is no start
+    other = op.post("/runs", json={"test": "fdft", "subject_id": sid, "task": "position",
+                                   **SHORT}).json()["id"]
+    assert wait_state(op, other, {"done", "aborted", "failed"})["state"] == "done"
+    apart = op.post("/predictions", json={**body, "fdft_run": other})
+    assert apart.status_code == 409 and apart.json()["detail"] == (
+        f"run {ids['bdft']} (bdft) and run {other} (fdft) do not belong together: task "
+        "'relax' against 'position'")
+    op.post(f"/runs/{ids['fdft']}/validity", json={"valid": False, "reason": "sneezed"})
+    invalid = op.post("/predictions", json=body)
+    assert invalid.status_code == 409 and "is invalid" in invalid.json()["detail"]
 
 
 def test_the_service_measures_a_prototype_lever_on_its_simulated_rig(tmp_path):
