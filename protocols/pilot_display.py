@@ -14,7 +14,8 @@ A run tells the display its test, task and states (:meth:`PilotDisplay.begin_run
 :data:`PHASE_OF_STATE`. The display is not in the safety chain: a display that cannot be
 reached (the UDP display's host answers with ICMP errors; no page open for
 ``page_timeout_s`` while a pilot test acquires, where the page counts) is said once per run
-through ``notify`` and counted in rig seconds (:attr:`PilotDisplay.lost_s`); the run goes on.
+through ``notify`` and counted in rig seconds (what :meth:`PilotDisplay.end_run` returns);
+the run goes on.
 """
 
 from __future__ import annotations
@@ -154,7 +155,6 @@ class PilotDisplay:
         self._frames_lock = threading.Lock()  # taken before ``_lock``, never after
         self._view: dict[str, Any] | None = None
         self.version = 0
-        self.samples = 0
         # the run holding the display, and its samples not yet recorded: k and four columns
         self._recorder = None
         self._pending: tuple[list[int], list[float], list[float], list[float], list[float]] \
@@ -190,6 +190,8 @@ class PilotDisplay:
                 test=definition.name, task=None if task is None else str(task),
                 pilot_test=pilot_test))
             self._definition, self._task = definition, task
+            self._frame_n = round(max(p.control.frame_s for p in definition.parts)
+                                  * self.fs_hz)  # a control frame, samples
             self._recorder, self._pending = recorder, ([], [], [], [], [])
             self._lost_samples, self._said = 0, set()
             self._on_event = on_event
@@ -222,20 +224,17 @@ class PilotDisplay:
                                                                hands_off=False)
                 if state is RunState.ACQUIRING:
                     changes["acquire_from_k"] = int(e.get("k", self._last_k))
-                if state is RunState.RAMPING:
-                    d = self._definition
-                    frames = d.excitation.ramp_frames + 1
-                    frame_n = round(max(p.control.frame_s for p in d.parts) * self.fs_hz)
-                    changes["acquire_at_k"] = int(e.get("k", self._last_k)) + frames * frame_n
+                if state is RunState.RAMPING:  # the ramp's frames, then one to converge
+                    frames = self._definition.excitation.ramp_frames + 1
+                    changes["acquire_at_k"] = int(e.get("k", self._last_k)) \
+                        + frames * self._frame_n
                 if phase in _OVER:
                     changes["instruction"] = LET_GO
                     self._ended_wall = time.monotonic()
                 self._set_cue(replace(cue, **changes))
             elif kind == "control" and cue.phase is PilotPhase.RAMPING \
                     and not e.get("converged", False):
-                d = self._definition
-                frame_n = round(max(p.control.frame_s for p in d.parts) * self.fs_hz)
-                at = max(cue.acquire_at_k or 0, self._last_k + frame_n)
+                at = max(cue.acquire_at_k or 0, self._last_k + self._frame_n)
                 self._set_cue(replace(cue, acquire_at_k=at))
             elif kind == "progress":
                 n, of, left = e.get("averages"), e.get("of"), e.get("rig_s_left")
@@ -268,11 +267,6 @@ class PilotDisplay:
             self._recorder, self._on_event = None, None
             return self._lost_samples / self.config.rate_hz
 
-    @property
-    def lost_s(self) -> float:
-        """Rig seconds of the current (or last) run with the pilot's display lost."""
-        return self._lost_samples / self.config.rate_hz
-
     # -- the page's side ---------------------------------------------------------------------
 
     @contextmanager
@@ -304,11 +298,11 @@ class PilotDisplay:
         if cue.target_deg is None:
             self._marks = None
         else:
-            band = cue.band_deg or 0.0
             lo, hi = self.lever.travel_range_deg
-            self._marks = tuple((a - lo) / (hi - lo) for a in (
-                cue.target_deg, cue.target_deg - band if band else lo,
-                cue.target_deg + band if band else hi))
+            band = cue.band_deg
+            edges = (lo, hi) if band is None else (cue.target_deg - band, cue.target_deg + band)
+            self._marks = tuple(float(self.lever.travel_fraction(a))
+                                for a in (cue.target_deg, *edges))
 
     def _touch(self) -> None:
         """A new view (the lock held): the latest sample with the latest cue."""
@@ -366,8 +360,7 @@ class PilotDisplay:
             self._emit(ticks, v[frame, offset] * self._deg_per_count)
 
     def _emit(self, ks: NDArray[np.int64], angles_deg: NDArray[np.float64]) -> None:
-        lo, hi = self.lever.travel_range_deg
-        coll = (angles_deg - lo) / (hi - lo)
+        coll = self.lever.travel_fraction(angles_deg)
         with self._lock:
             self._expire_end()
             marks = self._marks
@@ -388,7 +381,6 @@ class PilotDisplay:
                           "scale_deg": self.config.scale_deg,
                           "travel_deg": list(self.lever.travel_range_deg), **self._cue_doc,
                           **self._cue.timing(k_last, self.fs_hz), "lost": False}
-            self.samples += ks.size
         sent_ok = True
         if self.udp is not None:
             sent_ok = self.udp.send(rpctask_datagrams(coll, target, low, up))
@@ -410,8 +402,10 @@ class PilotDisplay:
             cue = self._cue
             in_run = self._recorder is not None
             lost = 0
+            last_lost = False  # the newest sample, for the page
             if self.udp is not None:
                 lost = int(np.count_nonzero(ks <= self._udp_lost_until_k))
+                last_lost = int(ks[-1]) <= self._udp_lost_until_k
                 if not sent_ok and in_run and "udp" not in self._said:
                     self._said.add("udp")
                     said.append(f"pilot display {self.udp.url}: its host refuses the datagrams "
@@ -419,7 +413,7 @@ class PilotDisplay:
             if self.page_required and cue.pilot_test and cue.phase is PilotPhase.ACQUIRING \
                     and self._clients == 0 and \
                     time.monotonic() - self._last_client_wall >= self.config.page_timeout_s:
-                lost = ks.size
+                lost, last_lost = ks.size, True
                 if in_run and "page" not in self._said:
                     self._said.add("page")
                     said.append(f"pilot page: no /pilot page open for "
@@ -428,8 +422,7 @@ class PilotDisplay:
             if in_run:
                 self._lost_samples += lost
             if self._view is not None:
-                self._view["lost"] = lost > 0 and (int(ks[-1]) <= self._udp_lost_until_k
-                                                   or lost == ks.size)
+                self._view["lost"] = last_lost
             self._touch()
             on_event = self._on_event
         for message in said:
