@@ -28,6 +28,7 @@ from analysis.line_errors import joint_pair_covariance, line_errors
 from analysis.mimo import TWO_INPUT_ESTIMATORS
 from analysis.prediction import KAPPA_FLAG, LeverChange, Prediction, fit_impedance, monte_carlo, \
     predict
+from protocols.together import first_apart
 
 __all__ = ["PredictionInputs", "agreement", "campaign_inputs", "change_from_cd",
            "input_from_document", "prediction_document", "read_input", "run_prediction",
@@ -87,8 +88,6 @@ def input_from_document(role: str, doc: dict[str, Any], where: Path) -> Input:
 _CAMPAIGN_FRFS = {"h_bdft": (("bdft", "h_bdft"), ("fdbt", "h_bdft")),
                   "h_fdft": (("fdft", "h_fdft"), ("fdbt", "h_fdft")),
                   "h_cd": (("cd", "h_cd"),)}
-#: What the runs of one campaign share (the task: its pilot tests only).
-_SHARED = ("subject", "task", "lever")
 
 
 def campaign_inputs(folder: str | Path) -> dict[str, Input]:
@@ -96,7 +95,7 @@ def campaign_inputs(folder: str | Path) -> dict[str, Input]:
     combined test's two FRFs), paired by what each FRF file says of its run — the campaign
     it was filed under, or, written before runs said so, its run's id less the test — never
     by the files' names. ``ValueError`` when the newest campaign lacks one, or when its runs
-    differ in subject, task or lever (naming both)."""
+    do not belong together (:func:`protocols.together.first_apart`), naming both."""
     d = Path(folder)
     if not d.is_dir():
         raise ValueError(f"{d}: no such campaign folder")
@@ -127,16 +126,11 @@ def campaign_inputs(folder: str | Path) -> dict[str, Input]:
 
 
 def _check_one_campaign(chosen: dict[str, tuple[Path, dict[str, Any]]]) -> None:
-    for field in _SHARED:
-        have = [(path, doc["run"].get(field)) for path, doc in chosen.values()
-                if field != "task" or doc["run"].get("task") is not None]  # hands-off: none
-        if field == "lever":
-            have = [(p, LeverParams.model_validate(v) if isinstance(v, dict) else v)
-                    for p, v in have]
-        for path, value in have[1:]:
-            if value != have[0][1]:
-                raise ValueError(f"{have[0][0].name} and {path.name} are not of one "
-                                 f"campaign: {field} {have[0][1]!r} against {value!r}")
+    apart = first_apart([(path.name, {**(doc["run"].get("context") or {}), **doc["run"]})
+                         for path, doc in chosen.values()])
+    if apart is not None:
+        raise ValueError(f"{apart.first} and {apart.other} are not of one campaign: "
+                         f"{apart.why()}")
 
 
 def change_from_cd(old_cd: Input, new_cd: Input, d_static_moment_kgm: float,

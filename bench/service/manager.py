@@ -22,7 +22,6 @@ from mcap.reader import make_reader
 
 from analysis.exposure import daily_a8, daily_vdv, exposure
 from analysis.frf_io import load_frf
-from analysis.lever import LeverParams
 from bench.catalog import Catalog, RunRow, RunRowState
 from bench.service.config import ServiceConfig
 from bench.session import Session, open_session
@@ -40,10 +39,11 @@ from protocols.recording import read_channel, recover
 from protocols.result import RunResult
 from protocols.runner import DEFAULT_TASK, TestRunner
 from protocols.states import RunState
+from protocols.together import first_apart
 from protocols.version import SOFTWARE_VERSION
 from sim_hw.model.params import Subject
 
-__all__ = ["DROP", "TOGETHER_FIELDS", "Busy", "EventHub", "LiveRun", "PreconditionFailed",
+__all__ = ["DROP", "Busy", "EventHub", "LiveRun", "PreconditionFailed",
            "RunManager", "RunsApart", "check_together"]
 
 log = logging.getLogger(__name__)
@@ -441,33 +441,21 @@ class RunManager:
                        height_m=row.height_m)
 
 
-#: What every run one decomposition or prediction combines must share (the task: its pilot
-#: tests only).
-TOGETHER_FIELDS = ("subject_id", "task", "lever_name", "lever", "study", "session")
-
-
 class RunsApart(Exception):
     """Runs asked to be combined that do not belong together; the message names both and
     the field that differs."""
 
 
 def check_together(rows: list[RunRow]) -> None:
-    """Refuse (:class:`RunsApart`) runs that differ in any of :data:`TOGETHER_FIELDS`:
-    a decomposition of one subject's tests is of one task, one lever (name and parameters)
-    and, inside a study, one session."""
-    def value(row: RunRow, name: str) -> Any:
-        v = getattr(row, name)
-        # a lever filed before a field existed is that field's default
-        return LeverParams.model_validate(v) if name == "lever" and v is not None else v
-
-    for name in TOGETHER_FIELDS:
-        have = [r for r in rows if name != "task" or load_definition(r.test).needs_task]
-        for other in have[1:]:
-            a, b = value(have[0], name), value(other, name)
-            if a != b:
-                raise RunsApart(f"run {have[0].id} ({have[0].test}) and run {other.id} "
-                                f"({other.test}) do not belong together: {name} {a!r} "
-                                f"against {b!r}")
+    """Refuse (:class:`RunsApart`) catalog runs that do not belong together
+    (:func:`protocols.together.first_apart`): one subject, task, lever and study session."""
+    apart = first_apart([(f"run {r.id} ({r.test})", {
+        "subject": r.subject_id, "task": r.task if load_definition(r.test).needs_task else None,
+        "lever": r.lever if r.lever is not None else {"name": r.lever_name},
+        "study": r.study, "session": r.session}) for r in rows])
+    if apart is not None:
+        raise RunsApart(f"{apart.first} and {apart.other} do not belong together: "
+                        f"{apart.why()}")
 
 
 def _frf_files(row: RunRow) -> dict[str, Path | None]:
