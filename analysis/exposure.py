@@ -10,6 +10,12 @@ The frequency weighting W_k is the product of the standard's four filters (Annex
 - upward step ``H_s = (1 + s/(Q₅ω₅) + s²/ω₅²) / (1 + s/(Q₆ω₆) + s²/ω₆²) · (ω₅/ω₆)²``,
   f₅ = 2.37 Hz, Q₅ = 0.91, f₆ = 3.35 Hz, Q₆ = 0.91.
 
+Production weights in the time domain, causally, as an instrument does: the four filters
+discretised by the bilinear transform at the sampling rate (:func:`wk_sos`) and run with
+``scipy.signal.sosfilt`` — over a record (:func:`exposure`) or block by block as a run is
+recorded (:class:`ExposureMeter`). At 512 samples/s the discrete filter is within 0.05 % of
+the analog W_k up to 8 Hz and 0.5 % up to 20 Hz.
+
 From the weighted acceleration ``a_w(t)`` over a run of ``T`` seconds: the rms ``a_w``, the
 run's contribution to the daily exposure ``A(8) = a_w √(T / 8 h)`` (contributions add in
 squares over a day) and the vibration dose value ``VDV = (∫ a_w⁴ dt)^¼`` (adding in fourth
@@ -21,12 +27,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import signal
 
 __all__ = ["A8_ACTION_M_S2", "A8_LIMIT_M_S2", "EIGHT_HOURS_S", "VDV_ACTION", "VDV_LIMIT",
-           "Exposure", "daily_a8", "daily_vdv", "exposure", "wk_gain_rms", "wk_weighting"]
+           "Exposure", "ExposureMeter", "daily_a8", "daily_vdv", "exposure", "wk_gain_rms",
+           "wk_sos", "wk_weighting"]
 
 EIGHT_HOURS_S = 8 * 3600.0
 A8_ACTION_M_S2, A8_LIMIT_M_S2 = 0.5, 1.15  #: 2002/44/EC whole body, m/s²
@@ -40,13 +49,36 @@ _F5, _Q5, _F6, _Q6 = 2.37, 0.91, 3.35, 0.91
 def wk_weighting(freq_hz: ArrayLike) -> NDArray[np.complex128]:
     """The complex W_k weighting at ``freq_hz`` (Hz); 0 at 0 Hz."""
     s = 2j * np.pi * np.asarray(freq_hz, dtype=float)
+    b, a = _wk_analog()
+    return np.polyval(b, s) / np.polyval(a, s)
+
+
+def _wk_analog() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Numerator and denominator of W_k(s), polynomials in s (highest power first)."""
     w1, w2, w3, w4, w5, w6 = (2 * np.pi * f for f in (_F1, _F2, _F3, _F4, _F5, _F6))
-    h_h = s**2 / (s**2 + w1 * s / _Q12 + w1**2)
-    h_l = w2**2 / (s**2 + w2 * s / _Q12 + w2**2)
-    h_t = (1 + s / w3) / (1 + s / (_Q4 * w4) + s**2 / w4**2)
-    h_s = (1 + s / (_Q5 * w5) + s**2 / w5**2) / (1 + s / (_Q6 * w6) + s**2 / w6**2) \
-        * (w5 / w6) ** 2
-    return h_h * h_l * h_t * h_s
+    stages = (([1.0, 0.0, 0.0], [1.0, w1 / _Q12, w1**2]),                       # H_h
+              ([w2**2], [1.0, w2 / _Q12, w2**2]),                                # H_l
+              ([1 / w3, 1.0], [1 / w4**2, 1 / (_Q4 * w4), 1.0]),                 # H_t
+              (np.array([1 / w5**2, 1 / (_Q5 * w5), 1.0]) * (w5 / w6) ** 2,
+               [1 / w6**2, 1 / (_Q6 * w6), 1.0]))                                # H_s
+    b, a = np.ones(1), np.ones(1)
+    for num, den in stages:
+        b, a = np.polymul(b, num), np.polymul(a, den)
+    return b, a
+
+
+def wk_sos(fs_hz: float) -> NDArray[np.float64]:
+    """W_k as second-order sections at ``fs_hz`` (bilinear transform of the analog filters),
+    for ``scipy.signal.sosfilt``."""
+    if fs_hz < 4 * _F2:
+        raise ValueError(f"W_k needs a sampling rate of {4 * _F2:g} Hz or more, not {fs_hz:g}")
+    return _wk_sos(float(fs_hz)).copy()  # sosfilt wants a writeable array
+
+
+@lru_cache(maxsize=8)
+def _wk_sos(fs_hz: float) -> NDArray[np.float64]:
+    z, p, k = signal.tf2zpk(*_wk_analog())
+    return signal.zpk2sos(*signal.bilinear_zpk(z, p, k, fs_hz))
 
 
 def wk_gain_rms(band_hz: tuple[float, float], n: int = 400) -> float:
@@ -64,21 +96,60 @@ class Exposure:
     vdv_m_s175: float  #: the run's VDV
 
 
+def _figures(duration_s: float, sum_sq: float, sum_4: float, fs_hz: float) -> Exposure:
+    rms = math.sqrt(sum_sq / fs_hz / duration_s) if duration_s > 0 else 0.0
+    return Exposure(duration_s, rms, math.sqrt(sum_sq / fs_hz / EIGHT_HOURS_S),
+                    (sum_4 / fs_hz) ** 0.25)
+
+
 def exposure(accel_m_s2: ArrayLike, fs_hz: float) -> Exposure:
-    """The exposure of a record of vertical seat acceleration sampled at ``fs_hz``: weighted
-    in the frequency domain (the record's mean, a sensor offset, carries no weight)."""
+    """The exposure of a record of vertical seat acceleration sampled at ``fs_hz``, weighted
+    by W_k from rest (:func:`wk_sos`); the record's mean, a sensor offset, is taken out
+    first and carries no weight."""
     a = np.asarray(accel_m_s2, dtype=float)
     if a.ndim != 1 or a.size < 2:
         raise ValueError("exposure needs a one-dimensional record of two samples or more")
     if not np.all(np.isfinite(a)):
         raise ValueError("the acceleration record holds non-finite samples")
-    n = a.size
-    spectrum = np.fft.rfft(a - a.mean()) * wk_weighting(np.fft.rfftfreq(n, 1.0 / fs_hz))
-    aw = np.fft.irfft(spectrum, n)
-    duration = n / fs_hz
-    rms = float(np.sqrt(np.mean(aw**2)))
-    return Exposure(duration, rms, rms * math.sqrt(duration / EIGHT_HOURS_S),
-                    float(np.sum(aw**4) / fs_hz) ** 0.25)
+    aw = signal.sosfilt(wk_sos(fs_hz), a - a.mean())
+    return _figures(a.size / fs_hz, float(np.sum(aw**2)), float(np.sum(aw**4)), fs_hz)
+
+
+class ExposureMeter:
+    """The exposure of a run as it is recorded: blocks of seat acceleration, in time order,
+    W_k-weighted by one ``sosfilt`` carried across blocks. A missing sample (NaN, or samples
+    a block skips) counts as a still seat."""
+
+    def __init__(self, fs_hz: float) -> None:
+        self.fs_hz = fs_hz
+        self._sos = wk_sos(fs_hz)
+        self._zi = np.zeros((self._sos.shape[0], 2))
+        self._k_next: int | None = None
+        self._n = 0
+        self._sum_sq = 0.0
+        self._sum_4 = 0.0
+
+    def add(self, k0: int, accel_m_s2: ArrayLike) -> None:
+        """Samples ``k0 …`` of seat acceleration (m/s²); samples before the last block's end
+        are ignored."""
+        a = np.nan_to_num(np.asarray(accel_m_s2, dtype=float), nan=0.0, posinf=0.0,
+                          neginf=0.0)
+        if self._k_next is not None:
+            if k0 < self._k_next:
+                a, k0 = a[self._k_next - k0:], self._k_next
+            elif k0 > self._k_next:
+                a, k0 = np.concatenate([np.zeros(k0 - self._k_next), a]), self._k_next
+        if a.size == 0:
+            return
+        aw, self._zi = signal.sosfilt(self._sos, a, zi=self._zi)
+        self._k_next = k0 + a.size
+        self._n += a.size
+        self._sum_sq += float(np.dot(aw, aw))
+        self._sum_4 += float(np.sum(aw**4))
+
+    def exposure(self) -> Exposure:
+        """The figures of everything added so far."""
+        return _figures(self._n / self.fs_hz, self._sum_sq, self._sum_4, self.fs_hz)
 
 
 def daily_a8(contributions_m_s2: ArrayLike) -> float:

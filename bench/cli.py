@@ -8,10 +8,11 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2
+from analysis.exposure import A8_ACTION_M_S2, VDV_ACTION
 from bench.commands.catalog import catalog_app
-from bench.commands.options import (PILOT_DISPLAY, SCHEDULER, WORKERS, display_url,
-                                    end_of_batch, open_display)
+from bench.commands.options import (EXPOSURE_LIMIT, EXPOSURE_LOG, PILOT_DISPLAY, SCHEDULER,
+                                    SUBJECT, VDV_LIMIT, WORKERS, admit, display_url,
+                                    end_of_batch, exposure_guard, open_display)
 from bench.commands.study import study_app
 from icd.defaults import (CONTROL_PORT, DEFAULT_CAN_URL, DEFAULT_MAVLINK_URL, FS_HZ,
                           MAVLINK_PORT, SOCKETCAND_PORT)
@@ -250,16 +251,11 @@ def _session(sim, can_url, mavlink, config, pilot, seed, realism, yes, transport
                         lever=lever), subject
 
 
-def _refuse_past_limit(definitions, limit_m_s2: float) -> None:
-    """Exit 2 before anything moves when the tests' predicted A(8) exceeds the limit."""
-    from protocols.exposure import planned_a8
-
-    a8 = planned_a8(definitions)
-    if a8 > limit_m_s2:
-        console.print(f"[red]cannot run:[/red] the campaign's predicted daily exposure A(8) "
-                      f"is up to {a8:.3f} m/s² (ISO 2631-1 W_k), past the limit "
-                      f"{limit_m_s2:.3f} m/s² (--exposure-limit)")
-        raise typer.Exit(2)
+def _guard(out: str, log: str | None, subject: str | None, pilot: str, a8: float,
+           vdv: float):
+    """The exposure guard of ``bench run`` and ``bench campaign``."""
+    return exposure_guard(log or Path(out) / "exposure.jsonl", subject or pilot or "unnamed",
+                          a8, vdv)
 
 
 def _task(task: str):
@@ -379,7 +375,9 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
              lines: str = _LINES, match: str = _MATCH, precision_db: float = _PREC,
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
              yes: bool = _YES, out: str = _OUT, sim_lever: str = _SIM_LEVER,
-             task: str = _TASK, pilot_display: str = PILOT_DISPLAY) -> None:
+             task: str = _TASK, pilot_display: str = PILOT_DISPLAY,
+             subject_code: str = SUBJECT, exposure_limit: float = EXPOSURE_LIMIT,
+             vdv_limit: float = VDV_LIMIT, exposure_log: str = EXPOSURE_LOG) -> None:
     """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json (the combined fdbt:
     OUT/<run id>.h_fdft.frf.json and OUT/<run id>.h_bdft.frf.json)."""
     _prestart_rig(sim, sim_transport, can_url, config)
@@ -393,13 +391,15 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
     display_url(pilot_display)
     definition = _definitions([test], averages, record_s, overlap, level, signal, lines,
                               precision_db, precision_deg, match)[test]
+    guard = _guard(out, exposure_log, subject_code, pilot, exposure_limit, vdv_limit)
+    admit(console, guard, [definition])
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
                                 sim_transport, sim_lever)
     run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{test}"
     with session:
         display = open_display(console, session, pilot_display)
         runner = TestRunner(session.rig, session.operator, out, seed=seed,
-                            on_event=_progress_printer(), display=display)
+                            on_event=_progress_printer(), display=display, exposure=guard)
         result = runner.run(definition, subject.model_dump(), run_id, task=pilot_task)
     console.print(f"{test}: {result.state} {result.reason}".rstrip())
     if result.frf is not None:
@@ -408,6 +408,11 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
         console.print(f"estimator {result.frf.estimator}, {result.frf.n_averages} averages "
                       f"(stopped on {result.stop_reason}), crest factor of {crests}")
     console.print(f"recording: {result.recording}")
+    if result.exposure is not None:
+        e = result.exposure
+        console.print(f"seat exposure: A(8) {e.a8_m_s2:.3f} m/s², VDV {e.vdv_m_s175:.2f} "
+                      f"m/s^1.75 over {e.duration_s:.0f} s (filed in {guard.ledger.path})",
+                      highlight=False)
     for name, path in result.frf_paths.items():
         console.print(f"FRF {name}: {path}")
     if result.state != "done":
@@ -423,10 +428,8 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
              precision_deg: float = _PREC_DEG, seed: int = _SEED, realism: str = _REAL,
              yes: bool = _YES, out: str = _OUT, sim_lever: str = _SIM_LEVER,
              task: str = _TASK, pilot_display: str = PILOT_DISPLAY,
-             exposure_limit: float = typer.Option(
-                 A8_ACTION_M_S2, "--exposure-limit", min=0.01, max=A8_LIMIT_M_S2,
-                 help="refuse a campaign whose predicted A(8) (ISO 2631-1 W_k) exceeds this, "
-                 "m/s²"),
+             subject_code: str = SUBJECT, exposure_limit: float = EXPOSURE_LIMIT,
+             vdv_limit: float = VDV_LIMIT, exposure_log: str = EXPOSURE_LOG,
              combined: bool = typer.Option(False, "--combined", help="CD, B2FOL and fdbt (FDFT "
                                            "and BDFT in one run, multisines) instead of the "
                                            "four separate tests")) -> None:
@@ -453,14 +456,15 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
                                precision_deg, match, notes=notes)
     for note in notes:
         console.print(f"[yellow]note:[/yellow] {note}")
-    _refuse_past_limit(definitions.values(), exposure_limit)
+    guard = _guard(out, exposure_log, subject_code, pilot, exposure_limit, vdv_limit)
+    admit(console, guard, definitions.values())
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
                                 sim_transport, sim_lever)
     t0 = time.perf_counter()
     with session:
         display = open_display(console, session, pilot_display)
         runner = TestRunner(session.rig, session.operator, out, seed=seed,
-                            on_event=_progress_printer(), display=display)
+                            on_event=_progress_printer(), display=display, exposure=guard)
         grid = frf_lines_hz(definitions["cd"], session.rig.config.fs_hz)
         result = run_campaign(runner, definitions, subject.model_dump(),
                               run_prefix=time.strftime("%Y%m%d-%H%M%S"),
@@ -826,8 +830,8 @@ def demo(out: str = _OUT) -> None:
              pilot="", averages=None, record_s=None, overlap=None, level=None, signal=None,
              lines=None, match=None, precision_db=None, precision_deg=None, seed=0,
              realism="off", yes=False, out=out, sim_lever=None, task="relax",
-             pilot_display=None, exposure_limit=A8_ACTION_M_S2,
-             combined=False)  # every option, by name
+             pilot_display=None, subject_code=None, exposure_limit=A8_ACTION_M_S2,
+             vdv_limit=VDV_ACTION, exposure_log=None, combined=False)  # every option, by name
 
 
 if __name__ == "__main__":

@@ -168,6 +168,10 @@ def stop_reason(estimates: list[FRF | PeriodicFRF | MimoFRF], acq: Acquisition) 
     n = estimates[0].n_averages
     if n >= acq.averages:
         return f"averages: {n} of {acq.averages}"
+    discarded = getattr(estimates[0], "periods_discarded", 0)
+    if discarded and n + discarded >= acq.averages + acq.max_discarded_periods:
+        return (f"periods: {n} kept of {acq.averages}, {discarded} discarded as transients "
+                f"(at most {acq.max_discarded_periods} more than the averages)")
     if acq.precision_db is not None and n >= acq.min_averages and all(
             within_precision(frf, acq.precision_db, acq.precision_deg) for frf in estimates):
         phase = "" if acq.precision_deg is None else f" and ±{acq.precision_deg:g}°"

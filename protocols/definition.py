@@ -99,6 +99,9 @@ class Acquisition(_Model):
         None, gt=0, le=90, description="… and its 95 % phase bound within ±degrees")
     min_averages: int = Field(
         6, ge=3, description="averages (periods) before precision may stop the acquisition")
+    max_discarded_periods: int = Field(
+        3, ge=0, le=20, description="periodic: transient periods the estimate may discard "
+        "before the acquisition stops anyway (bounds the run's length and exposure)")
 
 
 class FrfChannels(_Model):

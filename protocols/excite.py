@@ -33,11 +33,12 @@ from protocols.drives import drive_for
 from protocols.engine import RunContext
 from protocols.states import EXCITING, RunState
 
-__all__ = ["control_and_acquire", "estimate", "ramp_down", "start_excitation"]
+__all__ = ["PLAY_DELAY_S", "RAMP_DOWN_S", "control_and_acquire", "estimate", "ramp_down",
+           "start_excitation"]
 
-_RAMP_DOWN_S = 0.1
+RAMP_DOWN_S = 0.1
 _HEARTBEATS_S = 0.3  # the module accepts enable only from a host it has heard for a while
-_PLAY_DELAY_S = 0.05  # the first drive sample plays this long after the actuators start
+PLAY_DELAY_S = 0.05  # the first drive sample plays this long after the actuators start
 
 
 def _excitation_parts(ctx: RunContext) -> RunExcitation:
@@ -83,7 +84,7 @@ def start_excitation(ctx: RunContext) -> None:
         part.actuator.start()
         excitation.actuators.append(part.actuator)
     excitation.on = True
-    excitation.k_start = excitation.drive_written = clock.k + clock.seconds(_PLAY_DELAY_S)
+    excitation.k_start = excitation.drive_written = clock.k + clock.seconds(PLAY_DELAY_S)
     ctx.result.k_excitation_on = excitation.k_start
 
 
@@ -239,7 +240,7 @@ def ramp_down(ctx: RunContext) -> None:
         ctx.enter(RunState.RAMPING_DOWN, ctx.result.reason)
     clock = ctx.rig.clock
     excitation.on = False
-    n_ramp = clock.seconds(_RAMP_DOWN_S)
+    n_ramp = clock.seconds(RAMP_DOWN_S)
     errors: list[str] = []
     try:
         k = clock.k

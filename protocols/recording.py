@@ -115,6 +115,9 @@ class RunRecorder:
         self._thread = threading.Thread(target=self._drain, daemon=True,
                                         name=f"recorder {self.path.name}")
         self._thread.start()
+        #: called with every block as it is recorded, on the caller's thread (the run's
+        #: exposure meter: what was recorded is measured even if the file is lost later)
+        self.block_taps: list[Callable[[int, dict[str, np.ndarray]], None]] = []
 
     def _drain(self) -> None:
         while True:
@@ -164,6 +167,8 @@ class RunRecorder:
         """Queue the samples ``k0 …`` of each channel (equal-length arrays, not changed
         afterwards: they are read on the writer thread) and their plotted means."""
         channels = dict(data)
+        for tap in self.block_taps:
+            tap(k0, channels)
         self._submit(lambda: self._add_block(k0, channels))
 
     def _add_block(self, k0: int, data: dict[str, np.ndarray]) -> None:

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from analysis.exposure import Exposure
 from analysis.frf_io import AnyFRF
 from analysis.pilot_model import PilotTask
 from protocols.states import RunState
@@ -39,6 +40,9 @@ class RunResult:
     frf_paths: dict[str, Path] = field(default_factory=dict)  #: FRF name → its JSON file
     #: controlled channel → crest factor while acquiring (None if never measured)
     crest_factors: dict[str, float | None] = field(default_factory=dict)
+    #: the seat vibration it exposed its subject to, from what was recorded (None: the seat
+    #: never moved)
+    exposure: Exposure | None = None
 
     @property
     def frf(self) -> AnyFRF | None:

@@ -12,6 +12,11 @@ What is played and how it is corrected is the drive loop's business (random or m
 ``protocols/drives.py``); the estimator follows it (Welch or periodic). Acquisition stops at
 ``averages`` or, with ``precision_db``, as soon as every line's 95 % bounds are that tight.
 
+Before a test that moves the seat, the runner's :class:`~protocols.exposure.ExposureGuard`
+(when it has one: every path with a person on the seat) refuses it if its exposure bound would
+take the subject past a daily limit; after it, whatever its outcome, the guard files what the
+seat accelerometer recorded, W_k-weighted block by block.
+
 The runner only knows the drivers and the run's clock; whether the rig is simulated is the
 clock's business (and the operator's, who may be the simulated one).
 """
@@ -28,7 +33,9 @@ from drivers.rig import RigConnection
 from protocols.aborts import Abort
 from protocols.acquisition import estimate_summary
 from protocols.definition import TestDefinition
+from analysis.exposure import ExposureMeter
 from protocols.engine import RunContext, RunEngine
+from protocols.exposure import ExposureGuard, ExposurePastLimit, predicted_exposure
 from protocols.operator import Operator
 from protocols.pilot_display import PilotDisplay
 from protocols.plan import plan_for
@@ -50,10 +57,14 @@ class TestRunner:
     def __init__(self, rig: RigConnection, operator: Operator, out_dir: str | Path, *,
                  seed: int = 0, on_event: Callable[[dict], None] | None = None,
                  abort_event: threading.Event | None = None,
-                 display: PilotDisplay | None = None) -> None:
-        """``display``: the pilot's display, which each run holds while it runs."""
+                 display: PilotDisplay | None = None,
+                 exposure: ExposureGuard | None = None) -> None:
+        """``display``: the pilot's display, which each run holds while it runs;
+        ``exposure``: the subject's exposure guard (None: nobody on the seat, as for virtual
+        pilots)."""
         self.rig = rig
         self.display = display
+        self.exposure = exposure
         self.operator = operator
         self.out_dir = Path(out_dir)
         self.seed = seed
@@ -77,15 +88,25 @@ class TestRunner:
         problem = definition.problem_at(self.rig.config.fs_hz)
         if problem is None and definition.needs_task and task is None:
             problem = f"{definition.name} is a pilot test: it needs a task"
+        moves_seat = predicted_exposure(definition) is not None
+        if problem is None and moves_seat and self.exposure is not None:
+            try:
+                self.exposure.admit([definition])
+            except ExposurePastLimit as exc:
+                problem = f"refused: {exc}"
         if problem is not None:  # refused before anything moves
             result.reason = problem
             return result
         if not self.rig.lock.acquire(blocking=False):
             result.reason = "rig busy: another run holds it"
             return result
+        meter = ExposureMeter(self.rig.config.fs_hz) if moves_seat else None
         try:
             rec = RunRecorder(self.out_dir / f"{run_id}.mcap", self.rig.config.fs_hz)
             result.recording = rec.path
+            if meter is not None:
+                rec.block_taps.append(lambda k0, data: meter.add(k0, data["seat_accel"])
+                                      if "seat_accel" in data else None)
             on_event, display = self.on_event, self.display
             if display is not None:
                 display.begin_run(run_id, definition, task, rec, on_event=self.on_event)
@@ -103,5 +124,9 @@ class TestRunner:
             finally:
                 if display is not None:
                     self.rig.clock.remove_hook(display.record_pending)
+                if meter is not None and ctx.excitation is not None:  # an actuator started
+                    result.exposure = meter.exposure()
+                    if self.exposure is not None:
+                        self.exposure.file(run_id, result.exposure)
         finally:
             self.rig.lock.release()

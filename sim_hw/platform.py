@@ -60,21 +60,26 @@ class PlatformControllerParams(BaseModel):
 
 @dataclass(frozen=True)
 class _Move:
-    """Raised-cosine move from ``z0`` to ``z1`` starting at sample ``k0`` over ``n`` samples."""
+    """Raised-cosine move from ``z0`` to ``z1`` starting at sample ``k0`` over ``n`` samples,
+    leaving ``z0`` at velocity ``v0`` (a Hermite term ``v0·T·t(1 − t)²`` fades it out), so the
+    reference stays continuous in position and velocity where the move takes over."""
 
     k0: float
     n: float
     z0: float
     z1: float
+    v0: float = 0.0
 
     def at(self, k: NDArray[np.float64], fs_hz: float) -> tuple[NDArray, NDArray, NDArray]:
         t = np.clip((k - self.k0) / self.n, 0.0, 1.0)
         inside = (k >= self.k0) & (k <= self.k0 + self.n)
         dur = self.n / fs_hz
         d = self.z1 - self.z0
-        z = self.z0 + d * 0.5 * (1.0 - np.cos(np.pi * t))
-        v = np.where(inside, d * 0.5 * np.pi / dur * np.sin(np.pi * t), 0.0)
-        a = np.where(inside, d * 0.5 * (np.pi / dur) ** 2 * np.cos(np.pi * t), 0.0)
+        z = self.z0 + d * 0.5 * (1.0 - np.cos(np.pi * t)) + self.v0 * dur * t * (1 - t) ** 2
+        v = np.where(inside, d * 0.5 * np.pi / dur * np.sin(np.pi * t)
+                     + self.v0 * (1 - t) * (1 - 3 * t), 0.0)
+        a = np.where(inside, d * 0.5 * (np.pi / dur) ** 2 * np.cos(np.pi * t)
+                     + self.v0 * (6 * t - 4) / dur, 0.0)
         return z, v, a
 
     def done(self, k: float) -> bool:
@@ -102,7 +107,7 @@ class PlatformSim:
         self.last_host_hb_k: int | None = None
         self.link_cut = False
         self.statustexts: list[str] = []
-        self._measured = (params.parked_heave_m, 0.0, 0.0)
+        self._reference_zv = (params.parked_heave_m, 0.0)  #: the last reference sample
         self._stall_n = params.setpoint_stall_s * fs_hz
         self._hb_timeout_n = params.host_heartbeat_timeout_s * fs_hz
         # one message per telemetry kind, its fields set and packed again for each report
@@ -207,10 +212,12 @@ class PlatformSim:
     # -- events from the rig -----------------------------------------------------------------
 
     def _park(self, k: int, state: PlatformState, reason: str) -> None:
-        z0 = self._measured[0]
+        """Move to the parked heave from where the reference is (not from the measured heave,
+        which lags it: a step in the servo's reference would jolt the seat)."""
+        z0, v0 = self._reference_zv
         dist = abs(self.p.parked_heave_m - z0)
         dur_s = max(math.pi * math.sqrt(dist / (2.0 * self.p.washout_accel_m_s2)), 0.05)
-        self._move = _Move(k, dur_s * self.fs_hz, z0, self.p.parked_heave_m)
+        self._move = _Move(k, dur_s * self.fs_hz, z0, self.p.parked_heave_m, v0)
         self._sp = []
         self._enter(state)
         sev = mavlink.MAV_SEVERITY_CRITICAL if state == PlatformState.FAULT else (
@@ -257,6 +264,12 @@ class PlatformSim:
 
     def reference(self, k0: int, n: int) -> NDArray[np.float64]:
         """Heave reference (z, z', z'') for samples ``k0 … k0+n−1``, shape (3, n)."""
+        ref = self._reference(k0, n)
+        if n:
+            self._reference_zv = (float(ref[0, -1]), float(ref[1, -1]))
+        return ref
+
+    def _reference(self, k0: int, n: int) -> NDArray[np.float64]:
         k = k0 + np.arange(n, dtype=float)
         if self._move is not None:
             return np.vstack(self._move.at(k, self.fs_hz))
@@ -279,9 +292,6 @@ class PlatformSim:
         return np.vstack([np.full(n, self._hold_z), np.zeros(n), np.zeros(n)])
 
     # -- telemetry ---------------------------------------------------------------------------
-
-    def measured(self, heave_m: float, vel_m_s: float, accel_m_s2: float) -> None:
-        self._measured = (heave_m, vel_m_s, accel_m_s2)
 
     def heartbeat(self) -> None:
         if self.link_cut:

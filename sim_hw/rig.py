@@ -554,7 +554,6 @@ class SimRig:
                 self._emit(k, 8, icd.SHK_BUF, buf.encode())
         heave, vel = y[_OUT["heave_m"]], y[_OUT["heave_vel_m_s"]]
         accel = y[_OUT["seat_accel_m_s2"]]
-        self.platform.measured(float(heave[-1]), float(vel[-1]), float(accel[-1]))
         for k in _ticks(k0, n, self.config.platform.telemetry_hz, fs):
             i = k - k0
             self.platform.telemetry(k, float(heave[i]), float(vel[i]), float(accel[i]))

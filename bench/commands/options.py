@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 import typer
 from rich.console import Console
 
-__all__ = ["PILOT_DISPLAY", "SCHEDULER", "WORKERS", "display_url", "end_of_batch",
+from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2, VDV_ACTION, VDV_LIMIT
+
+__all__ = ["EXPOSURE_LIMIT", "EXPOSURE_LOG", "PILOT_DISPLAY", "SCHEDULER", "SUBJECT",
+           "VDV_LIMIT", "WORKERS", "admit", "display_url", "end_of_batch", "exposure_guard",
            "open_display"]
 
 SCHEDULER = typer.Option(None, "--scheduler", help="a dask scheduler, e.g. tcp://HOST:8786 "
@@ -17,6 +22,36 @@ WORKERS = typer.Option(None, "--workers", min=1, help="LocalCluster workers [def
 PILOT_DISPLAY = typer.Option(None, "--pilot-display", help="the lab's lidia display: "
                              "udp://HOST:PORT, where `lidia rpctask` listens (rpctask "
                              "datagrams, 50 per second of rig time)")
+
+
+EXPOSURE_LIMIT = typer.Option(A8_ACTION_M_S2, "--exposure-limit", min=0.01, max=A8_LIMIT_M_S2,
+                              help="the subject's daily A(8) (ISO 2631-1 W_k) no test may take "
+                              "them past, counting what they had today, m/s²")
+VDV_LIMIT = typer.Option(VDV_ACTION, "--vdv-limit", min=0.1, max=VDV_LIMIT,
+                         help="… and their daily vibration dose value, m/s^1.75")
+EXPOSURE_LOG = typer.Option(None, "--exposure-log", help="where the seat exposures are filed "
+                            "and today's are read, JSON lines [default: exposure.jsonl in the "
+                            "output folder]")
+SUBJECT = typer.Option(None, "--subject", help="who sits on the seat: exposure is counted per "
+                       "subject and day [default: the --pilot spec, or 'unnamed']")
+
+
+def exposure_guard(log: str | Path, subject: str, a8_m_s2: float, vdv_m_s175: float) -> Any:
+    """The subject's :class:`~protocols.exposure.ExposureGuard` on the ledger file ``log``."""
+    from protocols.exposure import ExposureGuard, ExposureLimits, JsonLinesLedger
+
+    return ExposureGuard(JsonLinesLedger(log), subject,
+                         ExposureLimits(a8_m_s2=a8_m_s2, vdv_m_s175=vdv_m_s175))
+
+
+def admit(console: Console, guard: Any, definitions: Iterable[Any]) -> None:
+    """Exit 2, before anything moves, if the tests' exposure bound would take the guard's
+    subject past a daily limit (or today's exposure cannot be read)."""
+    try:
+        guard.admit(definitions)
+    except ValueError as exc:  # ExposurePastLimit, or a ledger that cannot be read
+        console.print(f"[red]cannot run:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from exc
 
 
 def display_url(url: str | None) -> None:

@@ -8,8 +8,9 @@ import typer
 from rich.console import Console
 
 from analysis.subject import Anthropometry
-from bench.commands.options import (PILOT_DISPLAY, SCHEDULER, WORKERS, display_url,
-                                    end_of_batch, open_display)
+from bench.commands.options import (EXPOSURE_LIMIT, EXPOSURE_LOG, PILOT_DISPLAY, SCHEDULER,
+                                    VDV_LIMIT, WORKERS, admit, display_url, end_of_batch,
+                                    exposure_guard, open_display)
 from bench.study.design import StudyError, StudyFile, check_protocol, load_study, task_order
 
 __all__ = ["study_app"]
@@ -77,11 +78,14 @@ def study_session(
     averages: int = typer.Option(None, "--averages", help="must be the study's"),
     precision_db: float = typer.Option(None, "--precision-db", help="must be the study's"),
     pilot_display: str = PILOT_DISPLAY,
+    exposure_limit: float = EXPOSURE_LIMIT,
+    vdv_limit: float = VDV_LIMIT,
+    exposure_log: str = EXPOSURE_LOG,
 ) -> None:
     """One session of a listed subject on a rig: CD, then the pilot tests of every task in
     the subject's counterbalanced order, filed under the study."""
     from bench.session import open_session
-    from bench.study.runner import SessionFailed, run_session
+    from bench.study.runner import SessionFailed, run_session, session_definitions
 
     display_url(pilot_display)
     study = _load(file)
@@ -101,6 +105,9 @@ def study_session(
     listed = study.subjects[codes.index(subject)]
     order = task_order(codes.index(subject), session, study.design.tasks)
     console.print(f"task order: {', '.join(order)}")
+    guard = exposure_guard(exposure_log or Path(out) / "exposure.jsonl", subject,
+                           exposure_limit, vdv_limit)
+    admit(console, guard, session_definitions(study, order))
     external = can_url is not None or config is not None
     with open_session(sim=None if external else "fast", can_url=can_url, mavlink_url=mavlink,
                       config_path=config, yes=yes) as rig_session:
@@ -109,7 +116,8 @@ def study_session(
             doc = run_session(study, rig_session, subject,
                               Anthropometry(**listed.model_dump(exclude={"code"})), session,
                               order, Path(out),
-                              on_test=lambda r: console.print(f"[bold cyan]{r}[/]"))
+                              on_test=lambda r: console.print(f"[bold cyan]{r}[/]"),
+                              exposure=guard)
         except SessionFailed as exc:
             console.print(f"[red]session stopped:[/red] {exc}")
             raise typer.Exit(1) from exc

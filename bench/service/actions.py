@@ -18,7 +18,7 @@ from bench.catalog import Catalog, ConsentRow, RunRevisionRow, RunRow, SubjectRo
 from bench.service.manager import Busy, PreconditionFailed, RunManager
 from bench.service.schemas import RunIn, SubjectIn
 from bench.study.design import StudyError, StudyFile, check_run
-from protocols.exposure import planned_a8, predicted_exposure
+from protocols.exposure import ExposurePastLimit
 from protocols.runner import DEFAULT_TASK
 
 __all__ = ["Actions"]
@@ -96,17 +96,10 @@ class Actions:
             raise HTTPException(409, f"subject {subject.code} has no consent on record for "
                                 f"{protocol!r}: record it (POST /subjects/{subject.id}/"
                                 "consents) before a pilot test")
-        planned = predicted_exposure(definition)
-        if planned is not None:
-            today = self.mgr.exposure_today(subject.id)["a8_m_s2"]
-            after = planned_a8([definition], today)
-            if after > cfg.exposure_limit_a8_m_s2:
-                raise HTTPException(409, (
-                    f"subject {subject.code}: this {body.test} test would take today's A(8) "
-                    f"to {after:.3f} m/s² ({today:.3f} so far, up to {planned.a8_m_s2:.3f} "
-                    f"for this test: W_k rms {planned.wk_rms_m_s2:.2f} m/s² for up to "
-                    f"{planned.duration_s:.0f} s), past the limit "
-                    f"{cfg.exposure_limit_a8_m_s2:.3f} m/s²"))
+        try:
+            self.mgr.exposure_guard(subject).admit([definition])
+        except ExposurePastLimit as exc:
+            raise HTTPException(409, f"{body.test}: {exc}") from exc
 
     def start_run(self, body: RunIn, who: Principal) -> RunRow:
         subject = self.subject(body.subject_id)

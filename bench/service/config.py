@@ -6,11 +6,12 @@ import tomllib
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2
+from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2, VDV_ACTION, VDV_LIMIT
 from analysis.validation import describe_invalid
 from drivers.rpctask import UdpUrl
+from protocols.exposure import ExposureLimits, lab_timezone
 
 __all__ = ["ServiceConfig", "load_service_config", "with_overrides"]
 
@@ -44,6 +45,22 @@ class ServiceConfig(BaseModel):
     exposure_limit_a8_m_s2: float = Field(A8_ACTION_M_S2, gt=0, le=A8_LIMIT_M_S2, description=(
         "a subject's daily vibration exposure A(8) no run may take them past, m/s² (default: "
         "the 2002/44/EC action value; at most its limit value)"))
+    exposure_limit_vdv_m_s175: float = Field(VDV_ACTION, gt=0, le=VDV_LIMIT, description=(
+        "… and the daily vibration dose value, m/s^1.75 (default: the action value)"))
+    timezone: str | None = Field(None, description=(
+        "the lab's time zone (IANA name, e.g. Europe/Rome): a subject's exposure day is the "
+        "lab's; default the machine's"))
+
+    @field_validator("timezone")
+    @classmethod
+    def _known_zone(cls, name: str | None) -> str | None:
+        lab_timezone(name)  # ValueError naming it
+        return name
+
+    @property
+    def exposure_limits(self) -> ExposureLimits:
+        return ExposureLimits(a8_m_s2=self.exposure_limit_a8_m_s2,
+                              vdv_m_s175=self.exposure_limit_vdv_m_s175)
 
     @property
     def db_url(self) -> str:

@@ -20,9 +20,9 @@ from typing import Any, Callable
 import numpy as np
 from mcap.reader import make_reader
 
-from analysis.exposure import daily_a8, daily_vdv, exposure
+from analysis.exposure import Exposure
 from analysis.frf_io import load_frf
-from bench.catalog import Catalog, RunRow, RunRowState
+from bench.catalog import Catalog, RunRow, RunRowState, SubjectRow
 from bench.service.config import ServiceConfig
 from bench.session import Session, open_session
 from drivers.config import load_lever
@@ -33,9 +33,9 @@ from protocols.campaign import (
     decomposition_document,
 )
 from protocols.definition import TestDefinition, load_definition
-from protocols.exposure import predicted_exposure
+from protocols.exposure import DailyExposure, ExposureGuard, lab_timezone
 from protocols.operator import ConfirmedOperator
-from protocols.recording import read_channel, recover
+from protocols.recording import recover
 from protocols.result import RunResult
 from protocols.runner import DEFAULT_TASK, TestRunner
 from protocols.states import RunState
@@ -222,6 +222,7 @@ class RunManager:
                         else ConfirmedOperator(abort))
             thread = threading.Thread(
                 target=self._work, args=(row.id, run_key, definition, subject.to_dict(),
+                                         self.exposure_guard(subject, row.id),
                                          operator, abort, trail,
                                          params.get("task"),
                                          {k: params[k] for k in ("study", "session")
@@ -233,7 +234,8 @@ class RunManager:
             thread.start()
         return self.catalog.run(row.id)
 
-    def _work(self, run_id: int, run_key: str, definition, subject: dict, operator,
+    def _work(self, run_id: int, run_key: str, definition, subject: dict,
+              exposure: ExposureGuard, operator,
               abort: threading.Event,
               trail: Callable[[int], list[dict[str, Any]]] | None = None,
               task: str | None = None, context: dict[str, Any] | None = None) -> None:
@@ -258,7 +260,8 @@ class RunManager:
 
         runner = TestRunner(self.session.rig, operator, self.config.data_dir,
                             seed=self.config.seed + run_id, on_event=on_event,
-                            abort_event=abort, display=self.session.display)
+                            abort_event=abort, display=self.session.display,
+                            exposure=exposure)
         try:
             result = runner.run(definition, subject, run_key,
                                 trail=(lambda: trail(run_id)) if trail else None,
@@ -280,9 +283,10 @@ class RunManager:
                        "frfs": list(result.frf_paths)}
         if "display_lost_s" in result.context:
             summary["display_lost_s"] = result.context["display_lost_s"]
-        exposure = self._file_exposure(run_id, definition, result)
-        if exposure is not None:
-            summary["exposure"] = exposure
+        if result.exposure is not None:  # filed by the runner's guard, also for a failed run
+            e = result.exposure
+            summary["exposure"] = {"duration_s": e.duration_s, "wk_rms_m_s2": e.wk_rms_m_s2,
+                                   "a8_m_s2": e.a8_m_s2, "vdv_m_s175": e.vdv_m_s175}
         self.catalog.update_run(
             run_id, state=result.state, reason=result.reason, summary=summary,
             recording=str(result.recording) if result.recording else None,
@@ -291,29 +295,19 @@ class RunManager:
         self.hub.publish({"type": "run", "id": run_id, "state": result.state,
                           "reason": result.reason})
 
-    def _file_exposure(self, run_id: int, definition: TestDefinition, result: RunResult
-                       ) -> dict[str, float] | None:
-        """File the seat vibration of a test that moved the seat, from its recording (a
-        missing sample counts as still)."""
-        if predicted_exposure(definition) is None or result.recording is None:
-            return None
-        try:
-            _, accel = read_channel(result.recording, "seat_accel")
-        except (OSError, ValueError):
-            return None
-        e = exposure(np.nan_to_num(accel), self.session.rig.config.fs_hz)
-        row = self.catalog.run(run_id)
-        fields = {"duration_s": e.duration_s, "wk_rms_m_s2": e.wk_rms_m_s2,
-                  "a8_m_s2": e.a8_m_s2, "vdv_m_s175": e.vdv_m_s175}
-        self.catalog.add_exposure(run_id=run_id, subject_id=row.subject_id,
-                                  day=_now().date(), **fields)
-        return fields
+    def exposure_guard(self, subject: SubjectRow, run_id: int | None = None
+                       ) -> ExposureGuard:
+        """The subject's exposure guard on the catalog (the day in the lab's time zone);
+        with ``run_id``, the run whose exposure it files."""
+        ledger = CatalogLedger(self.catalog, lab_timezone(self.config.timezone), run_id)
+        return ExposureGuard(ledger, str(subject.id), self.config.exposure_limits,
+                             name=subject.code)
 
     def exposure_today(self, subject_id: int) -> dict[str, float]:
-        """The subject's A(8) and VDV so far today (UTC), from the filed exposures."""
-        rows = self.catalog.exposures(subject_id, _now().date())
-        return {"a8_m_s2": daily_a8([r.a8_m_s2 for r in rows]),
-                "vdv_m_s175": daily_vdv([r.vdv_m_s175 for r in rows]), "runs": len(rows)}
+        """The subject's A(8) and VDV so far today (the lab's day), from the filed exposures."""
+        day = CatalogLedger(self.catalog, lab_timezone(self.config.timezone)).today(
+            str(subject_id))
+        return {"a8_m_s2": day.a8_m_s2, "vdv_m_s175": day.vdv_m_s175, "runs": day.runs}
 
     def _publish_estimate(self, force: bool = False) -> None:
         """Publish the latest running FRF, at most every ``ESTIMATE_PERIOD_S`` (a slow browser
@@ -474,6 +468,30 @@ def _readable(path: Path) -> bool:
 
 def _now() -> dt.datetime:
     return dt.datetime.now(dt.timezone.utc)
+
+
+class CatalogLedger:
+    """The catalog as an :class:`~protocols.exposure.ExposureLedger`: subjects by their id
+    (as text), the day in the lab's time zone ``tz``; :meth:`file` files the exposure of the
+    run ``run_id``."""
+
+    def __init__(self, catalog: Catalog, tz: dt.tzinfo, run_id: int | None = None) -> None:
+        self.catalog, self.tz, self.run_id = catalog, tz, run_id
+
+    def _day(self) -> dt.date:
+        return dt.datetime.now(self.tz).date()
+
+    def today(self, subject: str) -> DailyExposure:
+        rows = self.catalog.exposures(int(subject), self._day())
+        return DailyExposure.of((r.a8_m_s2, r.vdv_m_s175) for r in rows)
+
+    def file(self, subject: str, run_id: str, exposure: Exposure) -> None:
+        if self.run_id is None:
+            raise ValueError(f"exposure of {run_id}: this ledger files no run")
+        self.catalog.add_exposure(run_id=self.run_id, subject_id=int(subject), day=self._day(),
+                                  duration_s=exposure.duration_s,
+                                  wk_rms_m_s2=exposure.wk_rms_m_s2,
+                                  a8_m_s2=exposure.a8_m_s2, vdv_m_s175=exposure.vdv_m_s175)
 
 
 def frf_document(row: RunRow, name: str | None = None) -> dict[str, Any] | None:

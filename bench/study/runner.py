@@ -20,12 +20,15 @@ from analysis.pilot_model import PilotTask
 from analysis.subject import Anthropometry
 from bench.session import Session, open_session
 from bench.study.design import PILOT_TESTS, StudyFile, study_definitions, task_order
+from protocols.definition import TestDefinition
+from protocols.exposure import ExposureGuard
 from protocols.runner import TestRunner
 from protocols.version import SOFTWARE_VERSION
 from sim_hw.model.params import Subject
 from sim_hw.model.population import VirtualPilot, draw_population, session_factors
 
-__all__ = ["SESSION_FILE", "SessionFailed", "run_session", "run_study", "session_dir"]
+__all__ = ["SESSION_FILE", "SessionFailed", "run_session", "run_study", "session_definitions",
+           "session_dir", "session_plan"]
 
 SESSION_FILE = "session.json"
 
@@ -38,22 +41,39 @@ def session_dir(out: Path, code: str, session: int) -> Path:
     return out / code / f"session-{session}"
 
 
+def session_plan(order: tuple[PilotTask, ...]) -> list[tuple[str, PilotTask | None]]:
+    """A session's runs: CD, then the pilot tests of each task in ``order``."""
+    return [("cd", None), *((t, task) for task in order for t in PILOT_TESTS)]
+
+
+def session_definitions(study: StudyFile, order: tuple[PilotTask, ...]
+                        ) -> list[TestDefinition]:
+    """The definition of each run of a session, in order."""
+    definitions = study_definitions(study)
+    return [definitions[test] for test, _ in session_plan(order)]
+
+
 def run_session(study: StudyFile, session: Session, code: str, anthropometry: Anthropometry,
                 session_no: int, order: tuple[PilotTask, ...], out: Path, *, seed: int = 0,
                 truth: dict[str, Any] | None = None,
-                on_test: Callable[[str], None] | None = None) -> dict[str, Any]:
+                on_test: Callable[[str], None] | None = None,
+                exposure: ExposureGuard | None = None) -> dict[str, Any]:
     """CD, then the pilot tests of each task in ``order``, on ``session``'s rig; writes and
-    returns the session document. :class:`SessionFailed` when a run does not finish."""
+    returns the session document. :class:`SessionFailed` when a run does not finish;
+    :class:`~protocols.exposure.ExposurePastLimit`, before anything moves, when the
+    session's exposure bound would take the subject (``exposure``'s) past a daily limit."""
     folder = session_dir(out, code, session_no)
     definitions = study_definitions(study)
+    plan = session_plan(order)
+    if exposure is not None:
+        exposure.admit(session_definitions(study, order))
     runner = TestRunner(session.rig, session.operator, folder, seed=seed,
-                        display=session.display)
+                        display=session.display, exposure=exposure)
     context = {"study": study.name, "session": session_no}
     who = {"code": code, **anthropometry.model_dump()}
     fs, k0 = session.rig.config.fs_hz, session.rig.clock.k
     runs: dict[str, Any] = {}
     pilot_s = 0.0
-    plan = [("cd", None), *((t, task) for task in order for t in PILOT_TESTS)]
     for test, task in plan:
         run_id = f"{code}-s{session_no}-{test}" if task is None \
             else f"{code}-s{session_no}-{task}-{test}"

@@ -7,6 +7,7 @@ import datetime as dt
 
 import numpy as np
 import orjson
+import pytest
 from mcap.reader import make_reader
 from scipy import signal
 
@@ -59,9 +60,10 @@ def test_a_default_bdft_tests_exposure_matches_its_recording(tmp_path):
         accel = _seat_accel(recording)
         fs = server.manager.session.rig.config.fs_hz
         by_hand = _wk_by_hand(accel, fs)
-        assert abs(filed["wk_rms_m_s2"] / by_hand - 1) < 0.02, (filed, by_hand)
+        assert abs(filed["wk_rms_m_s2"] / by_hand - 1) < 0.005, (filed, by_hand)
         assert filed["duration_s"] == accel.size / fs
-        assert filed["a8_m_s2"] == filed["wk_rms_m_s2"] * np.sqrt(filed["duration_s"] / 28800)
+        assert filed["a8_m_s2"] == pytest.approx(
+            filed["wk_rms_m_s2"] * np.sqrt(filed["duration_s"] / 28800), rel=1e-12)
         today = op.get(f"/subjects/{sid}/exposure").json()
         assert today["runs"] == 1 and today["a8_m_s2"] == filed["a8_m_s2"]
     finally:
@@ -103,7 +105,8 @@ def test_consent_and_the_daily_limit_refuse_before_anything_moves(tmp_path):
         again = op.post("/runs", json={"test": "bdft", **short})
         detail = again.json()["detail"]
         assert again.status_code == 409 and "past the limit 0.050 m/s²" in detail, detail
-        assert f"{today['a8_m_s2']:.3f} so far" in detail
+        assert f"subject {SUBJECT['code']}: 1 seat test(s)" in detail
+        assert f"today so far: A(8) {today['a8_m_s2']:.3f} m/s²" in detail
         assert len(op.get("/runs").json()) == n_runs  # nothing filed, nothing moved
     finally:
         server.stop()
