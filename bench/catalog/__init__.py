@@ -3,8 +3,9 @@ vibration exposures, the audit trail — in SQLAlchemy, on SQLite or PostgreSQL,
 versioned by Alembic (:mod:`bench.catalog.migrations`)."""
 
 from bench.catalog.schema import (RUN_ROW_TRANSITIONS, AuditRow, ConsentRow, ExposureRow,
-                                  RunRevisionRow, RunRow, RunRowState, SubjectRow)
+                                  PredictionRow, RunRevisionRow, RunRow, RunRowState,
+                                  SubjectRow)
 from bench.catalog.store import Catalog, CatalogError
 
 __all__ = ["RUN_ROW_TRANSITIONS", "AuditRow", "Catalog", "CatalogError", "ConsentRow",
-           "ExposureRow", "RunRevisionRow", "RunRow", "RunRowState", "SubjectRow"]
+           "ExposureRow", "PredictionRow", "RunRevisionRow", "RunRow", "RunRowState", "SubjectRow"]

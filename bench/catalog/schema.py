@@ -13,7 +13,8 @@ from sqlalchemy import (JSON, Boolean, Date, DateTime, Float, ForeignKey, Index,
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 __all__ = ["MAX_ROW_ID", "RUN_ROW_TRANSITIONS", "STORABLE_TEXT", "AuditRow", "Base", "ConsentRow",
-           "ExposureRow", "RunRevisionRow", "RunRow", "RunRowState", "SubjectRow", "names_a_row"]
+           "ExposureRow", "PredictionRow", "RunRevisionRow", "RunRow", "RunRowState", "SubjectRow",
+           "names_a_row"]
 
 
 #: Text every engine stores: PostgreSQL's text columns cannot hold NUL (a JSON Schema pattern)
@@ -178,6 +179,21 @@ class ExposureRow(Base):
                 "day": self.day.isoformat(), "duration_s": self.duration_s,
                 "wk_rms_m_s2": self.wk_rms_m_s2, "a8_m_s2": self.a8_m_s2,
                 "vdv_m_s175": self.vdv_m_s175}
+
+
+class PredictionRow(Base):
+    """A prediction the service made on a new lever: its id, the runs it started from, who
+    asked, and its document's file (arrays and bands, the layout ``bench predict`` writes)."""
+
+    __tablename__ = "predictions"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    created: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now_utc)
+    subject_id: Mapped[int] = mapped_column(ForeignKey("subjects.id"), index=True)
+    bdft_run: Mapped[int] = mapped_column(ForeignKey("runs.id"))
+    fdft_run: Mapped[int] = mapped_column(ForeignKey("runs.id"))
+    compare_run: Mapped[int | None] = mapped_column(ForeignKey("runs.id"), nullable=True)
+    token_id: Mapped[str] = mapped_column(String(16))
+    path: Mapped[str] = mapped_column(Text)
 
 
 class AuditRow(Base):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 from importlib import resources
+from collections.abc import Callable
 from typing import Any
 
 from alembic import command
@@ -17,7 +18,8 @@ from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError
 from sqlalchemy.orm import Session, sessionmaker
 
 from bench.catalog.schema import (RUN_ROW_TRANSITIONS, AuditRow, ConsentRow, ExposureRow,
-                                  RunRevisionRow, RunRow, RunRowState, SubjectRow, names_a_row)
+                                  PredictionRow, RunRevisionRow, RunRow, RunRowState,
+                                  SubjectRow, names_a_row, now_utc)
 from bench.catalog.search import RunFilter
 from protocols.states import IllegalTransition
 
@@ -261,6 +263,36 @@ class Catalog:
             return list(s.scalars(select(ExposureRow).where(
                 ExposureRow.subject_id == subject_id, ExposureRow.day == day)
                 .order_by(ExposureRow.id)))
+
+    # -- predictions -------------------------------------------------------------------------
+
+    def add_prediction(self, write: Callable[[int, dt.datetime], str], *, subject_id: int,
+                       bdft_run: int, fdft_run: int, compare_run: int | None, token_id: str,
+                       role: str, label: str = "") -> PredictionRow:
+        """File a prediction and its audit entry in one transaction: the row takes its id
+        from the database, ``write(id, created)`` writes the document and returns its path
+        (if it raises, nothing is filed)."""
+        with self.session() as s:
+            row = PredictionRow(subject_id=subject_id, bdft_run=bdft_run, fdft_run=fdft_run,
+                                compare_run=compare_run, token_id=token_id, path="",
+                                created=now_utc())
+            s.add(row)
+            s.flush()
+            row.path = write(row.id, row.created)
+            s.add(AuditRow(token_id=token_id, role=role, label=label,
+                           action="prediction_made", subject_id=subject_id, run_id=bdft_run))
+            s.commit()
+            return row
+
+    def prediction(self, prediction_id: int) -> PredictionRow | None:
+        if not names_a_row(prediction_id):
+            return None
+        with self.session() as s:
+            return s.get(PredictionRow, prediction_id)
+
+    def predictions(self) -> list[PredictionRow]:
+        with self.session() as s:
+            return list(s.scalars(select(PredictionRow).order_by(PredictionRow.id)))
 
     # -- audit -------------------------------------------------------------------------------
 

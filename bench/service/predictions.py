@@ -1,12 +1,12 @@
-"""Predictions the service made (``POST /predictions``): each one a file
-``<data>/predictions/<id>.prediction.json`` in the layout ``bench predict`` writes, with its
-id and when it was made; ids count up from 1 and are never reused."""
+"""Predictions the service made (``POST /predictions``): each one a row of the catalog, whose
+id the database gives (never reused, safe under concurrent requests), filed with its audit
+entry in one transaction, and a document ``<data>/predictions/<id>.prediction.json`` in the
+layout ``bench predict`` writes."""
 
 from __future__ import annotations
 
 import datetime as dt
 import json
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +27,31 @@ __all__ = ["PredictionStore"]
 
 class PredictionStore:
     def __init__(self, folder: Path, actions: Actions) -> None:
+        """Documents in ``folder`` that no row names (written before predictions were filed
+        in the catalog) are filed now, under a new id (their old one kept as ``former_id``)."""
         self.folder, self.actions = folder, actions
-        self._lock = threading.Lock()
+        self.catalog = actions.catalog
+        filed = {Path(r.path).name for r in self.catalog.predictions()}
+        for path in sorted(folder.glob("*.prediction.json")) if folder.exists() else ():
+            if path.name not in filed:
+                self._adopt(path)
+
+    def _adopt(self, path: Path) -> None:
+        doc = json.loads(path.read_text())
+        inputs = doc.get("inputs", {})
+        bdft = self.catalog.run(int(inputs["h_bdft"]["run"]))
+
+        def write(pid: int, created: dt.datetime) -> str:
+            dest = self.folder / f"{pid}.prediction.json"
+            _write(dest, {**doc, "id": pid, "former_id": doc.get("id")})
+            if dest != path:
+                path.unlink()
+            return str(dest)
+        self.catalog.add_prediction(write, subject_id=bdft.subject_id, bdft_run=bdft.id,
+                                    fdft_run=int(inputs["h_fdft"]["run"]),
+                                    compare_run=inputs.get("compare"),
+                                    token_id=inputs.get("by", ""), role="service",
+                                    label=f"filed from {path.name}")
 
     def _input(self, role: str, run_id: int) -> Input:
         """The FRF ``role`` of run ``run_id``: 404 no such run, 409 it has none (yet) or it is
@@ -75,22 +98,38 @@ class PredictionStore:
         doc = prediction_document(p, inputs, comparison)
         doc["inputs"] = {"h_bdft": {"run": body.bdft_run}, "h_fdft": {"run": body.fdft_run},
                          "compare": body.compare_run, "by": who.token_id}
-        with self._lock:
-            self.folder.mkdir(parents=True, exist_ok=True)
-            pid = 1 + max((int(f.name.split(".")[0]) for f in self.folder.glob(
-                "*.prediction.json")), default=0)
-            doc = {"id": pid, "created": dt.datetime.now(dt.timezone.utc).isoformat(), **doc}
-            (self.folder / f"{pid}.prediction.json").write_text(strict_json.dumps(doc))
-        self.actions.audit(who, "prediction_made", subject_id=measured[0].subject_id,
-                           run_id=body.bdft_run)
-        return doc
+        filed: dict[str, Any] = {}
+
+        def write(pid: int, created: dt.datetime) -> str:
+            filed.update({"id": pid, "created": created.isoformat(), **doc})
+            dest = self.folder / f"{pid}.prediction.json"
+            _write(dest, filed)
+            return str(dest)
+        self.catalog.add_prediction(write, subject_id=measured[0].subject_id,
+                                    bdft_run=body.bdft_run, fdft_run=body.fdft_run,
+                                    compare_run=body.compare_run, token_id=who.token_id,
+                                    role=who.role, label=who.label)
+        return filed
 
     def get(self, prediction_id: int) -> dict[str, Any]:
-        path = self.folder / f"{prediction_id}.prediction.json"
-        if not path.exists():
+        row = self.catalog.prediction(prediction_id)
+        if row is None:
             raise HTTPException(404, f"no prediction {prediction_id}")
+        path = Path(row.path)
+        if not path.exists():
+            raise HTTPException(404, f"prediction {prediction_id} is filed but its document "
+                                f"{path} is missing")
         return json.loads(path.read_text())
 
     def all(self) -> list[dict[str, Any]]:
-        docs = [json.loads(p.read_text()) for p in self.folder.glob("*.prediction.json")]
-        return sorted(docs, key=lambda d: d["id"])
+        """Every prediction whose document is there, oldest first."""
+        return [json.loads(Path(r.path).read_text()) for r in self.catalog.predictions()
+                if Path(r.path).exists()]
+
+
+def _write(path: Path, doc: dict[str, Any]) -> None:
+    """Write then rename: a document is whole or absent."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(strict_json.dumps(doc))
+    tmp.replace(path)

@@ -126,6 +126,9 @@ class SubjectOut(_Out):
 _MULTISINE_ONLY = tuple(t for t, d in builtin_definitions().items() if d.second is not None)
 #: Tests run with the pilot's hands off the grip: they have no task.
 _HANDS_OFF = tuple(t for t, d in builtin_definitions().items() if not d.needs_task)
+#: tests whose definitions cannot play a multisine at the random test's peak, and why
+_PEAK_REFUSED = {t: d.excitation.peak_refused for t, d in builtin_definitions().items()
+                 if d.excitation.peak_refused}
 
 
 def _given(**fields: Any) -> dict[str, Any]:
@@ -137,6 +140,9 @@ def _given(**fields: Any) -> dict[str, Any]:
 _EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
     (_given(signal={"const": "random"}, match={"const": "peak"}),
      "excitation.match = 'peak' applies to a multisine"),
+    *((_given(test={"const": t}, match={"const": "peak"}),
+       f"{t}: excitation.match = 'peak' cannot run: {why}; use match = 'rms'")
+      for t, why in _PEAK_REFUSED.items()),
     (_given(signal={"const": "random"}, lines={"const": "random-odd"}),
      "excitation.lines applies to a multisine: set signal to 'multisine' or lines to 'all'"),
     (_given(signal={"const": "random"}, test={"enum": list(_MULTISINE_ONLY)}),

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 from mcap.reader import make_reader
 
 from analysis import strict_json
 from analysis.frf_io import load_frf
-
+from bench.service.auth import TokenStore
 from protocols.states import EXCITING
 from tests.service.conftest import LiveServer
 
@@ -228,6 +229,14 @@ def test_a_prediction_from_the_runs_of_a_campaign(live):
     assert frf.estimator == "prediction" and frf.hv.size == len(doc["freq_hz"]) == 71
     assert doc["inputs"]["h_bdft"]["run"] == ids["bdft"] and len(doc["kappa"]) == 71
     assert [p["id"] for p in live.client("viewer").get("/predictions").json()] == [doc["id"]]
+    # filed in the catalog, its id the database's: a lost document's id is not given again
+    row = live.manager.catalog.prediction(doc["id"])
+    assert (row.bdft_run, row.fdft_run, row.token_id) == (
+        ids["bdft"], ids["fdft"], TokenStore.id_of(live.tokens["operator"]))
+    Path(row.path).unlink()
+    lost = op.get(f"/predictions/{doc['id']}")
+    assert lost.status_code == 404 and "document" in lost.json()["detail"]
+    assert op.post("/predictions", json=body).json()["id"] == doc["id"] + 1
     # the runs swapped: neither holds what its role needs
     swapped = op.post("/predictions", json={**body, "bdft_run": ids["fdft"],
                                             "fdft_run": ids["bdft"]})
@@ -243,7 +252,7 @@ def test_a_prediction_from_the_runs_of_a_campaign(live):
     assert op.get("/predictions/77").status_code == 404
     # audited like every other action, on the run it started from
     assert [a["action"] for a in op.get(f"/runs/{ids['bdft']}").json()["trail"]] == [
-        "run_started", "prediction_made"]
+        "run_started", "prediction_made", "prediction_made"]
     # an FDFT of another task does not belong with this BDFT; an invalid run is no start
     other = op.post("/runs", json={"test": "fdft", "subject_id": sid, "task": "position",
                                    **SHORT}).json()["id"]
