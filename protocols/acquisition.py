@@ -168,7 +168,9 @@ def stop_reason(estimates: list[FRF | PeriodicFRF | MimoFRF], acq: Acquisition) 
     n = estimates[0].n_averages
     if n >= acq.averages:
         return f"averages: {n} of {acq.averages}"
-    discarded = getattr(estimates[0], "periods_discarded", 0)
+    # a single-input periodic estimate's transient periods (not the two-input tests' settling
+    # periods, which their design counts)
+    discarded = estimates[0].periods_discarded if type(estimates[0]) is PeriodicFRF else 0
     if discarded and n + discarded >= acq.averages + acq.max_discarded_periods:
         return (f"periods: {n} kept of {acq.averages}, {discarded} discarded as transients "
                 f"(at most {acq.max_discarded_periods} more than the averages)")

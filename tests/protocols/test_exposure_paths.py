@@ -128,3 +128,25 @@ def test_a_real_rig_session_past_the_limit_is_refused_before_the_rig_is_touched(
     assert "subject P01: 6 seat test(s) would take" in flat, flat  # 3 tasks × B2FOL, BDFT
     assert "past the limit 1.00 m/s^1.75" in flat and "A(8)" in flat
     assert not out.exists()
+
+
+def test_a_periodic_acquisition_stops_once_its_transients_would_pass_the_allowance():
+    """The bound counts ``max_discarded_periods`` periods beyond the averages: an estimate that
+    keeps discarding transients stops there, saying so."""
+    from analysis.periodic import PeriodicAccumulator
+    from protocols.acquisition import stop_reason
+
+    fs, n = 512.0, 512
+    acq = load_definition("bdft").acquisition.model_copy(
+        update={"averages": 6, "max_discarded_periods": 2})
+    t = np.arange(n) / fs
+    acc = PeriodicAccumulator(fs, n / fs, [3, 5])
+    reasons = []
+    for p in range(8):  # the response never settles: each period twice the one before
+        x = np.sin(2 * np.pi * 3 * t) + np.sin(2 * np.pi * 5 * t)
+        acc.add(x, 2.0**p * x)
+        reasons.append(stop_reason([acc.result()], acq))
+    first = next(i for i, r in enumerate(reasons) if r is not None)
+    frf = acc.result()
+    assert first == 7 and frf.n_averages < 6  # 8 periods received: 6 + the 2 allowed
+    assert reasons[first].startswith("periods:") and "discarded as transients" in reasons[first]
