@@ -11,8 +11,9 @@ from rich.table import Table
 from analysis.exposure import A8_ACTION_M_S2, VDV_ACTION
 from bench.commands.catalog import catalog_app
 from bench.commands.options import (EXPOSURE_LIMIT, EXPOSURE_LOG, PILOT_DISPLAY, SCHEDULER,
-                                    SUBJECT, VDV_LIMIT, WORKERS, admit, display_url,
-                                    end_of_batch, exposure_guard, open_display)
+                                    SUBJECT, VDV_LIMIT, WORKERS, admit, campaign_option,
+                                    campaign_options, display_url, end_of_batch,
+                                    exposure_guard, open_display)
 from bench.commands.study import study_app
 from icd.defaults import (CONTROL_PORT, DEFAULT_CAN_URL, DEFAULT_MAVLINK_URL, FS_HZ,
                           MAVLINK_PORT, SOCKETCAND_PORT)
@@ -268,37 +269,16 @@ def _task(task: str):
                                  param_hint="--task") from None
 
 
-def _definitions(tests, averages, record_s, overlap, level, signal=None, lines=None,
-                 precision_db=None, precision_deg=None, match=None, fs_hz: float = FS_HZ,
+def _definitions(tests, options, protocol: str | None = None, fs_hz: float = FS_HZ,
                  notes: list[str] | None = None):
-    """The tests' definitions with the command line's settings; a combination that cannot
-    run is refused here, before any rig is touched (exit 2, naming the option). With
-    ``notes`` (a campaign), a test that cannot play at equal peak plays at equal rms, and
-    ``notes`` says so."""
-    from protocols.campaign import campaign_excitation
-    from protocols.definition import load_definition
-
-    if (lines is not None or match is not None) and signal is None:
-        signal = "multisine"
-    excitation = {"level_rms": level, "signal": signal, "lines": lines, "match": match}
+    """The tests' definitions with the command line's options (a campaign's ``protocol``
+    applies its rules, and ``notes`` says what they changed); what cannot run is refused
+    here, before any rig is touched (exit 2)."""
     try:
-        defs = {}
-        for t in tests:
-            d = load_definition(t).with_acquisition(
-                averages=averages, record_s=record_s, overlap=overlap,
-                precision_db=precision_db, precision_deg=precision_deg)
-            if notes is None:
-                defs[t] = d.with_excitation(**excitation)
-            else:
-                defs[t], note = campaign_excitation(d, **excitation)
-                notes += [note] if note else []
-        problem = next((p for d in defs.values() if (p := d.problem_at(fs_hz))), None)
-        if problem:
-            raise ValueError(problem)
+        return options.definitions(tests, protocol=protocol, fs_hz=fs_hz, notes=notes)
     except ValueError as exc:
-        console.print(f"[red]cannot run:[/red] {exc}")
+        console.print(f"[red]cannot run:[/red] {exc}", highlight=False)
         raise typer.Exit(2) from exc
-    return defs
 
 
 def _progress_printer():
@@ -344,20 +324,15 @@ _CFG = typer.Option(None, "--config", help="external rig: configuration TOML")
 _PILOT = typer.Option("", "--pilot", help="simulated pilot, e.g. sex=female,mass_kg=53")
 _TASK = typer.Option("relax", "--task", help="what the pilot is told to do in the pilot tests: "
                      "position (resist), relax or force (yield)")
-_AVG = typer.Option(None, "--averages", min=2, help="Welch averages (default 60)")
-_REC = typer.Option(None, "--record-s", min=1.0, help="record length, s (default 10)")
-_OVL = typer.Option(None, "--overlap", min=0.0, max=0.9, help="segment overlap (default 0)")
-_LEVEL = typer.Option(None, "--level", min=0.0, help="excitation rms (N or m/s²)")
-_SIGNAL = typer.Option(None, "--signal", help="random (the paper's protocol, default) or "
-                       "multisine (periodic, one period per record)")
-_LINES = typer.Option(None, "--lines", help="multisine lines: all or random-odd (distortion "
-                      "measured on the unexcited lines)")
-_MATCH = typer.Option(None, "--match", help="multisine level: rms (the random test's, default) "
-                      "or peak (its peak: higher rms, same actuator and envelope peaks)")
-_PREC = typer.Option(None, "--precision-db", min=0.01, max=20.0, help="stop once every line's "
-                     "95 % gain bound is within ±dB (--averages is the ceiling)")
-_PREC_DEG = typer.Option(None, "--precision-deg", min=0.01, max=90.0,
-                         help="… and its 95 % phase bound within ±degrees")
+_AVG = campaign_option("averages")
+_REC = campaign_option("record_s")
+_OVL = campaign_option("overlap")
+_LEVEL = campaign_option("level")
+_SIGNAL = campaign_option("signal")
+_LINES = campaign_option("lines")
+_MATCH = campaign_option("match")
+_PREC = campaign_option("precision_db")
+_PREC_DEG = campaign_option("precision_deg")
 _SEED = typer.Option(0, "--seed", help="random seed (excitation and simulated rig)")
 _REAL = typer.Option("off", "--realism", help="simulated pilot remnant/variability/friction")
 _YES = typer.Option(False, "--yes", help="external rig: confirm every operator step")
@@ -389,8 +364,11 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
         raise typer.BadParameter(f"one of {', '.join(ALL_TESTS)}", param_hint="TEST")
     pilot_task = _task(task)
     display_url(pilot_display)
-    definition = _definitions([test], averages, record_s, overlap, level, signal, lines,
-                              precision_db, precision_deg, match)[test]
+    options = campaign_options(console, averages=averages, record_s=record_s,
+                               overlap=overlap, level=level, signal=signal, lines=lines,
+                               match=match, precision_db=precision_db,
+                               precision_deg=precision_deg)
+    definition = _definitions([test], options)[test]
     guard = _guard(out, exposure_log, subject_code, pilot, exposure_limit, vdv_limit)
     admit(console, guard, [definition])
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
@@ -446,14 +424,12 @@ def campaign(sim: str = _SIM, sim_transport: str = _TRANSPORT, can_url: str = _C
     protocol = "combined" if combined else "separate"
     pilot_task = _task(task)
     display_url(pilot_display)
-    if combined and signal == "random":
-        console.print("[red]cannot run:[/red] the combined campaign measures with multisines: "
-                      "drop --signal random")
-        raise typer.Exit(2)
+    options = campaign_options(console, averages=averages, record_s=record_s,
+                               overlap=overlap, level=level, signal=signal, lines=lines,
+                               match=match, precision_db=precision_db,
+                               precision_deg=precision_deg)
     notes: list[str] = []
-    definitions = _definitions(PROTOCOLS[protocol], averages, record_s, overlap, level,
-                               "multisine" if combined else signal, lines, precision_db,
-                               precision_deg, match, notes=notes)
+    definitions = _definitions(PROTOCOLS[protocol], options, protocol, notes=notes)
     for note in notes:
         console.print(f"[yellow]note:[/yellow] {note}")
     guard = _guard(out, exposure_log, subject_code, pilot, exposure_limit, vdv_limit)

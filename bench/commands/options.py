@@ -11,7 +11,7 @@ from rich.console import Console
 
 from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2, VDV_ACTION, VDV_LIMIT
 
-__all__ = ["EXPOSURE_LIMIT", "EXPOSURE_LOG", "PILOT_DISPLAY", "SCHEDULER", "SUBJECT",
+__all__ = ["campaign_option", "campaign_options", "EXPOSURE_LIMIT", "EXPOSURE_LOG", "PILOT_DISPLAY", "SCHEDULER", "SUBJECT",
            "VDV_LIMIT", "WORKERS", "admit", "display_url", "end_of_batch", "exposure_guard",
            "open_display"]
 
@@ -34,6 +34,32 @@ EXPOSURE_LOG = typer.Option(None, "--exposure-log", help="where the seat exposur
                             "output folder]")
 SUBJECT = typer.Option(None, "--subject", help="who sits on the seat: exposure is counted per "
                        "subject and day [default: the --pilot spec, or 'unnamed']")
+
+
+def campaign_option(name: str) -> Any:
+    """The option ``--name`` of campaign option ``name`` (``record_s``: ``--record-s``); its
+    help and bounds are :class:`~protocols.options.CampaignOptions`' (it checks them)."""
+    from protocols.options import CampaignOptions, bounds
+
+    b = bounds(name)
+    low = f"{b['ge']:g} ≤ " if "ge" in b else f"{b['gt']:g} < " if "gt" in b else ""
+    high = f" ≤ {b['le']:g}" if "le" in b else ""
+    step = f", in steps of {b['multiple_of']:g}" if "multiple_of" in b else ""
+    rng = f" [{low}x{high}{step}]" if low or high else ""
+    return typer.Option(None, "--" + name.replace("_", "-"),
+                        help=f"{CampaignOptions.model_fields[name].description}{rng}")
+
+
+def campaign_options(console: Console, **values: Any) -> Any:
+    """The command line's :class:`~protocols.options.CampaignOptions`; a value or a
+    combination it refuses stops the command (exit 2) naming the option and the value."""
+    from protocols.options import CampaignOptions
+
+    try:
+        return CampaignOptions.parse(values, lambda name: "--" + name.replace("_", "-"))
+    except ValueError as exc:
+        console.print(f"[red]cannot run:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from exc
 
 
 def exposure_guard(log: str | Path, subject: str, a8_m_s2: float, vdv_m_s175: float) -> Any:

@@ -25,7 +25,6 @@ __all__ = ["Actions"]
 
 
 #: The run options a study's protocol fixes, as ``RunIn`` spells them.
-_PROTOCOL_OPTIONS = ("signal", "averages", "record_s", "precision_db", "match", "level", "lines")
 
 
 class Actions:
@@ -74,9 +73,18 @@ class Actions:
             check_run(study, test=body.test,
                       task=body.task or DEFAULT_TASK, session=body.session or 1,
                       subject_code=subject.code,
-                      options={k: getattr(body, k) for k in _PROTOCOL_OPTIONS}, source="body")
+                      options=body.options().chosen(), source="body")
         except StudyError as exc:
             raise HTTPException(409, str(exc)) from exc
+
+    def _with_study_protocol(self, body: RunIn) -> RunIn:
+        """A run filed under a study runs its protocol: every option the request leaves out
+        takes the study's value (the request's own already agree, :meth:`_check_study`)."""
+        if body.study is None:
+            return body
+        protocol = self.studies[body.study].protocol.options().chosen()
+        return body.model_copy(update={k: v for k, v in protocol.items()
+                                       if getattr(body, k) is None})
 
     def _check_subject(self, body: RunIn, subject: SubjectRow) -> None:
         """Consent (a pilot test, where the service requires it) and the daily exposure
@@ -104,6 +112,7 @@ class Actions:
     def start_run(self, body: RunIn, who: Principal) -> RunRow:
         subject = self.subject(body.subject_id)
         self._check_study(body, subject)
+        body = self._with_study_protocol(body)
         self._check_subject(body, subject)
         try:
             row = self.mgr.submit(body.test, body.subject_id,

@@ -35,6 +35,7 @@ from protocols.campaign import (
 from protocols.definition import TestDefinition, load_definition
 from protocols.exposure import DailyExposure, ExposureGuard, lab_timezone
 from protocols.operator import ConfirmedOperator
+from protocols.options import OPTION_NAMES, CampaignOptions
 from protocols.recording import recover
 from protocols.result import RunResult
 from protocols.runner import DEFAULT_TASK, TestRunner
@@ -173,15 +174,10 @@ class RunManager:
 
     @staticmethod
     def definition(test: str, params: dict[str, Any]) -> TestDefinition:
-        """The test with a run's parameters (``ValueError`` when they cannot go together)."""
-        signal = params.get("signal") or (
-            "multisine" if params.get("lines") or params.get("match") else None)
-        return load_definition(test).with_acquisition(
-            averages=params.get("averages"), record_s=params.get("record_s"),
-            overlap=params.get("overlap"), precision_db=params.get("precision_db"),
-            precision_deg=params.get("precision_deg"),
-        ).with_excitation(level_rms=params.get("level"), signal=signal,
-                          lines=params.get("lines"), match=params.get("match"))
+        """The test with a run's parameters (its campaign options; ``ValueError`` when they
+        cannot go together)."""
+        options = CampaignOptions.parse({k: params.get(k) for k in OPTION_NAMES})
+        return options.definitions([test])[test]
 
     def _context(self, definition: TestDefinition, params: dict[str, Any]) -> dict[str, Any]:
         """What the catalog files with a run besides its parameters."""

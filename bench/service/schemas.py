@@ -25,6 +25,8 @@ from bench.catalog.schema import STORABLE_TEXT
 from bench.catalog.search import IsoDate, RunFilter
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
+from protocols.options import (EXCLUDED, EXCLUDED_FOR_TEST, OPTION_NAMES, CampaignOptions,
+                               bounds, given)
 
 __all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "ComplexLines", "Confirmed",
            "ConsentIn", "ConsentOut", "Created", "Decomposition", "error_responses", "ErrorItem",
@@ -122,68 +124,30 @@ class SubjectOut(_Out):
     created: str
 
 
-#: Tests that excite with multisines only (those with a second, simultaneous excitation).
-_MULTISINE_ONLY = tuple(t for t, d in builtin_definitions().items() if d.second is not None)
-#: Tests run with the pilot's hands off the grip: they have no task.
-_HANDS_OFF = tuple(t for t, d in builtin_definitions().items() if not d.needs_task)
-#: tests whose definitions cannot play a multisine at the random test's peak, and why
-_PEAK_REFUSED = {t: d.excitation.peak_refused for t, d in builtin_definitions().items()
-                 if d.excitation.peak_refused}
-
-
-def _given(**fields: Any) -> dict[str, Any]:
-    """JSON Schema: these properties are present and have these schemas."""
-    return {"required": sorted(fields), "properties": fields}
-
-
-#: Combinations of fields that are each valid alone but not together: (schema, why).
+#: Combinations that cannot run: the campaign options' own rules, a test's, and a study's
+#: filing (schema, why), published in the schema and checked by the model.
 _EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
-    (_given(signal={"const": "random"}, match={"const": "peak"}),
-     "excitation.match = 'peak' applies to a multisine"),
-    *((_given(test={"const": t}, match={"const": "peak"}),
-       f"{t}: excitation.match = 'peak' cannot run: {why}; use match = 'rms'")
-      for t, why in _PEAK_REFUSED.items()),
-    (_given(signal={"const": "random"}, lines={"const": "random-odd"}),
-     "excitation.lines applies to a multisine: set signal to 'multisine' or lines to 'all'"),
-    (_given(signal={"const": "random"}, test={"enum": list(_MULTISINE_ONLY)}),
-     f"the combined test ({', '.join(_MULTISINE_ONLY)}) excites with multisines only: set "
-     "signal to 'multisine' or leave it out"),
-    (_given(test={"enum": list(_HANDS_OFF)}, task={"type": "string"}),
-     f"{', '.join(_HANDS_OFF)} has no task: the pilot's hands are off the grip"),
-    ({**_given(study={"type": "string"}), "not": _given(session={"type": "integer"})},
+    *EXCLUDED, *EXCLUDED_FOR_TEST,
+    ({**given(study={"type": "string"}), "not": given(session={"type": "integer"})},
      "a run filed under a study names its session"),
-    ({**_given(session={"type": "integer"}), "not": _given(study={"type": "string"})},
+    ({**given(session={"type": "integer"}), "not": given(study={"type": "string"})},
      "session needs study"),
-    ({**_given(precision_deg={"type": "number"}),
-      "not": _given(precision_db={"type": "number"})},
-     "precision_deg needs precision_db"),
 )
 
 
-class RunIn(BaseModel):
+class RunIn(CampaignOptions):
+    """A run to start: the test, the subject, the campaign options (their bounds and rules
+    are :class:`~protocols.options.CampaignOptions`'), the task, and where it is filed."""
+
     model_config = ConfigDict(
-        extra="forbid", strict=True,  # no false for 0.0
+        extra="forbid", strict=True, frozen=False,  # strict: no false for 0.0
         json_schema_extra={"allOf": [{"not": schema} for schema, _ in _EXCLUDED]})
 
     test: TestName
     subject_id: json_int(1, MAX_ID)  # type: ignore[valid-type]
-    averages: json_int(2, 600) | None = None  # type: ignore[valid-type]
-    record_s: float | None = Field(None, ge=2.0, le=100.0, multiple_of=0.25, description=(
-        "record length, s: ≥ 2 s (the band starts at 0.5 Hz) in steps of 0.25 s (a whole "
-        "number of samples at any rig rate the bench supports)"))
-    overlap: float | None = Field(None, ge=0.0, le=0.9)
-    level: float | None = Field(None, gt=0.0, le=20.0)
-    signal: Literal["random", "multisine"] | None = Field(
-        None, description="random (the paper's protocol, the default) or a periodic multisine")
-    lines: Literal["all", "random-odd"] | None = Field(
-        None, description="multisine lines; random-odd measures distortion (implies multisine)")
-    match: Literal["rms", "peak"] | None = Field(
-        None, description="multisine level: the random test's rms or its peak (implies "
-                          "multisine)")
-    precision_db: float | None = Field(None, ge=0.01, le=20.0, description=(
-        "stop once every line's 95 % gain bound is within ±dB; averages is the ceiling"))
-    precision_deg: float | None = Field(None, ge=0.01, le=90.0, description=(
-        "and its 95 % phase bound within ±degrees (needs precision_db)"))
+    averages: json_int(bounds("averages")["ge"],  # type: ignore[valid-type]
+                       bounds("averages")["le"]) | None = Field(
+        None, description=CampaignOptions.model_fields["averages"].description)
     task: PilotTask | None = Field(None, strict=False, description=(
         "what the pilot is told to do in a pilot test: position (resist), relax or force "
         "(yield); relax if left out. A hands-off test (cd) has none"))
@@ -194,12 +158,16 @@ class RunIn(BaseModel):
         None, description="the study's session the run belongs to")
 
     @model_validator(mode="after")
-    def _compatible(self) -> RunIn:
+    def _runnable(self) -> RunIn:
         doc = self.model_dump()
         for schema, why in _EXCLUDED:
             if Draft202012Validator(schema).is_valid(doc):
                 raise ValueError(why)
         return self
+
+    def options(self) -> CampaignOptions:
+        """The campaign options alone."""
+        return CampaignOptions(**{k: getattr(self, k) for k in OPTION_NAMES})
 
 
 class RunParams(_Out):

@@ -30,9 +30,10 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from analysis.pilot_model import PilotTask
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
-from bench.sweep.design import definitions_for
 from bench.toml_model import load_model
+from protocols.campaign import PROTOCOLS
 from protocols.definition import TestDefinition
+from protocols.options import OPTION_NAMES, CampaignOptions
 
 __all__ = ["PILOT_TESTS", "StudyError", "StudyFile", "check_protocol", "check_run", "load_study",
            "load_studies", "study_definitions", "task_order"]
@@ -49,20 +50,15 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class Protocol(_Strict):
-    """The campaign options, spelled as the command line's; left out: the definition's own."""
+class Protocol(CampaignOptions):
+    """The campaign options (:class:`~protocols.options.CampaignOptions`, spelled as the
+    command line's; left out: the definition's own) and the simulated rig's realism."""
 
-    signal: Literal["random", "multisine"] | None = None
-    averages: int | None = Field(None, ge=2, le=600)
-    record_s: float | None = Field(None, ge=2.0, le=100.0)
-    precision_db: float | None = Field(None, ge=0.01, le=20.0)
-    match: Literal["rms", "peak"] | None = None
-    level: float | None = Field(None, gt=0.0, le=20.0)
-    lines: Literal["all", "random-odd"] | None = None
     realism: Literal["on", "off"] = Field("off", description="simulated rig only")
 
-    def options(self) -> dict[str, Any]:
-        return {k: v for k, v in self.model_dump().items() if k != "realism"}
+    def options(self) -> CampaignOptions:
+        """The campaign options alone."""
+        return CampaignOptions(**{k: getattr(self, k) for k in OPTION_NAMES})
 
 
 class Population(_Strict):
@@ -123,7 +119,7 @@ def load_study(path: str | Path) -> StudyFile:
 
 def study_definitions(study: StudyFile) -> dict[str, TestDefinition]:
     """CD and the pilot tests with the study's protocol (``ValueError`` if it cannot run)."""
-    return definitions_for(study.protocol.options(), "campaign")
+    return study.protocol.options().definitions(PROTOCOLS["separate"], protocol="separate")
 
 
 def task_order(subject_index: int, session: int, tasks: tuple[PilotTask, ...]
@@ -138,7 +134,7 @@ def task_order(subject_index: int, session: int, tasks: tuple[PilotTask, ...]
 def check_protocol(study: StudyFile, given: dict[str, Any], source: str) -> None:
     """A campaign filed under ``study`` runs its protocol: any option ``given`` (not None)
     that differs from it is refused, naming the option and both values."""
-    want = study.protocol.options()
+    want = study.protocol.options().model_dump()
     wrong = [f"{k} = {v!r} (the study's protocol says {want.get(k)!r})"
              for k, v in given.items() if v is not None and want.get(k) != v]
     if wrong:

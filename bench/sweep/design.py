@@ -15,18 +15,19 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationInfo,
+                      field_validator)
 
 from bench.toml_model import load_model
-from protocols.campaign import PROTOCOLS, campaign_excitation
-from icd.defaults import FS_HZ
-from protocols.definition import ALL_TESTS, TestDefinition, load_definition
+from protocols.campaign import PROTOCOLS
+from protocols.definition import ALL_TESTS, TestDefinition
+from protocols.options import OPTION_NAMES, CampaignOptions
 
 __all__ = ["OPTIONS", "SweepError", "SweepFile", "Task", "definitions_for", "design",
            "load_sweep"]
 
 #: The campaign options a sweep may vary, spelled as the command line's (``--record-s`` …).
-OPTIONS = ("signal", "averages", "record_s", "precision_db", "match", "level", "lines")
+OPTIONS = OPTION_NAMES
 
 #: what a task runs: one test, the separate campaign, or the combined one (CD, B2FOL, fdbt)
 CAMPAIGNS = {"campaign": "separate", "combined": "combined"}
@@ -45,23 +46,27 @@ class Grid(_Strict):
     """Values of each option; the design is every combination (an option left out keeps the
     test definition's own value)."""
 
-    signal: list[Literal["random", "multisine"]] | None = Field(None, min_length=1)
     averages: list[int] | None = Field(None, min_length=1)
     record_s: list[float] | None = Field(None, min_length=1)
-    precision_db: list[float] | None = Field(None, min_length=1)
-    match: list[Literal["rms", "peak"]] | None = Field(None, min_length=1)
+    overlap: list[float] | None = Field(None, min_length=1)
     level: list[float] | None = Field(None, min_length=1)
+    signal: list[Literal["random", "multisine"]] | None = Field(None, min_length=1)
     lines: list[Literal["all", "random-odd"]] | None = Field(None, min_length=1)
+    match: list[Literal["rms", "peak"]] | None = Field(None, min_length=1)
+    precision_db: list[float] | None = Field(None, min_length=1)
+    precision_deg: list[float] | None = Field(None, min_length=1)
 
-    @model_validator(mode="after")
-    def _in_range(self) -> Grid:
-        bounds = {"averages": (2, 600), "record_s": (2.0, 100.0), "precision_db": (0.01, 20.0),
-                  "level": (1e-6, 20.0)}
-        for key, (lo, hi) in bounds.items():
-            for v in getattr(self, key) or ():
-                if not lo <= v <= hi:
-                    raise ValueError(f"{key}: {v} is outside [{lo:g}, {hi:g}]")
-        return self
+    @field_validator(*OPTION_NAMES)
+    @classmethod
+    def _each_value_allowed(cls, values: list | None, info: ValidationInfo) -> list | None:
+        """Each value as :class:`~protocols.options.CampaignOptions` allows it alone."""
+        for v in values or ():
+            try:
+                CampaignOptions.check_value(info.field_name, v)
+            except ValidationError as exc:
+                why = exc.errors(include_url=False)[0]["msg"].removeprefix("Value error, ")
+                raise ValueError(f"{v!r}: {why}") from None
+        return values
 
 
 class RandomDesign(_Strict):
@@ -146,23 +151,9 @@ def design(sweep: SweepFile, source: str = "sweep") -> list[Task]:
 
 
 def definitions_for(options: dict[str, Any], test: str) -> dict[str, TestDefinition]:
-    """The definitions a task runs (one test, or a campaign's four), with its options;
+    """The definitions a task runs (one test, or a campaign's), with its options;
     ``ValueError`` when a combination cannot run."""
-    campaign = test in CAMPAIGNS
-    tests = PROTOCOLS[CAMPAIGNS[test]] if campaign else (test,)
-    acquisition = {k: options.get(k) for k in ("averages", "record_s", "precision_db")}
-    excitation = {"signal": options.get("signal"), "match": options.get("match"),
-                  "lines": options.get("lines"), "level_rms": options.get("level")}
-    if (excitation["match"] or excitation["lines"]) and excitation["signal"] is None:
-        excitation["signal"] = "multisine"
-    out = {}
-    for t in tests:
-        d = load_definition(t).with_acquisition(**acquisition)
-        if campaign and t == "fdbt" and excitation["signal"] is None:
-            excitation = {**excitation, "signal": "multisine"}  # it measures with multisines
-        out[t] = campaign_excitation(d, **excitation)[0] if campaign \
-            else d.with_excitation(**excitation)
-        problem = out[t].problem_at(FS_HZ)
-        if problem:
-            raise ValueError(problem)
-    return out
+    chosen = CampaignOptions.parse(options)
+    if test in CAMPAIGNS:
+        return chosen.definitions(PROTOCOLS[CAMPAIGNS[test]], protocol=CAMPAIGNS[test])
+    return chosen.definitions([test])

@@ -292,8 +292,9 @@ def test_runs_are_filed_under_a_study_they_follow_with_their_task(tmp_path):
         op = server.client("operator")
         listed = op.get("/studies").json()
         assert listed == [{"name": "lab-2027", "protocol": {
-            "signal": "multisine", "averages": 10, "record_s": None, "precision_db": 1.0,
-            "match": None, "level": None, "lines": None}, "tasks": ["position", "force"],
+            "signal": "multisine", "averages": 10, "record_s": None, "overlap": None,
+            "precision_db": 1.0, "precision_deg": None, "match": None, "level": None,
+            "lines": None}, "tasks": ["position", "force"],
             "sessions": 2, "subjects": ["S01"]}]
         sid = op.post("/subjects", json=SUBJECT).json()["id"]
         filed = {"test": "b2fol", "subject_id": sid, "signal": "multisine", "averages": 10,
@@ -308,12 +309,16 @@ def test_runs_are_filed_under_a_study_they_follow_with_their_task(tmp_path):
             r = op.post("/runs", json=body)
             assert r.status_code == status and why in r.json()["detail"], (body, r.json())
         assert op.get("/runs").json() == []  # nothing was filed, nothing moved
-        r = op.post("/runs", json=filed)
+        # the options it leaves out are the study's, not the test's defaults
+        r = op.post("/runs", json={k: v for k, v in filed.items()
+                                   if k not in ("signal", "averages", "precision_db")})
         assert r.status_code == 202, r.json()
         run = wait_state(op, r.json()["id"], {"done", "aborted", "failed"})
         assert run["state"] == "done", run["reason"]
         assert (run["params"]["study"], run["params"]["session"], run["params"]["task"]) == \
             ("lab-2027", 2, "force")
+        assert (run["params"]["signal"], run["params"]["averages"],
+                run["params"]["precision_db"]) == ("multisine", 10, 1.0)
         doc = op.get(f"/runs/{run['id']}/frf").json()
         frf_run = json.loads(open(server.manager.catalog.run(run["id"]).frf_path).read())["run"]
         assert frf_run["task"] == "force"

@@ -46,12 +46,12 @@ def test_a_seeded_random_design_is_a_reproducible_subset(tmp_path):
 
 @pytest.mark.parametrize("edit, match", [
     (("[grid]", "[grid]\ncolour = ['red']"), r"grid\.colour: \['red'\] is not allowed: Extra inputs are not permitted"),
-    (("averages = [8, 16]", "averages = [1]"), r"grid: .*averages: 1 is outside \[2, 600\]"),
+    (("averages = [8, 16]", "averages = [1]"), r"grid\.averages: \[1\] is not allowed: 1: Input should be greater than or equal to 2"),
     (("tests = [\"bdft\"]", "tests = []"), r"run\.tests: \[\] is not allowed: List should have at least 1 item"),
     (("seeds = [1, 2]", "seeds = []"), r"pilots\.seeds: \[\] is not allowed: List should have at least 1 item"),
     (("tests = [\"bdft\"]", "tests = [\"xyz\"]"), r"run\.tests\.0: 'xyz' is not allowed: Input should be"),
     (("signal = [\"random\", \"multisine\"]", "signal = [\"random\"]\nlines = [\"random-odd\"]"),
-     r"bdft with signal = 'random', averages = 8, lines = 'random-odd': excitation.lines"),
+     r"bdft with averages = 8, signal = 'random', lines = 'random-odd': excitation.lines"),
     (("[grid]", "[grid\n"), r"not valid TOML"),
 ])
 def test_bad_input_names_the_key_and_the_file_before_any_task(tmp_path, edit, match):

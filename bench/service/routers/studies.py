@@ -15,7 +15,7 @@ router = APIRouter(tags=["studies"])
 def list_studies(who: Viewer, actions: ActionsDep) -> list[StudyOut]:
     """The studies a run may be filed under, with the protocol, tasks and sessions it must
     follow."""
-    return [StudyOut(name=s.name, protocol=s.protocol.options(),
+    return [StudyOut(name=s.name, protocol=s.protocol.options().model_dump(),
                      tasks=[str(t) for t in s.design.tasks], sessions=s.design.sessions,
                      subjects=[x.code for x in s.subjects])
             for s in actions.studies.values()]
