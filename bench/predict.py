@@ -28,6 +28,7 @@ from analysis.line_errors import joint_pair_covariance, line_errors
 from analysis.mimo import TWO_INPUT_ESTIMATORS
 from analysis.prediction import KAPPA_FLAG, LeverChange, Prediction, fit_impedance, monte_carlo, \
     predict
+from bench.report_page import write_report_page
 from protocols.together import first_apart
 
 __all__ = ["PredictionInputs", "agreement", "campaign_inputs", "change_from_cd",
@@ -257,16 +258,11 @@ def write_prediction(p: Prediction, inputs: PredictionInputs, out: Path, name: s
     change = ", ".join(f"{k} = {v:.4g}" for k, v in p.change.to_dict().items()
                        if isinstance(v, float))
     html_path = out / f"{name}.prediction.html"
-    html_path.write_text(f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>Lever prediction {html.escape(name)}</title>
-<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}
-table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:.2em .6em}}</style>
-</head><body><h1>What the new lever does to this pilot</h1>
+    write_report_page(html_path, title=f"Lever prediction {name}",
+                      heading="What the new lever does to this pilot", body=f"""
 <p>Lever change: {html.escape(change)}. From {html.escape(str(inputs.bdft.path.name))} and
 {html.escape(str(inputs.fdft.path.name))} ({p.route} route; 95 % bands first order).</p>
 {kappa}{table}
-<img alt="H_BDFT prediction" src="data:image/png;base64,{png}">
-</body></html>
-""", encoding="utf-8")
+<img alt="H_BDFT prediction" src="data:image/png;base64,{png}">""")
     return doc_path, html_path, comparison
 

@@ -15,6 +15,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from bench.report_page import write_report_page  # noqa: E402
+
 __all__ = ["bode_png", "distortion_png", "png_base64", "write_report"]
 
 
@@ -183,18 +185,11 @@ def write_report(result, subject: dict[str, Any], path: Path,
         figures.append(("Nonlinear distortion (random-odd multisine)", distortion))
     imgs = "".join(f'<h2>{html.escape(t)}</h2><img alt="{html.escape(t)}" '
                    f'src="data:image/png;base64,{png}">' for t, png in figures)
-    path.write_text(f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>BDFT campaign report</title>
-<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}
-table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:.2em .6em}}</style>
-</head><body>
-<h1>Biodynamic feedthrough campaign</h1>
+    return write_report_page(path, title="BDFT campaign report",
+                             heading="Biodynamic feedthrough campaign", body=f"""
 <p>Subject: {subj}. Protocol: {result.protocol}
 ({", ".join(t.upper() for t in runs)}).</p>{notes}{runs_html}
 <h2>Reconstructed against direct H_BDFT</h2>
 <table><tr><th>band</th><th>max |Δ| dB</th><th>rms dB</th><th>max |Δ| °</th><th>rms °</th>
 <th>low-coherence lines</th></tr>{rows}</table>
-{imgs}
-</body></html>
-""", encoding="utf-8")
-    return path
+{imgs}""")

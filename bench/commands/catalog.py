@@ -8,15 +8,14 @@ from pathlib import Path
 
 import typer
 from pydantic import ValidationError
-from rich.console import Console
 from rich.table import Table
 
 from bench.catalog.search import EXPORT_COLUMNS, RunFilter, export_csv, export_parquet, table_rows
 from bench.catalog.store import Catalog, CatalogError, head_revision
+from bench.commands.console import console
 
 __all__ = ["catalog_app"]
 
-console = Console(width=160)
 catalog_app = typer.Typer(help="The catalog: search, export, validity, migrate.",
                           no_args_is_help=True)
 

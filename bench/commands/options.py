@@ -11,10 +11,13 @@ from rich.console import Console
 
 from analysis.exposure import A8_ACTION_M_S2, A8_LIMIT_M_S2, VDV_ACTION, VDV_LIMIT
 
-__all__ = ["campaign_option", "campaign_options", "EXPOSURE_LIMIT", "EXPOSURE_LOG", "PILOT_DISPLAY", "SCHEDULER", "SUBJECT",
-           "VDV_LIMIT", "WORKERS", "admit", "display_url", "end_of_batch", "exposure_guard",
-           "open_display"]
+__all__ = ["EXPOSURE_LIMIT", "EXPOSURE_LOG", "OUT", "PILOT_DISPLAY", "SCHEDULER", "SIM_LEVER",
+           "SUBJECT", "VDV_LIMIT", "WORKERS", "admit", "campaign_option", "campaign_options",
+           "display_url", "end_of_batch", "exposure_guard", "open_display"]
 
+OUT = typer.Option("out", "--out", help="output folder")
+SIM_LEVER = typer.Option(None, "--sim-lever", help="the simulated rig's lever: a TOML file "
+                         "with a [lever] table (a prototype to measure)")
 SCHEDULER = typer.Option(None, "--scheduler", help="a dask scheduler, e.g. tcp://HOST:8786 "
                          "[default: DASK_SCHEDULER_ADDRESS, else a LocalCluster]")
 WORKERS = typer.Option(None, "--workers", min=1, help="LocalCluster workers [default: the "

@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.console import Console
 
 from analysis.subject import Anthropometry
+from bench.commands.console import console
 from bench.commands.options import (EXPOSURE_LIMIT, EXPOSURE_LOG, PILOT_DISPLAY, SCHEDULER,
                                     VDV_LIMIT, WORKERS, admit, display_url, end_of_batch,
                                     exposure_guard, open_display)
@@ -15,7 +15,6 @@ from bench.study.design import StudyError, StudyFile, check_protocol, load_study
 
 __all__ = ["study_app"]
 
-console = Console()
 study_app = typer.Typer(help="Studies: many pilots, tasks and sessions.", no_args_is_help=True)
 
 

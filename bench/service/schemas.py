@@ -135,6 +135,10 @@ _EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
 )
 
 
+#: averages as a strict JSON integer, within the campaign options' bounds
+_Averages = json_int(bounds("averages")["ge"], bounds("averages")["le"])
+
+
 class RunIn(CampaignOptions):
     """A run to start: the test, the subject, the campaign options (their bounds and rules
     are :class:`~protocols.options.CampaignOptions`'), the task, and where it is filed."""
@@ -145,8 +149,7 @@ class RunIn(CampaignOptions):
 
     test: TestName
     subject_id: json_int(1, MAX_ID)  # type: ignore[valid-type]
-    averages: json_int(bounds("averages")["ge"],  # type: ignore[valid-type]
-                       bounds("averages")["le"]) | None = Field(
+    averages: _Averages | None = Field(  # type: ignore[valid-type]
         None, description=CampaignOptions.model_fields["averages"].description)
     task: PilotTask | None = Field(None, strict=False, description=(
         "what the pilot is told to do in a pilot test: position (resist), relax or force "

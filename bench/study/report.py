@@ -40,6 +40,7 @@ from analysis.population_stats import (
     repeatability,
 )
 from analysis.subject import Anthropometry
+from bench.report_page import write_report_page
 from bench.study.design import StudyError
 from bench.study.runner import SESSION_FILE
 
@@ -306,14 +307,10 @@ def _fmt(v: float) -> str:
     return f"{v:.3g}"
 
 
-def _html(doc: dict[str, Any]) -> str:
+def _body(doc: dict[str, Any]) -> str:
+    """The report's body (the page around it: :func:`bench.report_page.write_report_page`)."""
     e = html.escape
-    parts = [f"<!doctype html><meta charset='utf-8'><title>study {e(doc['name'])}</title>",
-             "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}"
-             "table{border-collapse:collapse;font-size:13px}td,th{border:1px solid #ccc;"
-             "padding:2px 6px;text-align:right}</style>",
-             f"<h1>Study {e(doc['name'])}</h1>",
-             f"<p>{len(doc['subjects'])} subjects, tasks {', '.join(doc['tasks'])}, "
+    parts = [f"<p>{len(doc['subjects'])} subjects, tasks {', '.join(doc['tasks'])}, "
              f"{doc['sessions']} session(s). Bands count subjects (N); each subject's sessions "
              "are averaged first.</p>"]
     for frf in FRFS:
@@ -364,6 +361,7 @@ def write_study_report(out: Path, name: str = "",
     doc = study_document(sessions, name or out.name, error_rel)
     js, page = out / "study.json", out / "report.html"
     js.write_text(strict_json.dumps(doc))
-    page.write_text(_html(doc))
+    write_report_page(page, title=f"study {doc['name']}", heading=f"Study {doc['name']}",
+                      body=_body(doc), wide=True)
     return js, page
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.report_page import write_report_page
 from bench.sweep.design import OPTIONS
 
 __all__ = ["designs", "pareto", "write_report"]
@@ -89,13 +90,9 @@ def write_report(folder: Path, target_db: float) -> tuple[Path, str]:
                    f"<td>{d['pilot_s']:.0f}</td><td>{d['error_db']:.3f}</td>"
                    f"<td>{'yes' if d in front else ''}</td></tr>" for d in ds)
     out = folder / "report.html"
-    out.write_text(f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>Sweep report</title>
-<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}
-table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:.2em .6em}}</style>
-</head><body><h1>Sweep: error against pilot time</h1><p>{html.escape(verdict)}.</p>
+    write_report_page(out, title="Sweep report", heading="Sweep: error against pilot time",
+                      body=f"""<p>{html.escape(verdict)}.</p>
 <img alt="error against pilot time" src="data:image/png;base64,{png}">
 <table><tr><th>design</th><th>N pilots</th><th>pilot time (s)</th><th>95 % error (dB)</th>
-<th>Pareto</th></tr>{rows}</table></body></html>
-""", encoding="utf-8")
+<th>Pareto</th></tr>{rows}</table>""")
     return out, verdict

@@ -91,7 +91,7 @@ def test_demo_gives_the_campaign_a_value_for_every_option(monkeypatch, tmp_path)
     arrive as typer's OptionInfo, not its default (it did, once: --sim-lever)."""
     import inspect
 
-    import bench.cli as cli
+    import bench.commands.runs as cli
 
     seen = {}
 

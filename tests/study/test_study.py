@@ -5,7 +5,6 @@ session spread, and the study file's errors."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -185,7 +185,7 @@ def test_a_wrong_scheduler_address_fails_within_seconds_naming_it(tmp_path):
     path.write_text(SWEEP)
     address = f"tcp://127.0.0.1:{free_port()}"
     t0 = time.monotonic()
-    r = CliRunner().invoke(app, ["sweep", str(path), "--out", str(tmp_path / "o"),
+    r = CliRunner().invoke(app, ["sweep", "run", str(path), "--out", str(tmp_path / "o"),
                                  "--scheduler", address])
     assert time.monotonic() - t0 < 5.0
     assert r.exit_code == 2 and address in " ".join(r.output.split())
