@@ -150,3 +150,21 @@ def test_a_periodic_acquisition_stops_once_its_transients_would_pass_the_allowan
     frf = acc.result()
     assert first == 7 and frf.n_averages < 6  # 8 periods received: 6 + the 2 allowed
     assert reasons[first].startswith("periods:") and "discarded as transients" in reasons[first]
+
+
+def test_the_runner_itself_refuses_a_seat_test_past_the_limit(session, tmp_path):
+    """Whatever path a run comes by, its runner checks: with today's exposure near the limit
+    a BDFT is refused before anything is recorded or moves."""
+    from analysis.exposure import Exposure
+
+    ledger = JsonLinesLedger(tmp_path / "exposure.jsonl")
+    ledger.file("P09", "earlier", Exposure(3600.0, 0.9, 0.499, 8.0))
+    runner = TestRunner(session.rig, session.operator, tmp_path,
+                        exposure=ExposureGuard(ledger, "P09"))
+    k0 = session.rig.clock.k
+    result = runner.run(load_definition("bdft"), {}, "refused", task="relax")
+    assert result.state == RunState.FAILED and result.reason.startswith("refused: subject P09")
+    assert "past the limit 0.500 m/s²" in result.reason
+    assert result.recording is None and session.rig.clock.k == k0
+    cd = runner.run(load_definition("cd").with_acquisition(averages=2), {}, "cd", task=None)
+    assert cd.state == RunState.DONE and cd.exposure is None  # a hands-off test moves no seat
