@@ -46,6 +46,9 @@ ML = mavutil.mavlink
 RESULTS = {ML.MAV_RESULT_ACCEPTED: "accepted", ML.MAV_RESULT_DENIED: "denied",
            ML.MAV_RESULT_TEMPORARILY_REJECTED: "temporarily rejected",
            ML.MAV_RESULT_UNSUPPORTED: "unsupported", ML.MAV_RESULT_FAILED: "failed"}
+#: telemetry of which the driver keeps the latest value only: earlier packets of a datagram
+#: are skipped unparsed
+_LATEST_ONLY = frozenset({ML.MAVLINK_MSG_ID_LOCAL_POSITION_NED, ML.MAVLINK_MSG_ID_HIGHRES_IMU})
 
 
 class PlatformError(RuntimeError):
@@ -308,7 +311,7 @@ class PlatformDriver:
             self._handle_datagram(data)
 
     def _handle_datagram(self, data: bytes) -> None:
-        for msg in mav_icd.parse_datagram(self.conn.mav, data):
+        for msg in mav_icd.parse_datagram(self.conn.mav, data, _LATEST_ONLY):
             self._handle(msg)
 
     def _handle(self, msg) -> None:

@@ -123,7 +123,45 @@ class DatagramPerFlush:
         self.send(self.take())
 
 
-def parse_datagram(mav: mavlink.MAVLink, data: bytes) -> list:
+_V2_MAGIC, _V2_HEADER, _V2_CRC, _V2_SIGNATURE, _V2_SIGNED = 0xFD, 10, 2, 13, 0x01
+
+
+def split_packets(data: bytes) -> list[tuple[int, bytes]] | None:
+    """The MAVLink 2 packets of a datagram, by their framing alone: ``(msgid, packet)`` each,
+    in order; None if the datagram holds anything else (a v1 packet, a partial one), which
+    then goes to the parser whole."""
+    out, i, n = [], 0, len(data)
+    while i < n:
+        if data[i] != _V2_MAGIC or i + _V2_HEADER > n:
+            return None
+        size = _V2_HEADER + data[i + 1] + _V2_CRC + (
+            _V2_SIGNATURE if data[i + 2] & _V2_SIGNED else 0)
+        if i + size > n:
+            return None
+        out.append((data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16, data[i:i + size]))
+        i += size
+    return out
+
+
+def parse_datagram(mav: mavlink.MAVLink, data: bytes,
+                   latest_only: frozenset[int] = frozenset()) -> list:
     """Every valid message in one datagram (several packets, or the rest of a stream), in
-    order, by pymavlink's parser; bad data is dropped."""
-    return [m for m in mav.parse_buffer(data) or () if m.get_type() != "BAD_DATA"]
+    order, decoded by pymavlink (a packet whose checksum or length is wrong is dropped). A
+    datagram of whole MAVLink 2 packets is split by their framing and each packet decoded at
+    once (``MAVLink.decode``); anything else goes through pymavlink's byte-stream parser. Of
+    the message ids in ``latest_only`` (telemetry whose latest value is all a reader keeps)
+    only each one's last packet is decoded; the earlier ones are skipped unread."""
+    packets = split_packets(data)
+    if packets is None:
+        return [m for m in mav.parse_buffer(data) or () if m.get_type() != "BAD_DATA"]
+    if latest_only:
+        last = {msgid: j for j, (msgid, _) in enumerate(packets) if msgid in latest_only}
+        packets = [(msgid, p) for j, (msgid, p) in enumerate(packets)
+                   if last.get(msgid, j) == j]
+    messages = []
+    for _, packet in packets:
+        try:
+            messages.append(mav.decode(bytearray(packet)))
+        except mavlink.MAVError:
+            continue
+    return messages
