@@ -117,14 +117,18 @@ def exposure(accel_m_s2: ArrayLike, fs_hz: float) -> Exposure:
 
 class ExposureMeter:
     """The exposure of a run as it is recorded: blocks of seat acceleration, in time order,
-    W_k-weighted by one ``sosfilt`` carried across blocks. A missing sample (NaN, or samples
-    a block skips) counts as a still seat."""
+    W_k-weighted by one ``sosfilt`` carried across blocks (blocks are gathered to
+    ``batch_n`` samples per call: a run's blocks are short). A missing sample (NaN, or
+    samples a block skips) counts as a still seat."""
 
-    def __init__(self, fs_hz: float) -> None:
+    def __init__(self, fs_hz: float, batch_n: int = 4096) -> None:
         self.fs_hz = fs_hz
+        self.batch_n = batch_n
         self._sos = wk_sos(fs_hz)
         self._zi = np.zeros((self._sos.shape[0], 2))
         self._k_next: int | None = None
+        self._pending: list[NDArray[np.float64]] = []
+        self._pending_n = 0
         self._n = 0
         self._sum_sq = 0.0
         self._sum_4 = 0.0
@@ -141,14 +145,25 @@ class ExposureMeter:
                 a, k0 = np.concatenate([np.zeros(k0 - self._k_next), a]), self._k_next
         if a.size == 0:
             return
-        aw, self._zi = signal.sosfilt(self._sos, a, zi=self._zi)
         self._k_next = k0 + a.size
+        self._pending.append(a)
+        self._pending_n += a.size
+        if self._pending_n >= self.batch_n:
+            self._weigh()
+
+    def _weigh(self) -> None:
+        if not self._pending:
+            return
+        a = np.concatenate(self._pending)
+        self._pending, self._pending_n = [], 0
+        aw, self._zi = signal.sosfilt(self._sos, a, zi=self._zi)
         self._n += a.size
         self._sum_sq += float(np.dot(aw, aw))
         self._sum_4 += float(np.sum(aw**4))
 
     def exposure(self) -> Exposure:
         """The figures of everything added so far."""
+        self._weigh()
         return _figures(self._n / self.fs_hz, self._sum_sq, self._sum_4, self.fs_hz)
 
 

@@ -11,6 +11,8 @@ each used (and with the busier process's CPU on one core: its interpreter lock),
 their numbers are identical. First, a CD test end to end on each
 transport: ``bench run cd`` from interpreter start to exit, against the rig time its recording
 spans (no platform traffic but telemetry; target ≥ 100× real time).
+Wall times are also given in probe units (``../shared/tools/probe.py``'s loop, timed before
+and after each campaign), which cancel this shared machine's ×2–3 swings.
 Run: ``python -m benchmarks.campaign [--averages 60] [--transports thread,process] [--no-cd]``.
 """
 
@@ -29,6 +31,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from bench.session import open_session
+from benchmarks.probe import probe_s
 from protocols.campaign import run_campaign
 from protocols.definition import TEST_NAMES, load_definition
 from protocols.runner import TestRunner
@@ -94,10 +97,13 @@ def main() -> None:
     print(f"default campaign, {args.averages} averages × 10 s per test, virtual time")
     walls, cpus, results = {}, {}, {}
     for transport in args.transports.split(","):
+        before = probe_s()
         wall, cpu, rig_s, peak_mb, result = one(transport, args.averages, f"{out}/{transport}")
+        probe = (before + probe_s()) / 2
         walls[transport], cpus[transport], results[transport] = wall, cpu, result
         print(f"rig {transport}: {rig_s:.0f} s of rig time in {wall:.1f} s wall "
-              f"({rig_s / wall:.1f}× real time), {sum(cpu):.1f} CPU s "
+              f"({rig_s / wall:.1f}× real time; {wall / probe:.1f} probe units, the probe "
+              f"{probe:.3f} s; target ≤ 40), {sum(cpu):.1f} CPU s "
               f"({sum(cpu) / wall:.2f} cores), peak resident {peak_mb:.0f} MB")
         if cpu[1]:
             print(f"  host process {cpu[0]:.1f} CPU s ({cpu[0] / wall:.0%} of the wall time), "

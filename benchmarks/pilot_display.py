@@ -22,18 +22,10 @@ import time
 import numpy as np
 
 from bench.session import open_session
+from benchmarks.probe import probe_s
 from protocols.campaign import run_campaign
 from protocols.definition import TEST_NAMES, load_definition
 from protocols.runner import TestRunner
-
-
-def probe_s() -> float:
-    """The seconds the shared probe's fixed loop takes now (its loop, run here)."""
-    t = time.perf_counter()
-    s = 0
-    for i in range(3_000_000):
-        s += i * i % 7
-    return time.perf_counter() - t
 
 
 def campaign(averages: int, out: str, udp: str | None):
