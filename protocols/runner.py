@@ -28,12 +28,12 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from analysis.exposure import ExposureMeter
 from analysis.pilot_model import PilotTask
 from drivers.rig import RigConnection
 from protocols.aborts import Abort
 from protocols.acquisition import estimate_summary
 from protocols.definition import TestDefinition
-from analysis.exposure import ExposureMeter
 from protocols.engine import RunContext, RunEngine
 from protocols.exposure import ExposureGuard, ExposurePastLimit, predicted_exposure
 from protocols.operator import Operator

@@ -24,8 +24,6 @@ from protocols.runner import DEFAULT_TASK
 __all__ = ["Actions"]
 
 
-#: The run options a study's protocol fixes, as ``RunIn`` spells them.
-
 
 class Actions:
     def __init__(self, catalog: Catalog, manager: RunManager,

@@ -20,7 +20,7 @@ from typing import Any, Callable
 import numpy as np
 from mcap.reader import make_reader
 
-from analysis.exposure import Exposure
+from analysis.exposure import Exposure, ExposureMeter
 from analysis.frf_io import load_frf
 from bench.catalog import Catalog, RunRow, RunRowState, SubjectRow
 from bench.service.config import ServiceConfig
@@ -33,10 +33,10 @@ from protocols.campaign import (
     decomposition_document,
 )
 from protocols.definition import TestDefinition, load_definition
-from protocols.exposure import DailyExposure, ExposureGuard, lab_timezone
+from protocols.exposure import DailyExposure, ExposureGuard, lab_timezone, predicted_exposure
 from protocols.operator import ConfirmedOperator
 from protocols.options import OPTION_NAMES, CampaignOptions
-from protocols.recording import recover
+from protocols.recording import read_channel, recover
 from protocols.result import RunResult
 from protocols.runner import DEFAULT_TASK, TestRunner
 from protocols.states import RunState
@@ -135,6 +135,7 @@ class RunManager:
             lever = load_lever(self.config.sim_lever) if self.config.sim_lever else None
             self.session = open_session(sim=self.config.sim, seed=self.config.seed,
                                         transport=self.config.sim_transport, lever=lever)
+        self._file_interrupted_exposures(self.session.rig.config.fs_hz)
         # before the first grant: the display sees the nodes' first frames too
         self.session.open_display(self.config.pilot_display, notify=log.warning)
         if self.config.rig_config is None and self.config.sim == "fast":
@@ -164,6 +165,23 @@ class RunManager:
             self.catalog.update_run(row.id, state=RunRowState.INTERRUPTED, reason=reason,
                                     recording=recording, finished=_now())
             self.recovered.append(row.id)
+
+    def _file_interrupted_exposures(self, fs_hz: float) -> None:
+        """The seat tests the service stopped mid-run: each one's exposure from what its
+        recording kept, filed today (the subject may still be in the lab)."""
+        for row in map(self.catalog.run, self.recovered):
+            if row is None or not row.recording or not Path(row.recording).exists() \
+                    or predicted_exposure(load_definition(row.test)) is None:
+                continue
+            try:
+                k0, accel = read_channel(row.recording, "seat_accel")
+            except (OSError, ValueError):
+                continue  # nothing of the seat was kept
+            meter = ExposureMeter(fs_hz)
+            meter.add(k0, accel)
+            subject = self.catalog.subject(row.subject_id)
+            if subject is not None:
+                self.exposure_guard(subject, row.id).file(f"run-{row.id}", meter.exposure())
 
     # -- runs --------------------------------------------------------------------------------
 

@@ -1,4 +1,5 @@
-"""A service killed mid-run: on restart the run is interrupted and its recording readable."""
+"""A service killed mid-run: on restart the run is interrupted, its recording readable and the
+seat vibration it recorded filed as the subject's exposure."""
 
 from __future__ import annotations
 
@@ -58,7 +59,7 @@ def test_kill_and_restart_marks_the_run_interrupted(tmp_path):
     try:
         _wait_up(url, proc)
         sid = httpx.post(f"{url}/subjects", json=SUBJECT, headers=headers).json()["id"]
-        run_id = httpx.post(f"{url}/runs", json={"test": "cd", "subject_id": sid,
+        run_id = httpx.post(f"{url}/runs", json={"test": "bdft", "subject_id": sid,
                                                  "averages": 60}, headers=headers).json()["id"]
         end = time.monotonic() + 60
         while httpx.get(f"{url}/runs/{run_id}", headers=headers).json()["progress"].get(
@@ -67,7 +68,7 @@ def test_kill_and_restart_marks_the_run_interrupted(tmp_path):
             time.sleep(0.2)
         # until what is on disk already holds more than 20 blocks (the recorder flushes
         # periodically): that much must survive the kill
-        on_disk = tmp_path / "data" / f"run-{run_id}-cd.mcap"
+        on_disk = tmp_path / "data" / f"run-{run_id}-bdft.mcap"
         while _blocks_on_disk(on_disk, tmp_path / "probe.mcap") <= 20:
             assert time.monotonic() < end, "no data reached the disk"
             time.sleep(0.2)
@@ -86,6 +87,8 @@ def test_kill_and_restart_marks_the_run_interrupted(tmp_path):
         with open(path, "rb") as f:
             n = sum(1 for _ in make_reader(f).iter_messages(topics=["/raw/block"]))
         assert n > 20
+        today = httpx.get(f"{url}/subjects/{sid}/exposure", headers=headers).json()
+        assert today["runs"] == 1 and today["a8_m_s2"] > 0, today
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)
