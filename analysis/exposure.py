@@ -164,6 +164,11 @@ class ExposureMeter:
     def exposure(self) -> Exposure:
         """The figures of everything added so far."""
         self._weigh()
+        return self.weighed()
+
+    def weighed(self) -> Exposure:
+        """The figures of what has been weighed so far: all but the last ``batch_n`` samples
+        at most (cheap enough to ask every clock step)."""
         return _figures(self._n / self.fs_hz, self._sum_sq, self._sum_4, self.fs_hz)
 
 

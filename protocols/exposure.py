@@ -18,6 +18,10 @@ lowest crest factor a multisine reaches here), W_k-weighted as a flat spectrum o
 A(8) adds the segments' energies; the VDV their fourth powers as of a Gaussian signal
 (kurtosis 3: a random drive clipped at its crest factor and a multisine are flatter).
 
+**While a run plays**, the runner stops it (as any abort: ramped down) should what its seat
+accelerometer has recorded, on top of the day before it, pass a limit after all
+(:meth:`ExposureGuard.overrun`): the bound is a prediction, the meter is the measurement.
+
 **The check** (:func:`check_exposure`) adds the bound of the tests about to run to what the
 subject already had today and refuses (:class:`ExposurePastLimit`, naming the subject, the
 predicted A(8) and VDV and the limits) before anything moves. :class:`ExposureGuard` holds
@@ -241,6 +245,22 @@ class ExposureGuard:
         """The day after these tests; :class:`ExposurePastLimit` if it would pass a limit."""
         return check_exposure(definitions, subject=self.name,
                               today=self.ledger.today(self.subject), limits=self.limits)
+
+    def today(self) -> DailyExposure:
+        """The subject's exposure so far today, from the ledger."""
+        return self.ledger.today(self.subject)
+
+    def overrun(self, before: DailyExposure, so_far: Exposure) -> str | None:
+        """Why a run must stop now (the day ``before`` it and what it has exposed ``so_far``
+        pass a limit: its bound was wrong), or None. The runner asks every clock step."""
+        day = before.plus(DailyExposure.of([so_far]))
+        for name, value, limit, unit in (
+                ("A(8)", day.a8_m_s2, self.limits.a8_m_s2, "m/s²"),
+                ("VDV", day.vdv_m_s175, self.limits.vdv_m_s175, "m/s^1.75")):
+            if value > limit:
+                return (f"exposure: subject {self.name} reached the daily {name} limit "
+                        f"{limit:.3f} {unit} during the run ({value:.3f} {unit})")
+        return None
 
     def file(self, run_id: str, exposure: Exposure) -> None:
         self.ledger.file(self.subject, run_id, exposure)

@@ -89,9 +89,10 @@ class TestRunner:
         if problem is None and definition.needs_task and task is None:
             problem = f"{definition.name} is a pilot test: it needs a task"
         moves_seat = predicted_exposure(definition) is not None
-        if problem is None and moves_seat and self.exposure is not None:
+        guard = self.exposure if moves_seat else None
+        if problem is None and guard is not None:
             try:
-                self.exposure.admit([definition])
+                guard.admit([definition])
             except ExposurePastLimit as exc:
                 problem = f"refused: {exc}"
         if problem is not None:  # refused before anything moves
@@ -107,6 +108,13 @@ class TestRunner:
             if meter is not None:
                 rec.block_taps.append(lambda k0, data: meter.add(k0, data["seat_accel"])
                                       if "seat_accel" in data else None)
+            checks = extra_checks
+            if meter is not None and guard is not None:  # the measurement backs the bound
+                before = guard.today()
+
+                def checks() -> str | None:
+                    return (extra_checks() if extra_checks is not None else None) or \
+                        guard.overrun(before, meter.weighed())
             on_event, display = self.on_event, self.display
             if display is not None:
                 display.begin_run(run_id, definition, task, rec, on_event=self.on_event)
@@ -117,7 +125,7 @@ class TestRunner:
                     _emit(e)
             ctx = RunContext(self.rig, self.operator, definition, rec, result, subject,
                              self.out_dir, task=task, seed=self.seed, on_event=on_event,
-                             abort_event=self.abort_event, extra_checks=extra_checks,
+                             abort_event=self.abort_event, extra_checks=checks,
                              trail=trail, display=display)
             try:
                 return RunEngine().execute(plan_for(definition), ctx)
@@ -126,7 +134,7 @@ class TestRunner:
                     self.rig.clock.remove_hook(display.record_pending)
                 if meter is not None and ctx.excitation is not None:  # an actuator started
                     result.exposure = meter.exposure()
-                    if self.exposure is not None:
-                        self.exposure.file(run_id, result.exposure)
+                    if guard is not None:
+                        guard.file(run_id, result.exposure)
         finally:
             self.rig.lock.release()

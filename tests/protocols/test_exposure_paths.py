@@ -168,3 +168,32 @@ def test_the_runner_itself_refuses_a_seat_test_past_the_limit(session, tmp_path)
     assert result.recording is None and session.rig.clock.k == k0
     cd = runner.run(load_definition("cd").with_acquisition(averages=2), {}, "cd", task=None)
     assert cd.state == RunState.DONE and cd.exposure is None  # a hands-off test moves no seat
+
+
+def test_a_run_whose_bound_was_wrong_is_stopped_by_what_it_measures(session, tmp_path,
+                                                                     monkeypatch):
+    """The bound is a prediction: were it wrong (here: made a tenth of itself), the runner
+    stops the run once the recorded exposure, on top of the day's, passes the limit — an
+    abort, ramped down — and files what it did expose."""
+    import protocols.exposure as exposure_module
+    import protocols.runner as runner_module
+    from analysis.exposure import Exposure
+
+    real = exposure_module.predicted_exposure
+
+    def optimistic(d):
+        e = real(d)
+        return None if e is None else Exposure(e.duration_s, e.wk_rms_m_s2 / 10,
+                                               e.a8_m_s2 / 10, e.vdv_m_s175 / 10)
+    monkeypatch.setattr(exposure_module, "predicted_exposure", optimistic)
+    monkeypatch.setattr(runner_module, "predicted_exposure", optimistic)
+    ledger = JsonLinesLedger(tmp_path / "exposure.jsonl")
+    limits = ExposureLimits(a8_m_s2=0.03)
+    runner = TestRunner(session.rig, session.operator, tmp_path,
+                        exposure=ExposureGuard(ledger, "P10", limits))
+    d = load_definition("bdft").with_acquisition(averages=20)  # A(8) ≈ 0.05 m/s² filed
+    result = runner.run(d, {}, "overrun", task="relax")
+    assert result.state == RunState.ABORTED, result.reason
+    assert result.reason.startswith("exposure: subject P10 reached the daily A(8) limit 0.030")
+    filed = ledger.today("P10").a8_m_s2
+    assert 0.03 < filed < 0.035  # stopped within a few seconds of passing it
