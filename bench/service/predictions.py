@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,8 @@ from bench.service.schemas import LeverDeltasIn, NewLeverIn, PredictionIn
 
 __all__ = ["PredictionStore"]
 
+log = logging.getLogger(__name__)
+
 
 class PredictionStore:
     def __init__(self, folder: Path, actions: Actions) -> None:
@@ -37,9 +40,18 @@ class PredictionStore:
                 self._adopt(path)
 
     def _adopt(self, path: Path) -> None:
-        doc = json.loads(path.read_text())
-        inputs = doc.get("inputs", {})
-        bdft = self.catalog.run(int(inputs["h_bdft"]["run"]))
+        try:
+            doc = json.loads(path.read_text())
+            inputs = doc["inputs"]
+            bdft = self.catalog.run(int(inputs["h_bdft"]["run"]))
+            fdft = self.catalog.run(int(inputs["h_fdft"]["run"]))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            log.warning("prediction document %s not filed: %s", path, exc)
+            return
+        if bdft is None or fdft is None:  # its runs are gone: the file stays, unfiled
+            log.warning("prediction document %s not filed: its runs are not in the catalog",
+                        path)
+            return
 
         def write(pid: int, created: dt.datetime) -> str:
             dest = self.folder / f"{pid}.prediction.json"
@@ -48,7 +60,7 @@ class PredictionStore:
                 path.unlink()
             return str(dest)
         self.catalog.add_prediction(write, subject_id=bdft.subject_id, bdft_run=bdft.id,
-                                    fdft_run=int(inputs["h_fdft"]["run"]),
+                                    fdft_run=fdft.id,
                                     compare_run=inputs.get("compare"),
                                     token_id=inputs.get("by", ""), role="service",
                                     label=f"filed from {path.name}")
