@@ -51,7 +51,7 @@ from protocols.excite import PLAY_DELAY_S, RAMP_DOWN_S
 
 __all__ = ["DailyExposure", "ExposureGuard", "ExposureLedger", "ExposureLimits",
            "ExposurePastLimit", "JsonLinesLedger", "MULTISINE_CREST_FLOOR", "STOP_OVERSHOOT_S",
-           "check_exposure", "lab_timezone", "predicted_exposure"]
+           "check_exposure", "lab_day", "lab_timezone", "moves_seat", "predicted_exposure"]
 
 #: The lowest crest factor a multisine reaches here: at equal peak its rms is at most the
 #: random test's peak over this.
@@ -115,9 +115,19 @@ def _acquisition_s(d: TestDefinition) -> float:
     return acq.record_s * (1.0 + (acq.averages - 1) * (1.0 - acq.overlap))
 
 
+def _seat_part(d: TestDefinition):
+    """The part of test ``d`` that moves the seat (the platform's), or None."""
+    return next((p for p in d.parts if p.excitation.kind == "platform"), None)
+
+
+def moves_seat(d: TestDefinition) -> bool:
+    """Whether test ``d`` moves the seat (and so exposes its subject)."""
+    return _seat_part(d) is not None
+
+
 def _segments(d: TestDefinition) -> list[tuple[float, float]]:
     """The seat's motion as ``(level relative to the target rms, duration s)``."""
-    part = next(p for p in d.parts if p.excitation.kind == "platform")
+    part = _seat_part(d)
     exc, ctl = part.excitation, part.control
     frame_s = _frame_s(d)
     full = 10 ** (ctl.tolerance_db / 20)
@@ -131,7 +141,7 @@ def _segments(d: TestDefinition) -> list[tuple[float, float]]:
 def predicted_exposure(d: TestDefinition) -> Exposure | None:
     """An upper bound of the seat vibration test ``d`` exposes its subject to (None when it
     does not move the seat); see the module docstring."""
-    part = next((p for p in d.parts if p.excitation.kind == "platform"), None)
+    part = _seat_part(d)
     if part is None:
         return None
     exc = part.excitation
@@ -154,12 +164,8 @@ def check_exposure(definitions: Iterable[TestDefinition], *, subject: str,
     bounds = [e for d in definitions if (e := predicted_exposure(d)) is not None]
     plan = DailyExposure.of(bounds)
     after = today.plus(plan)
-    past = []
-    if after.a8_m_s2 > limits.a8_m_s2:
-        past.append(f"A(8) {after.a8_m_s2:.3f} m/s² past the limit {limits.a8_m_s2:.3f} m/s²")
-    if after.vdv_m_s175 > limits.vdv_m_s175:
-        past.append(f"VDV {after.vdv_m_s175:.2f} m/s^1.75 past the limit "
-                    f"{limits.vdv_m_s175:.2f} m/s^1.75")
+    past = [f"{name} {value} past the limit {limit}"
+            for name, value, limit in _past_limits(after, limits)]
     if past:
         longest = max((e.duration_s for e in bounds), default=0.0)
         raise ExposurePastLimit(
@@ -169,6 +175,20 @@ def check_exposure(definitions: Iterable[TestDefinition], *, subject: str,
             f"A(8) {plan.a8_m_s2:.3f} m/s², VDV {plan.vdv_m_s175:.2f} m/s^1.75, the longest "
             f"{longest:.0f} s; ISO 2631-1 W_k)")
     return after
+
+
+def _past_limits(day: DailyExposure, limits: ExposureLimits) -> list[tuple[str, str, str]]:
+    """Each daily figure of ``day`` past its limit: (name, its value, the limit), with units."""
+    return [(name, f"{value:.{digits}f} {unit}", f"{limit:.{digits}f} {unit}")
+            for name, value, limit, digits, unit in (
+                ("A(8)", day.a8_m_s2, limits.a8_m_s2, 3, "m/s²"),
+                ("VDV", day.vdv_m_s175, limits.vdv_m_s175, 2, "m/s^1.75"))
+            if value > limit]
+
+
+def lab_day(tz: dt.tzinfo) -> dt.date:
+    """Today in the lab's time zone ``tz``: the day a subject's exposures add up over."""
+    return dt.datetime.now(tz).date()
 
 
 def lab_timezone(name: str | None = None) -> dt.tzinfo:
@@ -200,7 +220,7 @@ class JsonLinesLedger:
         self.tz = tz or lab_timezone()
 
     def _day(self) -> str:
-        return dt.datetime.now(self.tz).date().isoformat()
+        return lab_day(self.tz).isoformat()
 
     def today(self, subject: str) -> DailyExposure:
         if not self.path.exists():
@@ -253,14 +273,9 @@ class ExposureGuard:
     def overrun(self, before: DailyExposure, so_far: Exposure) -> str | None:
         """Why a run must stop now (the day ``before`` it and what it has exposed ``so_far``
         pass a limit: its bound was wrong), or None. The runner asks every clock step."""
-        day = before.plus(DailyExposure.of([so_far]))
-        for name, value, limit, unit in (
-                ("A(8)", day.a8_m_s2, self.limits.a8_m_s2, "m/s²"),
-                ("VDV", day.vdv_m_s175, self.limits.vdv_m_s175, "m/s^1.75")):
-            if value > limit:
-                return (f"exposure: subject {self.name} reached the daily {name} limit "
-                        f"{limit:.3f} {unit} during the run ({value:.3f} {unit})")
-        return None
+        past = _past_limits(before.plus(DailyExposure.of([so_far])), self.limits)
+        return next((f"exposure: subject {self.name} reached the daily {name} limit {limit} "
+                     f"during the run ({value})" for name, value, limit in past), None)
 
     def file(self, run_id: str, exposure: Exposure) -> None:
         self.ledger.file(self.subject, run_id, exposure)

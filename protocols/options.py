@@ -123,10 +123,6 @@ class CampaignOptions(BaseModel):
         return self
 
     @classmethod
-    def names(cls) -> tuple[str, ...]:
-        return tuple(cls.model_fields)
-
-    @classmethod
     def parse(cls, values: dict[str, Any], spell: Callable[[str], str] = str
               ) -> CampaignOptions:
         """The options in ``values``; ``ValueError`` says each refusal: ``record_s: 2.3 is not
@@ -143,6 +139,11 @@ class CampaignOptions(BaseModel):
         """``value`` if option ``name`` allows it, alone (its type and bounds, not the rules
         of combination); ``ValidationError`` otherwise."""
         return _value_adapter(name).validate_python(value)
+
+    def options(self) -> CampaignOptions:
+        """The campaign options alone (of a model that adds fields to them: a request, a
+        study's protocol)."""
+        return CampaignOptions(**{k: getattr(self, k) for k in OPTION_NAMES})
 
     def chosen(self) -> dict[str, Any]:
         """The options given (not None)."""
@@ -194,7 +195,7 @@ def _value_adapter(name: str) -> TypeAdapter:
 
 
 #: the options' names, in the order they are documented
-OPTION_NAMES = CampaignOptions.names()
+OPTION_NAMES = tuple(CampaignOptions.model_fields)
 
 
 def bounds(name: str) -> dict[str, float]:

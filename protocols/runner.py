@@ -35,7 +35,7 @@ from protocols.aborts import Abort
 from protocols.acquisition import estimate_summary
 from protocols.definition import TestDefinition
 from protocols.engine import RunContext, RunEngine
-from protocols.exposure import ExposureGuard, ExposurePastLimit, predicted_exposure
+from protocols.exposure import ExposureGuard, ExposurePastLimit, moves_seat
 from protocols.operator import Operator
 from protocols.pilot_display import PilotDisplay
 from protocols.plan import plan_for
@@ -88,8 +88,8 @@ class TestRunner:
         problem = definition.problem_at(self.rig.config.fs_hz)
         if problem is None and definition.needs_task and task is None:
             problem = f"{definition.name} is a pilot test: it needs a task"
-        moves_seat = predicted_exposure(definition) is not None
-        guard = self.exposure if moves_seat else None
+        seat = moves_seat(definition)
+        guard = self.exposure if seat else None
         if problem is None and guard is not None:
             try:
                 guard.admit([definition])
@@ -101,7 +101,7 @@ class TestRunner:
         if not self.rig.lock.acquire(blocking=False):
             result.reason = "rig busy: another run holds it"
             return result
-        meter = ExposureMeter(self.rig.config.fs_hz) if moves_seat else None
+        meter = ExposureMeter(self.rig.config.fs_hz) if seat else None
         try:
             rec = RunRecorder(self.out_dir / f"{run_id}.mcap", self.rig.config.fs_hz)
             result.recording = rec.path

@@ -33,7 +33,8 @@ from protocols.campaign import (
     decomposition_document,
 )
 from protocols.definition import TestDefinition, load_definition
-from protocols.exposure import DailyExposure, ExposureGuard, lab_timezone, predicted_exposure
+from protocols.exposure import (DailyExposure, ExposureGuard, lab_day, lab_timezone,
+                                moves_seat)
 from protocols.operator import ConfirmedOperator
 from protocols.options import OPTION_NAMES, CampaignOptions
 from protocols.recording import read_channel, recover
@@ -171,7 +172,7 @@ class RunManager:
         recording kept, filed today (the subject may still be in the lab)."""
         for row in map(self.catalog.run, self.recovered):
             if row is None or not row.recording or not Path(row.recording).exists() \
-                    or predicted_exposure(load_definition(row.test)) is None:
+                    or not moves_seat(load_definition(row.test)):
                 continue
             try:
                 k0, accel = read_channel(row.recording, "seat_accel")
@@ -493,7 +494,7 @@ class CatalogLedger:
         self.catalog, self.tz, self.run_id = catalog, tz, run_id
 
     def _day(self) -> dt.date:
-        return dt.datetime.now(self.tz).date()
+        return lab_day(self.tz)
 
     def today(self, subject: str) -> DailyExposure:
         rows = self.catalog.exposures(int(subject), self._day())

@@ -25,8 +25,7 @@ from bench.catalog.schema import STORABLE_TEXT
 from bench.catalog.search import IsoDate, RunFilter
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, builtin_definitions
-from protocols.options import (EXCLUDED, EXCLUDED_FOR_TEST, OPTION_NAMES, CampaignOptions,
-                               bounds, given)
+from protocols.options import EXCLUDED, EXCLUDED_FOR_TEST, CampaignOptions, bounds, given
 
 __all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "ComplexLines", "Confirmed",
            "ConsentIn", "ConsentOut", "Created", "Decomposition", "error_responses", "ErrorItem",
@@ -167,10 +166,6 @@ class RunIn(CampaignOptions):
             if Draft202012Validator(schema).is_valid(doc):
                 raise ValueError(why)
         return self
-
-    def options(self) -> CampaignOptions:
-        """The campaign options alone."""
-        return CampaignOptions(**{k: getattr(self, k) for k in OPTION_NAMES})
 
 
 class RunParams(_Out):

@@ -33,7 +33,7 @@ from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from bench.toml_model import load_model
 from protocols.campaign import PROTOCOLS
 from protocols.definition import TestDefinition
-from protocols.options import OPTION_NAMES, CampaignOptions
+from protocols.options import CampaignOptions
 
 __all__ = ["PILOT_TESTS", "StudyError", "StudyFile", "check_protocol", "check_run", "load_study",
            "load_studies", "study_definitions", "task_order"]
@@ -55,10 +55,6 @@ class Protocol(CampaignOptions):
     command line's; left out: the definition's own) and the simulated rig's realism."""
 
     realism: Literal["on", "off"] = Field("off", description="simulated rig only")
-
-    def options(self) -> CampaignOptions:
-        """The campaign options alone."""
-        return CampaignOptions(**{k: getattr(self, k) for k in OPTION_NAMES})
 
 
 class Population(_Strict):

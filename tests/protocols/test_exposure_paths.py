@@ -176,7 +176,6 @@ def test_a_run_whose_bound_was_wrong_is_stopped_by_what_it_measures(session, tmp
     stops the run once the recorded exposure, on top of the day's, passes the limit — an
     abort, ramped down — and files what it did expose."""
     import protocols.exposure as exposure_module
-    import protocols.runner as runner_module
     from analysis.exposure import Exposure
 
     real = exposure_module.predicted_exposure
@@ -186,7 +185,6 @@ def test_a_run_whose_bound_was_wrong_is_stopped_by_what_it_measures(session, tmp
         return None if e is None else Exposure(e.duration_s, e.wk_rms_m_s2 / 10,
                                                e.a8_m_s2 / 10, e.vdv_m_s175 / 10)
     monkeypatch.setattr(exposure_module, "predicted_exposure", optimistic)
-    monkeypatch.setattr(runner_module, "predicted_exposure", optimistic)
     ledger = JsonLinesLedger(tmp_path / "exposure.jsonl")
     limits = ExposureLimits(a8_m_s2=0.03)
     runner = TestRunner(session.rig, session.operator, tmp_path,
