@@ -249,7 +249,8 @@ def write_prediction(p: Prediction, inputs: PredictionInputs, out: Path, name: s
                    for b, a in (comparison or {}).items())
     table = ("<h2>Predicted against measured on the new lever</h2><table><tr><th>band</th>"
              "<th>max |Δ| dB</th><th>median dB</th><th>max |Δ| °</th><th>median °</th>"
-             f"<th>within both 95 % radii</th></tr>{rows}</table>") if rows else ""
+             "<th>within √(r₁² + r₂²) of the 95 % radii</th></tr>"
+             f"{rows}</table>") if rows else ""
     flagged = p.freq_hz[p.flagged]
     kappa = (f"<p>κ = 1/|1 + F₀ΔZ| above {KAPPA_FLAG:g} (errors amplified there, at the new "
              f"coupled resonance): {', '.join(f'{x:.1f}' for x in flagged)} Hz.</p>"

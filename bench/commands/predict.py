@@ -85,7 +85,7 @@ def predict_cmd(
     if comparison:
         table = Table(title="predicted against direct H_BDFT on the new lever")
         for col in ("band", "max |Δ| dB", "median dB", "max |Δ| °", "median °",
-                    "within 95 % radii"):
+                    "within √(r₁² + r₂²)"):
             table.add_column(col, justify="right")
         for band, a in comparison.items():
             table.add_row(band, f"{a['max_db']:.2f}", f"{a['median_db']:.2f}",
