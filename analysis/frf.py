@@ -17,7 +17,7 @@ Two ways to get the same numbers: :func:`estimate` on finished arrays, or a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,7 +34,7 @@ from analysis.frf_base import (
     record_samples,
 )
 
-__all__ = ["FRF", "WelchAccumulator", "effective_averages", "estimate", "goodman_radius"]
+__all__ = ["backward_difference_response", "FRF", "WelchAccumulator", "effective_averages", "estimate", "goodman_radius"]
 
 
 def effective_averages(n_segments: int, window: NDArray[np.floating], step: int) -> float:
@@ -83,6 +83,18 @@ def goodman_radius(
     ratio = np.clip(ratio, 0.0, None)
     with np.errstate(invalid="ignore"):
         return np.sqrt(2.0 / (n - 2.0) * f_crit * ratio) * gain
+
+
+def backward_difference_response(freq_hz: ArrayLike, fs_hz: float) -> NDArray[np.complex128]:
+    """The backward difference ``(x[k] − x[k−1])·fs`` of a sampled signal relative to its
+    true derivative ``jω·x``, at each frequency: ``(1 − e^{−jωT})·fs / (jω)``, ``T = 1/fs``
+    (1 at DC). Its magnitude is ``sinc``-like (−0.006 dB at 7.5 Hz and 512 Hz), its phase
+    the half-sample delay ``−ωT/2``. An input measured as such a difference (an angular
+    acceleration from a rate gyro's samples), divided by it, is the derivative itself."""
+    w = 2 * np.pi * np.asarray(freq_hz, dtype=float)
+    safe = np.where(w == 0, 1.0, w)
+    out = (1 - np.exp(-1j * safe / fs_hz)) * fs_hz / (1j * safe)
+    return np.where(w == 0, 1.0 + 0j, out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -304,6 +316,9 @@ class WelchAccumulator:
     window : any window name ``scipy.signal.get_window`` accepts (periodic form).
     band_hz : lowest and highest line kept, Hz, both inside (0, fs/2); ends included.
     n_outputs : number of outputs (rows of ``y``); 1 means ``y`` blocks are 1-D.
+    input_response : the input channel's known response to the quantity the FRF is of, at
+        given frequencies (Hz), divided out of its spectrum (e.g.
+        :func:`backward_difference_response`); None: the channel is that quantity.
     """
 
     def __init__(
@@ -317,6 +332,7 @@ class WelchAccumulator:
         n_outputs: int = 1,
         input: Channel | None = None,
         output: Channel | Sequence[Channel] | None = None,
+        input_response: Callable[[NDArray[np.float64]], NDArray[np.complex128]] | None = None,
     ) -> None:
         if not np.isfinite(fs_hz) or fs_hz <= 0:
             raise ValueError(f"fs_hz must be a positive number, got {fs_hz!r}")
@@ -351,6 +367,8 @@ class WelchAccumulator:
         if self._bins.size == 0:
             raise ValueError(f"band_hz={band_hz} holds no line of the {df:g} Hz grid")
         self.freq_hz = all_freq[self._bins]
+        self._input_inverse = (None if input_response is None
+                               else 1.0 / np.asarray(input_response(self.freq_hz)))
         self._window_dft = np.fft.rfft(win)[self._bins]
         # one-sided density scaling of scipy.signal.csd; band lines are never DC or Nyquist
         self._scale = 2.0 / (self.fs_hz * float(np.dot(win, win)))
@@ -436,6 +454,8 @@ class WelchAccumulator:
         spec = np.fft.rfft(windowed, axis=-1)[..., self._bins]
         spec -= segs.mean(axis=-1, keepdims=True) * self._window_dft
         x_spec, y_spec = spec[0], spec[1:]
+        if self._input_inverse is not None:
+            x_spec = x_spec * self._input_inverse
         self._energy_x += float(np.sum(windowed[0] ** 2))
         self._sum_xx += np.sum(x_spec.real**2 + x_spec.imag**2, axis=0)
         self._sum_yy += np.sum(y_spec.real**2 + y_spec.imag**2, axis=1)

@@ -26,7 +26,7 @@ distortion plus noise/√P; its level is given per line as ``20 log10(|Ȳ_u| / r
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -250,11 +250,15 @@ class PeriodicAccumulator:
     record_s : the excitation's period, s (a whole number of samples).
     excited_lines, unexcited_lines : DFT line indices of the period (``k/record_s`` Hz).
     steady_tol : relative floor of the transient test (module docstring).
+    input_response : as :class:`~analysis.frf.WelchAccumulator`'s: the input channel's
+        known response, divided out of its spectrum on the excited lines.
     """
 
     def __init__(self, fs_hz: float, record_s: float, excited_lines: ArrayLike,
                  unexcited_lines: ArrayLike = (), *, steady_tol: float = 0.01,
-                 input: Channel | None = None, output: Channel | None = None) -> None:
+                 input: Channel | None = None, output: Channel | None = None,
+                 input_response: Callable[[NDArray[np.float64]], NDArray[np.complex128]]
+                 | None = None) -> None:
         n = record_samples(record_s, fs_hz)
         self.fs_hz, self.record_s, self.n = float(fs_hz), float(record_s), n
         self.excited = np.asarray(excited_lines, dtype=int)
@@ -265,6 +269,8 @@ class PeriodicAccumulator:
             if ks.size and (ks.min() < 1 or ks.max() >= n // 2):
                 raise ValueError(f"{name} lines must be inside (0, n/2) for n = {n}")
         self.steady_tol = steady_tol
+        self._input_inverse = (1.0 if input_response is None
+                               else 1.0 / np.asarray(input_response(self.excited / record_s)))
         self.input = input or Channel("x")
         self.output = output or Channel("y")
         self._pending = np.empty((2, n))
@@ -308,7 +314,7 @@ class PeriodicAccumulator:
             i += take
             if self._fill == self.n:
                 spec = np.fft.rfft(self._pending, axis=1) * (2.0 / self.n)
-                self._x.append(spec[0, self.excited])
+                self._x.append(spec[0, self.excited] * self._input_inverse)
                 self._y.append(spec[1, self.excited])
                 self._yu.append(spec[1, self.unexcited])
                 self._fill = 0

@@ -103,7 +103,7 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
                  seed: int = 0, realism: bool | RealismParams = False, yes: bool = False,
                  ask=None, transport: Literal["process", "thread"] = "thread",
                  lever: LeverParams | None = None,
-                 neuromuscular: dict[str, float] | None = None) -> Session:
+                 neuromuscular: dict[str, float] | None = None, imu: bool = True) -> Session:
     """Open the embedded simulated rig (``sim``) or connect to an external one.
 
     ``realism``: ``True`` for :data:`REALISM_ON`, or the simulated rig's own realism settings.
@@ -111,7 +111,8 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
     default), or in a process of its own over shared-memory rings. ``lever``: the simulated
     rig's lever (a prototype "built"), which its configuration then names as the nameplate.
     ``neuromuscular``: the simulated pilot's factors on the reference parameters (a virtual
-    subject in one session, :func:`sim_hw.model.population.session_factors`).
+    subject in one session, :func:`sim_hw.model.population.session_factors`). ``imu``: the
+    simulated rig has a seat IMU (node 8); false gives a rig without one.
     """
     # the service's arrays are small: a pool of BLAS threads would only spin after each call,
     # on the cores the host shares with the simulated rig (≈ 15 % of the host's CPU)
@@ -129,7 +130,7 @@ def open_session(*, sim: Literal["fast", "realtime"] | None = "fast",
     channel = f"bench-sim-{next(_channels)}"
     port = free_loopback_port()
     mode = "virtual" if sim == "fast" else "realtime"
-    config = SimRigConfig(physics=physics, seed=seed)
+    config = SimRigConfig(physics=physics, seed=seed, imu=imu)
     embedded: RigProcess | EmbeddedSimRig
     if transport == "process":
         embedded = RigProcess(config, mavlink_port=port, mode=mode, channel=channel)

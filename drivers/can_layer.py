@@ -56,11 +56,12 @@ NODE_FRAMES: dict[str, tuple[int, ...]] = {
     "shaker_module": (icd.SHK_MON, icd.SHK_BUF, icd.SHK_ACK),
     "hub": (icd.CLOCK,),
     "safety": (icd.SAFETY,),
+    "seat_imu": (icd.IMU_ACC, icd.IMU_GYR),
 }
 
 #: index of the last sample a data frame carries, relative to its k16
 _LAST_OFFSET = {icd.ENC_DATA: 2, icd.FORCE_DATA: 2, icd.ACC_DATA: 2, icd.FT6_A: 0,
-                icd.FT6_B: 0, icd.SHK_MON: 0}
+                icd.FT6_B: 0, icd.SHK_MON: 0, icd.IMU_ACC: 0, icd.IMU_GYR: 0}
 _STATUS_NODE = {icd.STATUS_BASE + n: name for name, n in icd.NODE_IDS.items()}
 _FRAME_NODE = {aid: name for name, ids in NODE_FRAMES.items() for aid in ids}
 _FRAME_NODE.update(_STATUS_NODE)
@@ -105,6 +106,7 @@ class NodeStatus(StrEnum):
     FAULT = "fault"
     LOST = "lost"
     MISSING = "missing"
+    ABSENT = "absent"  #: an optional node (icd.OPTIONAL_NODES) never heard: the rig has none
 
     @classmethod
     def reported(cls, code: int) -> NodeStatus:
@@ -454,7 +456,8 @@ class CanLayer:
                 last = seen.get(name)
                 st = self.status.get(name)
                 if last is None:
-                    state = NodeStatus.MISSING
+                    state = (NodeStatus.ABSENT if name in icd.OPTIONAL_NODES
+                             else NodeStatus.MISSING)
                 elif k_now is not None and k_now - last > self.node_lost_n:
                     state = NodeStatus.LOST
                 elif st is None:

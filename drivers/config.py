@@ -42,6 +42,10 @@ class SafetyLimits(BaseModel):
     heave_m: float = Field(0.12, gt=0, le=0.15)
     heave_vel_m_s: float = Field(0.5, gt=0, le=0.6)
     heave_accel_m_s2: float = Field(6.0, gt=0, le=7.8)
+    translation_accel_m_s2: float = Field(6.0, gt=0, le=7.8, description=(
+        "surge and sway acceleration (rig-icd.md §6.1 allows 7.8)"))
+    angular_accel_deg_s2: float = Field(240.0, gt=0, le=300.0, description=(
+        "roll, pitch and yaw acceleration (rig-icd.md §6.1 allows 300)"))
     node_lost_s: float = Field(0.2, gt=0, le=1.0)
     platform_link_lost_s: float = Field(3.0, gt=0, le=10.0)
 

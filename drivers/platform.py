@@ -30,6 +30,7 @@ from typing import Callable
 
 from icd import mavlink as mav_icd  # selects MAVLink 2 before pymavlink.mavutil loads
 from icd.frames import transition_problem  # noqa: E402
+from icd.platform6 import pose_problem  # noqa: E402
 
 import numpy as np  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
@@ -39,8 +40,8 @@ from drivers.can_layer import CanLayer  # noqa: E402
 from drivers.clock import RigClock  # noqa: E402
 from drivers.config import SafetyLimits, SetpointStreamConfig  # noqa: E402
 
-__all__ = ["HeaveProfile", "PlatformDriver", "PlatformError", "SetpointStream",
-           "check_envelope", "heave_profile", "open_host_link"]
+__all__ = ["HeaveProfile", "PlatformDriver", "PlatformError", "PoseProfile", "SetpointStream",
+           "check_envelope", "check_pose_profile", "heave_profile", "open_host_link"]
 
 ML = mavutil.mavlink
 RESULTS = {ML.MAV_RESULT_ACCEPTED: "accepted", ML.MAV_RESULT_DENIED: "denied",
@@ -48,7 +49,8 @@ RESULTS = {ML.MAV_RESULT_ACCEPTED: "accepted", ML.MAV_RESULT_DENIED: "denied",
            ML.MAV_RESULT_UNSUPPORTED: "unsupported", ML.MAV_RESULT_FAILED: "failed"}
 #: telemetry of which the driver keeps the latest value only: earlier packets of a datagram
 #: are skipped unparsed
-_LATEST_ONLY = frozenset({ML.MAVLINK_MSG_ID_LOCAL_POSITION_NED, ML.MAVLINK_MSG_ID_HIGHRES_IMU})
+_LATEST_ONLY = frozenset({ML.MAVLINK_MSG_ID_LOCAL_POSITION_NED, ML.MAVLINK_MSG_ID_HIGHRES_IMU,
+                          ML.MAVLINK_MSG_ID_ATTITUDE})
 
 
 class PlatformError(RuntimeError):
@@ -99,7 +101,35 @@ def check_envelope(profile: HeaveProfile, limits: SafetyLimits) -> None:
                                 f"{profile.k0 + i} exceeds the limit ±{lim} {unit}; nothing sent")
 
 
-Setpoint = tuple[int, float, float, float]  # (k, z up, vz up, az up)
+@dataclass(frozen=True)
+class PoseProfile:
+    """Six-axis setpoints for samples ``k0 …`` (rig-icd.md §6.1), arrays (n, 6): the pose
+    (surge, sway, heave up in m; roll, pitch, yaw in rad), its rates (translations' in the
+    base frame, heave up; the rotations' as body rates) and the translations' accelerations
+    (the rotations' columns carry the angular accelerations, which the wire does not: the
+    platform takes them from successive body rates)."""
+
+    k0: int
+    pose: NDArray[np.float64]
+    rates: NDArray[np.float64]
+    accel: NDArray[np.float64]
+
+
+def check_pose_profile(profile: PoseProfile, limits: SafetyLimits, fs_hz: float) -> None:
+    """Raise :class:`PlatformError` naming the first sample that leaves the platform's
+    workspace (rig-icd.md §6.1: the per-axis envelope, each leg's stroke and speed, the
+    angular acceleration from successive body rates) or the service's heave limits."""
+    t_s = (profile.k0 + np.arange(profile.pose.shape[0])) / fs_hz
+    problem = pose_problem(t_s, profile.pose, profile.rates, profile.accel)
+    if problem:
+        raise PlatformError(f"pose profile: {problem}; nothing sent")
+    check_envelope(HeaveProfile(profile.k0, profile.pose[:, 2], profile.rates[:, 2],
+                                profile.accel[:, 2]), limits)
+
+
+#: a setpoint: (k, z up, vz up, az up) for heave alone (§6); for six axes (§6.1) (k, the
+#: pose ×6, its rates ×6, the translations' accelerations ×3)
+Setpoint = tuple[float, ...]
 
 
 class SetpointStream:
@@ -255,6 +285,9 @@ class PlatformDriver:
         self._setpoint = mav_icd.mavlink.MAVLink_set_position_target_local_ned_message(
             0, mav_icd.PLATFORM_SYSTEM, mav_icd.PLATFORM_COMPONENT, mav_icd.HEAVE_FRAME,
             mav_icd.HEAVE_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._attitude = mav_icd.mavlink.MAVLink_set_attitude_target_message(
+            0, mav_icd.PLATFORM_SYSTEM, mav_icd.PLATFORM_COMPONENT, mav_icd.ATTITUDE_TYPE_MASK,
+            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0)
         self.stream = SetpointStream(self._send_setpoint, layer, float(fs_hz), setpoints,
                                      paced=paced)
         self.layer = layer
@@ -265,6 +298,8 @@ class PlatformDriver:
         self.armed = False
         self.last_heartbeat_k: int | None = None
         self.heave = (np.nan, np.nan, np.nan)  # z, vz, accel (up) from telemetry
+        #: the measured pose (surge, sway, heave up; roll, pitch, yaw), from telemetry
+        self.pose = np.full(6, np.nan)
         self.telemetry_k: int | None = None  # rig sample of the last position report
         self.events: list[str] = []
         self._state_code: int | None = None  # the latest HEARTBEAT's custom_mode
@@ -328,7 +363,10 @@ class PlatformDriver:
                 self.events.append(msg.text)
             elif kind == "LOCAL_POSITION_NED":
                 self.heave = (-msg.z, -msg.vz, self.heave[2])
+                self.pose[:3] = msg.x, msg.y, -msg.z
                 self.telemetry_k = mav_icd.k_from_ms(msg.time_boot_ms, self.fs_hz)
+            elif kind == "ATTITUDE":
+                self.pose[3:] = msg.roll, msg.pitch, msg.yaw
             elif kind == "HIGHRES_IMU":
                 self.heave = (self.heave[0], self.heave[1], -msg.zacc)
 
@@ -361,12 +399,27 @@ class PlatformDriver:
             self.conn.mav.heartbeat_send(ML.MAV_TYPE_GCS, ML.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
     def _send_setpoint(self, sp: Setpoint) -> None:
-        k, z, vz, az = sp
+        """One setpoint: heave alone as §6's SET_POSITION_TARGET_LOCAL_NED; six axes as
+        §6.1's pair, the attitude first, both with the same ``time_boot_ms``."""
         with self._send_lock:
             msg = self._setpoint
-            msg.time_boot_ms = mav_icd.ms_from_k(k, self.fs_hz)
-            msg.z, msg.vz, msg.afz = -z, -vz, -az
+            ms = mav_icd.ms_from_k(sp[0], self.fs_hz)
+            msg.time_boot_ms = ms
+            if len(sp) == 4:
+                msg.z, msg.vz, msg.afz = -sp[1], -sp[2], -sp[3]
+                self.conn.mav.send(msg)
+                return
+            _, x, y, z, roll, pitch, yaw, vx, vy, vz, p, q, r, ax, ay, az = sp
+            att = self._attitude
+            att.time_boot_ms = ms
+            att.q = mav_icd.quaternion_from_euler(roll, pitch, yaw).tolist()
+            att.body_roll_rate, att.body_pitch_rate, att.body_yaw_rate = p, q, r
+            self.conn.mav.send(att)
+            msg.x, msg.y, msg.z = x, y, -z
+            msg.vx, msg.vy, msg.vz = vx, vy, -vz
+            msg.afx, msg.afy, msg.afz = ax, ay, -az
             self.conn.mav.send(msg)
+            msg.x = msg.y = msg.vx = msg.vy = msg.afx = msg.afy = 0.0  # as a heave-only one
 
     def link_lost(self) -> bool:
         """No platform HEARTBEAT for ``platform_link_lost_s`` of rig time."""
@@ -440,6 +493,16 @@ class PlatformDriver:
         n = profile.z_m.size
         self.stream.schedule([
             (k, float(profile.z_m[i]), float(profile.v_m_s[i]), float(profile.a_m_s2[i]))
+            for k in self.stream.grid(k_from, k_to, profile.k0) if 0 <= (i := k - profile.k0) < n
+        ])
+
+    def send_pose_setpoints(self, profile: PoseProfile, k_from: int, k_to: int) -> None:
+        """:meth:`send_setpoints` for six axes: each setpoint goes out as §6.1's pair. The
+        profile must have passed :func:`check_pose_profile`."""
+        n = profile.pose.shape[0]
+        pose, rates, accel = profile.pose, profile.rates, profile.accel
+        self.stream.schedule([
+            (k, *pose[i].tolist(), *rates[i].tolist(), *accel[i, :3].tolist())
             for k in self.stream.grid(k_from, k_to, profile.k0) if 0 <= (i := k - profile.k0) < n
         ])
 

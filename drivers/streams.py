@@ -19,7 +19,8 @@ import icd
 from drivers.can_layer import DATA_IDS, CanLayer, DataFrames
 from icd.calibration import Calibration
 
-__all__ = ["CHANNELS", "STREAMS", "Block", "Gap", "SensorStreams"]
+__all__ = ["CHANNELS", "IMU_ANGULAR_ACCEL_CHANNELS", "IMU_FORCE_CHANNELS", "IMU_RATE_CHANNELS",
+           "OPTIONAL_STREAMS", "STREAMS", "Block", "Gap", "SensorStreams"]
 
 #: Raw streams: name → (frame ID, samples per frame).
 STREAMS: dict[str, tuple[int, int]] = {
@@ -29,7 +30,20 @@ STREAMS: dict[str, tuple[int, int]] = {
     "ft6_a": (icd.FT6_A, 1),
     "ft6_b": (icd.FT6_B, 1),
     "mon": (icd.SHK_MON, 1),
+    "imu_acc": (icd.IMU_ACC, 1),
+    "imu_gyr": (icd.IMU_GYR, 1),
 }
+#: Raw streams of optional nodes (icd.OPTIONAL_NODES): kept if the rig sends them from the
+#: start, left out of every block if it does not (a rig without a seat IMU).
+OPTIONAL_STREAMS: frozenset[str] = frozenset({"imu_acc", "imu_gyr"})
+#: The seat IMU's channels: specific force along its x, y, z (FRD, tared at neutral) and the
+#: angular rate about them (rig-icd.md §4).
+IMU_FORCE_CHANNELS = ("imu_fx", "imu_fy", "imu_fz")
+IMU_RATE_CHANNELS = ("imu_wx", "imu_wy", "imu_wz")
+#: Angular acceleration about the IMU's x, y, z: the rate's backward difference
+#: ``(w[k] − w[k−1])·fs``, the derivative at ``k − ½``; an FRF estimator made exact by
+#: :func:`analysis.frf.backward_difference_response`.
+IMU_ANGULAR_ACCEL_CHANNELS = ("imu_ax", "imu_ay", "imu_az")
 
 #: Engineering channels: name → (unit, raw streams it needs).
 CHANNELS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -43,7 +57,11 @@ CHANNELS: dict[str, tuple[str, tuple[str, ...]]] = {
     "grip_torque": ("N m", ("ft6_a", "ft6_b")),
     "drive_voltage": ("V", ("mon",)),
     "coil_current": ("A", ("mon",)),
+    **{c: ("m/s²", ("imu_acc",)) for c in IMU_FORCE_CHANNELS},
+    **{c: ("rad/s", ("imu_gyr",)) for c in IMU_RATE_CHANNELS},
+    **{c: ("rad/s²", ("imu_gyr",)) for c in IMU_ANGULAR_ACCEL_CHANNELS},
 }
+
 
 
 @dataclass(frozen=True)
@@ -93,7 +111,6 @@ class SensorStreams:
         self.layer = layer
         self.cal = calibration
         self.streams = tuple(streams)
-        self._kept = frozenset(self.streams)
         self.wait_n = int(round(wait_s * layer.fs_hz))
         cap = int(capacity_s * layer.fs_hz)
         self.capacity = cap
@@ -116,6 +133,9 @@ class SensorStreams:
         self._row_offsets = np.where(triplet, _OFFSETS, 0)
         self._columns = first_column + np.where(triplet, 0, _OFFSETS)
         self._started = False  # every stream has filed a sample
+        self._optional = np.array([name in OPTIONAL_STREAMS for name in self.streams])
+        self._active = np.ones(len(self.streams), dtype=bool)  # decided at the start
+        self._rate_before: tuple[int, NDArray[np.float64]] | None = None  # (k, last rates)
 
     def _file(self, until_clock_k: int | None) -> None:
         got = self.layer.take_data(until_clock_k)
@@ -136,7 +156,10 @@ class SensorStreams:
             np.minimum.at(first, slots.ravel(), ks.ravel())
             new = (self._first < 0) & (first < np.iinfo(np.int64).max)
             self._first[new] = first[new]
-            self._started = bool((self._first >= 0).all())
+            required = ~self._optional
+            self._started = bool((self._first[required] >= 0).all())
+            if self._started:  # an optional stream not there from the start is left out
+                self._active = (self._first >= 0) | required
 
     def poll(self, until_clock_k: int | None = None) -> list[Block | Gap]:
         """Everything that became complete (or certainly lost) since the last call, in order;
@@ -146,9 +169,10 @@ class SensorStreams:
         if not self._started:
             return []
         if self.cursor is None:
-            self.cursor = int(self._first.max())
-        top = int(self._hi.max())
-        limit = int(np.maximum(self._hi + 1, top + 1 - self.wait_n).min())
+            self.cursor = int(self._first[self._active].max())
+        hi = self._hi[self._active]
+        top = int(hi.max())
+        limit = int(np.maximum(hi + 1, top + 1 - self.wait_n).min())
         out: list[Block | Gap] = []
         c = self.cursor
         if limit - c > self.capacity:  # the consumer fell behind the ring: those are gone
@@ -161,7 +185,8 @@ class SensorStreams:
         first = c % self.capacity
         idx = (slice(first, first + limit - c) if first + limit - c <= self.capacity
                else np.arange(c, limit) % self.capacity)
-        have = self._present[idx]
+        have = self._present[idx][:, self._active]
+        active = tuple(n for n, on in zip(self.streams, self._active) if on)
         complete = have.all(axis=1)
         if complete.all():
             out.append(self._block(c, idx))
@@ -174,7 +199,7 @@ class SensorStreams:
                 if complete[s]:
                     out.append(self._block(c + s, idx[s:e]))
                 else:
-                    missing = tuple(n for n, col in zip(self.streams, have[s:e].T)
+                    missing = tuple(n for n, col in zip(active, have[s:e].T)
                                     if not col.all())
                     out.append(Gap(c + s, e - s, missing))
                     self.lost_samples += e - s
@@ -183,7 +208,8 @@ class SensorStreams:
         return out
 
     def _block(self, k0: int, idx: NDArray[np.int64] | slice) -> Block:
-        cal, data, have = self.cal, {}, self._kept
+        cal, data = self.cal, {}
+        have = {n for n, on in zip(self.streams, self._active) if on}
         rows = self._values[idx].astype(float)
         grip_raw = None
         if "enc" in have:
@@ -207,7 +233,28 @@ class SensorStreams:
             m = _COLUMNS["mon"]
             data["drive_voltage"] = rows[:, m] * cal.drive_v_per_count
             data["coil_current"] = rows[:, m + 1] * cal.current_a_per_count
+        if "imu_acc" in have:
+            a = _COLUMNS["imu_acc"]
+            for i, name in enumerate(IMU_FORCE_CHANNELS):
+                data[name] = rows[:, a + i] * cal.imu_accel_m_s2_per_count
+        if "imu_gyr" in have:
+            g = _COLUMNS["imu_gyr"]
+            rates = rows[:, g:g + 3] * cal.imu_rate_rad_s_per_count
+            n = rates.shape[0]
+            # the sample before the block: the last one of the block before, if adjacent
+            before = self._rate_before
+            first = before[1] if before is not None and before[0] == k0 - 1 else rates[0]
+            accel = np.diff(rates, axis=0, prepend=first[None, :]) * self.layer.fs_hz
+            self._rate_before = (k0 + n - 1, rates[-1].copy())
+            for i, (name, acc) in enumerate(zip(IMU_RATE_CHANNELS, IMU_ANGULAR_ACCEL_CHANNELS)):
+                data[name], data[acc] = rates[:, i], accel[:, i]
         return Block(k0, data, grip_raw)
+
+    @property
+    def active(self) -> tuple[str, ...]:
+        """The raw streams its blocks carry (an optional node's only if the rig has it; all
+        of them until the streams start)."""
+        return tuple(n for n, on in zip(self.streams, self._active) if on)
 
     def set_grip_tare(self, raw_mean: NDArray[np.float64]) -> None:
         """Tare of the grip load cell: raw counts read with the hand off (ICD §4)."""

@@ -38,6 +38,8 @@ class Calibration(BaseModel):
     accel_m_s2_per_count: float = Field(0.001, gt=0)
     drive_v_per_count: float = Field(DRIVE_V_PER_COUNT, gt=0)
     current_a_per_count: float = Field(0.001, gt=0)
+    imu_accel_m_s2_per_count: float = Field(0.001, gt=0, description="seat IMU specific force")
+    imu_rate_rad_s_per_count: float = Field(0.0001, gt=0, description="seat IMU angular rate")
     grip_matrix: tuple[tuple[float, ...], ...] = DEFAULT_GRIP_MATRIX
     grip_distance_m: float = Field(0.450, gt=0, description="load-cell centre from the pivot")
     r_crank_m: float = Field(R_CRANK_M, gt=0)

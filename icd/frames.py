@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
-    "ACC_DATA", "CLOCK", "ENC_DATA", "HOST_WATCHDOG_S", "FORCE_DATA", "FRAME_NAMES", "FT6_A", "FT6_B", "HOST_HB", "NODE_IDS",
+    "ACC_DATA", "CLOCK", "ENC_DATA", "IMU_ACC", "IMU_GYR", "OPTIONAL_NODES", "HOST_WATCHDOG_S", "FORCE_DATA", "FRAME_NAMES", "FT6_A", "FT6_B", "HOST_HB", "NODE_IDS",
     "SAFETY", "SHK_ACK", "SHK_BUF", "SHK_CMD", "SHK_DRIVE", "SHK_MON", "SIM_GRANT",
     "INT16_MAX", "INT16_MIN", "STATUS_BASE", "TRIPLET_DTYPE", "DATA_IDS", "HOST_IDS", "RIG_IDS", "AckResult", "Clock", "HostHeartbeat", "HostState", "HubState", "Interlock",
     "MODULE_TRANSITIONS", "ModuleState", "NodeError", "NodeState", "Safety", "ShakerAck", "ShakerBuffer", "ShakerCmd",
@@ -34,6 +34,8 @@ ACC_DATA = 0x102
 FT6_A = 0x103
 FT6_B = 0x104
 SHK_MON = 0x105
+IMU_ACC = 0x106
+IMU_GYR = 0x107
 STATUS_BASE = 0x180  # STATUS of node n is STATUS_BASE + n
 HOST_HB = 0x200
 SHK_CMD = 0x210
@@ -54,12 +56,16 @@ NODE_IDS: dict[str, int] = {
     "shaker_module": 5,
     "hub": 6,
     "safety": 7,
+    "seat_imu": 8,
 }
+#: Nodes a rig may not have (a rig without a seat IMU never sends 0x188, IMU_ACC, IMU_GYR).
+OPTIONAL_NODES: frozenset[str] = frozenset({"seat_imu"})
 
 #: Frames the host sends (everything else on the bus comes from the rig).
 HOST_IDS: frozenset[int] = frozenset((HOST_HB, SHK_CMD, SHK_DRIVE, SIM_GRANT))
 #: Sensor data frames: k16 then three int16 each.
-DATA_IDS: tuple[int, ...] = (ENC_DATA, FORCE_DATA, ACC_DATA, FT6_A, FT6_B, SHK_MON)
+DATA_IDS: tuple[int, ...] = (ENC_DATA, FORCE_DATA, ACC_DATA, FT6_A, FT6_B, SHK_MON, IMU_ACC,
+                             IMU_GYR)
 #: Frames the rig sends.
 RIG_IDS: frozenset[int] = frozenset(
     (CLOCK, SAFETY, *DATA_IDS, SHK_ACK, SHK_BUF, *(STATUS_BASE + n for n in NODE_IDS.values())))
@@ -68,6 +74,7 @@ RIG_IDS: frozenset[int] = frozenset(
 FRAME_NAMES: dict[int, str] = {
     CLOCK: "CLOCK", SAFETY: "SAFETY", ENC_DATA: "ENC_DATA", FORCE_DATA: "FORCE_DATA",
     ACC_DATA: "ACC_DATA", FT6_A: "FT6_A", FT6_B: "FT6_B", SHK_MON: "SHK_MON",
+    IMU_ACC: "IMU_ACC", IMU_GYR: "IMU_GYR",
     HOST_HB: "HOST_HB", SHK_CMD: "SHK_CMD", SHK_ACK: "SHK_ACK", SHK_DRIVE: "SHK_DRIVE",
     SHK_BUF: "SHK_BUF", SIM_GRANT: "SIM_GRANT",
     **{STATUS_BASE + n: f"STATUS_{node.upper()}" for node, n in NODE_IDS.items()},

@@ -8,6 +8,7 @@ module selects MAVLink 2 and the common dialect for pymavlink, as the ICD requir
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 from enum import IntEnum
@@ -17,9 +18,12 @@ os.environ.setdefault("MAVLINK_DIALECT", "common")  # mavutil's default: else it
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+import numpy as np  # noqa: E402
+
 from icd.frames import state_name  # noqa: E402
 
-__all__ = ["CMD_CLEAR_FAULT", "CMD_ENGAGE", "DatagramPerFlush", "HEAVE_FRAME", "HEAVE_TYPE_MASK", "HOST_COMPONENT",
+__all__ = ["ATTITUDE_TYPE_MASK", "euler_from_quaternion", "quaternion_from_euler",
+           "CMD_CLEAR_FAULT", "CMD_ENGAGE", "DatagramPerFlush", "HEAVE_FRAME", "HEAVE_TYPE_MASK", "HOST_COMPONENT",
            "HOST_SYSTEM", "PLATFORM_COMPONENT", "PLATFORM_SYSTEM", "SETPOINT_STALL_S",
            "PLATFORM_TRANSITIONS", "PlatformState", "k_from_ms", "ms_from_k", "mavlink", "platform_state_name",
            "us_from_k"]
@@ -29,6 +33,8 @@ HOST_SYSTEM, HOST_COMPONENT = 255, 190
 
 #: SET_POSITION_TARGET_LOCAL_NED: use position, velocity and acceleration; ignore yaw, yaw rate
 HEAVE_TYPE_MASK = 0x0C00
+#: SET_ATTITUDE_TARGET (§6.1): use the attitude and the body rates; ignore thrust
+ATTITUDE_TYPE_MASK = 0x40
 HEAVE_FRAME = mavlink.MAV_FRAME_LOCAL_NED
 
 #: COMMAND_LONG param1 = 1 engages, 0 parks
@@ -62,6 +68,27 @@ PLATFORM_TRANSITIONS: dict[PlatformState, frozenset[PlatformState]] = {
     PlatformState.PARKING: frozenset({PlatformState.PARKED, PlatformState.FAULT}),
     PlatformState.FAULT: frozenset({PlatformState.PARKED}),
 }
+
+
+def quaternion_from_euler(roll_rad, pitch_rad, yaw_rad):
+    """``q = (w, x, y, z)`` of ``R = Rz(yaw)·Ry(pitch)·Rx(roll)`` (MAVLink's order), for
+    scalars or arrays (then shape (4, n))."""
+    cr, sr = np.cos(np.multiply(roll_rad, 0.5)), np.sin(np.multiply(roll_rad, 0.5))
+    cp, sp = np.cos(np.multiply(pitch_rad, 0.5)), np.sin(np.multiply(pitch_rad, 0.5))
+    cy, sy = np.cos(np.multiply(yaw_rad, 0.5)), np.sin(np.multiply(yaw_rad, 0.5))
+    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+
+
+def euler_from_quaternion(q) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a unit quaternion ``(w, x, y, z)``, rad (normalised first)."""
+    w, x, y, z = (float(v) for v in q)
+    norm = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
 
 
 def platform_state_name(custom_mode: int) -> str:

@@ -10,14 +10,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from analysis.frf import FRF, WelchAccumulator
+from analysis.frf import FRF, WelchAccumulator, backward_difference_response
 from analysis.frf_base import Channel, within_precision
 from analysis.interleaved import InterleavedPeriodicAccumulator
 from analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
 from analysis.multisine import crest_factor
 from analysis.periodic import PeriodicAccumulator, PeriodicFRF
 from drivers.clock import RigClock
-from drivers.streams import CHANNELS
+from drivers.streams import CHANNELS, IMU_ANGULAR_ACCEL_CHANNELS
 from protocols.actuators import Actuator
 from protocols.control import ControlStatus
 from protocols.definition import Acquisition, TestDefinition
@@ -134,6 +134,14 @@ class AcquiredFRFs:
         return self._coherence[1]
 
 
+def _input_response(channel: str, fs_hz: float):
+    """What an FRF input channel measures of the quantity it stands for, where that is not
+    1: an angular acceleration is the rate's backward difference (drivers.streams)."""
+    if channel in IMU_ANGULAR_ACCEL_CHANNELS:
+        return lambda freq_hz: backward_difference_response(freq_hz, fs_hz)
+    return None
+
+
 def acquisition_for(d: TestDefinition, fs_hz: float, parts: list[ExcitedPart], k_start: int,
                      first_frame: int, frame_n: int) -> AcquiredFRFs:
     acq = d.acquisition
@@ -154,7 +162,8 @@ def acquisition_for(d: TestDefinition, fs_hz: float, parts: list[ExcitedPart], k
             output=_channel(d.frf.output))
         return AcquiredFRFs(acc, (d.frf.input, d.second.frf.input), d.frf.output, k0,
                             2 * d.second.block_periods * acq.record_s)
-    channels = {"input": _channel(d.frf.input), "output": _channel(d.frf.output)}
+    channels = {"input": _channel(d.frf.input), "output": _channel(d.frf.output),
+                "input_response": _input_response(d.frf.input, fs_hz)}
     if isinstance(loop, MultisineDrive):
         acc = PeriodicAccumulator(fs_hz, acq.record_s, loop.excited, loop.unexcited, **channels)
     else:

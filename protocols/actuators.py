@@ -14,13 +14,16 @@ last grant: its watchdog counts arrivals).
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
 
-from drivers.platform import HeaveProfile, check_envelope
+from drivers.platform import (HeaveProfile, PoseProfile, check_envelope,
+                              check_pose_profile)
+from icd.platform6 import AXES
 from drivers.rig import RigConnection
 from protocols.definition import Excitation, TestDefinition
 
@@ -152,31 +155,50 @@ class _Washout:
 
 
 class PlatformActuator:
-    """The motion platform: heave setpoints (washed out, envelope-checked) over MAVLink."""
+    """The motion platform along one axis: setpoints of that axis (washed out, checked
+    against the envelope and, off heave, every leg) over MAVLink — heave alone as §6's
+    setpoints, any other axis as §6.1's pose pair."""
 
     kind = "platform"
     drive_kind = "heave_accel"
     lead_s = 0.3
     start_rank = 0  # first: engaging takes rig time
-    level_text = "m/s² rms seat acceleration"
+    level_text = "m/s² rms seat acceleration (rad/s² rms about a rotation axis)"
 
-    def __init__(self, rig: RigConnection) -> None:
+    def __init__(self, rig: RigConnection, axis: str = "heave") -> None:
         self.rig = rig
+        self.axis = axis
+        self._column = AXES.index(axis)
+        self.drive_kind = "heave_accel" if axis == "heave" else f"{axis}_accel"
         self.washout = _Washout(rig.config.fs_hz)
         self._sent: list[tuple[int, NDArray, NDArray, NDArray]] = []  # (k0, z, v, input)
 
     def drive_limits(self, d: TestDefinition, excitation: Excitation) -> tuple[float, float]:
-        peak = self.rig.config.limits.heave_accel_m_s2
+        limits = self.rig.config.limits
+        peak = (limits.heave_accel_m_s2 if self.axis == "heave"
+                else limits.translation_accel_m_s2 if self._column < 3
+                else math.radians(limits.angular_accel_deg_s2))
         return peak, peak / excitation.crest_factor
 
     def start(self) -> None:
         self.rig.platform.engage(self.rig.clock)
 
+    def _send(self, k0: int, z: NDArray, v: NDArray, a: NDArray, upto: int) -> None:
+        """The axis's position, rate and acceleration from ``k0`` on, checked, then queued."""
+        if self.axis == "heave":
+            profile = HeaveProfile(k0, z, v, a)
+            check_envelope(profile, self.rig.config.limits)
+            self.rig.platform.send_setpoints(profile, k0, upto)
+            return
+        pose, rates, accel = (np.zeros((z.size, 6)) for _ in range(3))
+        pose[:, self._column], rates[:, self._column], accel[:, self._column] = z, v, a
+        profile = PoseProfile(k0, pose, rates, accel)
+        check_pose_profile(profile, self.rig.config.limits, self.rig.config.fs_hz)
+        self.rig.platform.send_pose_setpoints(profile, k0, upto)
+
     def play(self, k0: int, samples: NDArray[np.float64], upto: int) -> NDArray[np.float64]:
         z, v, a = self.washout.run(samples)
-        profile = HeaveProfile(k0, z, v, a)
-        check_envelope(profile, self.rig.config.limits)
-        self.rig.platform.send_setpoints(profile, k0, upto)
+        self._send(k0, z, v, a, upto)
         self._sent = [*self._sent[-8:], (k0, z, v, samples)]  # the queued future and a little
         return a
 
@@ -192,7 +214,8 @@ class PlatformActuator:
         z, vz, az = self.rig.platform.heave
         rec.write("/platform", k, {"k": k, "state": self.rig.platform.state,
                                    "heave_m": _num(z), "heave_vel_m_s": _num(vz),
-                                   "accel_m_s2": _num(az)})
+                                   "accel_m_s2": _num(az),
+                                   "pose": [_num(x) for x in self.rig.platform.pose]})
 
     def before_grant(self, k_from: int, k_to: int) -> None:
         self.rig.platform.stream.repeat_if_idle()
@@ -213,7 +236,7 @@ class PlatformActuator:
         queued[:n_ramp] *= np.linspace(1.0, 0.0, n_ramp)
         queued[n_ramp:] = 0.0
         z, v, a = washout.run(queued)
-        self.rig.platform.send_setpoints(HeaveProfile(k, z, v, a), k, k + n)
+        self._send(k, z, v, a, k + n)
 
     def end_stop(self) -> None:
         """Park, and wait until parked: the next step (freeing the lever, a hand off the grip)
@@ -234,7 +257,9 @@ def actuator_class(kind: str) -> type[ShakerActuator] | type[PlatformActuator]:
 
 
 def actuator_for(excitation: Excitation, rig: RigConnection) -> Actuator:
-    return actuator_class(excitation.kind)(rig)
+    if excitation.kind == PlatformActuator.kind:
+        return PlatformActuator(rig, excitation.axis)
+    return ShakerActuator(rig)
 
 
 def _num(x: float) -> float | None:

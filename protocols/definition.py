@@ -14,7 +14,7 @@ from analysis.multisine import interleave, multisine_lines
 from analysis.pilot_model import PilotTask
 from analysis.validation import describe_invalid
 
-__all__ = ["ALL_TESTS", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TASK_INSTRUCTIONS", "TEST_NAMES",
+__all__ = ["ALL_TESTS", "AXIS_INPUT", "Axis", "CAMPAIGN_PROTOCOLS", "COMBINED_TEST", "TASK_INSTRUCTIONS", "TEST_NAMES",
            "Part", "TestDefinition", "builtin_definitions", "load_definition"]
 
 CampaignProtocol = Literal["separate", "combined"]
@@ -29,8 +29,15 @@ TASK_INSTRUCTIONS: dict[PilotTask, str] = {
 }
 _INSTRUCTION = "{instruction}"
 
-#: The channel each kind of excitation controls.
-CONTROLLED_CHANNEL = {"shaker": "stinger_force", "platform": "seat_accel"}
+#: The platform's axes (rig-icd.md §6.1).
+Axis = Literal["surge", "sway", "heave", "roll", "pitch", "yaw"]
+#: The channel a motion along each axis is measured by, controlled on and taken as the FRF's
+#: input (science.md §9): the seat IMU's specific force along a translation (heave: the seat
+#: accelerometer, as ever), the angular acceleration about a rotation.
+AXIS_INPUT: dict[str, str] = {"surge": "imu_fx", "sway": "imu_fy", "heave": "seat_accel",
+                              "roll": "imu_ax", "pitch": "imu_ay", "yaw": "imu_az"}
+#: The channel each kind of excitation controls (the platform: along heave, its default axis).
+CONTROLLED_CHANNEL = {"shaker": "stinger_force", "platform": AXIS_INPUT["heave"]}
 #: The kinds of excitation that act through the stinger.
 NEEDS_STINGER = frozenset({"shaker"})
 
@@ -58,6 +65,8 @@ class Step(_Model):
 
 class Excitation(_Model):
     kind: Literal["shaker", "platform"]
+    axis: Axis = Field("heave", description="the platform's axis it moves along (a shaker "
+                       "excitation: heave, unused)")
     band_hz: tuple[float, float] = DEFAULT_BAND_HZ
     level_rms: float = Field(gt=0)
     start_db: float = Field(-12.0, le=0)
@@ -76,7 +85,8 @@ class Excitation(_Model):
 
 
 class Control(_Model):
-    channel: Literal["stinger_force", "seat_accel"]
+    channel: Literal["stinger_force", "seat_accel", "imu_fx", "imu_fy", "imu_ax", "imu_ay",
+                     "imu_az"]
     frame_s: float = Field(10.0, gt=0)
     relaxation: float = Field(0.7, gt=0, le=1)
     max_step_db: float = Field(6.0, gt=0)
@@ -229,10 +239,18 @@ class TestDefinition(_Model):
                              f"put {_INSTRUCTION} in one of its steps")
         if not self.needs_task and says:
             raise ValueError(f"steps say {_INSTRUCTION} but the pilot's hands are off the grip")
-        for exc, ctl, _, _ in self.parts:
-            if ctl.channel != CONTROLLED_CHANNEL[exc.kind]:
-                raise ValueError("a shaker excitation controls stinger_force, a platform one "
-                                 "seat_accel")
+        for exc, ctl, frf, _ in self.parts:
+            if exc.kind == "shaker" and exc.axis != "heave":
+                raise ValueError("excitation.axis is the platform's: a shaker excitation "
+                                 "leaves it out")
+            wanted = (CONTROLLED_CHANNEL["shaker"] if exc.kind == "shaker"
+                      else AXIS_INPUT[exc.axis])
+            if ctl.channel != wanted:
+                raise ValueError(f"a {exc.kind} excitation along {exc.axis} controls "
+                                 f"{wanted}, not {ctl.channel}")
+            if exc.kind == "platform" and frf.input != wanted:
+                raise ValueError(f"a platform excitation along {exc.axis} measures its FRF "
+                                 f"from {wanted}, not {frf.input}")
         if self.second is not None:
             s = self.second
             if s.excitation.kind == self.excitation.kind:
@@ -311,6 +329,31 @@ class TestDefinition(_Model):
         except ValidationError as exc:
             raise ValueError("; ".join(e["msg"].removeprefix("Value error, ")
                                        for e in exc.errors(include_url=False))) from None
+
+    @property
+    def moves_along(self) -> str | None:
+        """The platform's axis a test moving the seat alone moves along (None: the shaker
+        takes part)."""
+        kinds = {p.excitation.kind for p in self.parts}
+        return self.excitation.axis if kinds == {"platform"} else None
+
+    def with_axis(self, axis: str | None) -> TestDefinition:
+        """The same test moving the seat along ``axis`` (None keeps it): its excitation,
+        controlled channel and FRF input follow (:data:`AXIS_INPUT`). Only a test that
+        moves the seat alone (B2FOL, BDFT) has an axis to choose."""
+        if axis is None or axis == self.excitation.axis:
+            return self
+        if self.moves_along is None:
+            raise ValueError(f"{self.name}: axis applies to the tests that move the seat "
+                             "alone (b2fol, bdft), not to a shaker test")
+        channel = AXIS_INPUT.get(axis)
+        if channel is None:
+            raise ValueError(f"unknown axis {axis!r}: one of {', '.join(AXIS_INPUT)}")
+        doc = self.model_dump()
+        doc["excitation"]["axis"] = axis
+        doc["control"]["channel"] = channel
+        doc["frf"]["input"] = channel
+        return TestDefinition.model_validate(doc)
 
     def with_level(self, level_rms: float | None) -> TestDefinition:
         return self.with_excitation(level_rms=level_rms)

@@ -14,12 +14,14 @@ segment by segment, each at the most its control lets it play:
 
 A full-level segment plays at most the target rms raised by the control's tolerance
 (``tolerance_db``; a multisine matched to the random test's peak by ``crest_factor`` over the
-lowest crest factor a multisine reaches here), W_k-weighted as a flat spectrum over the band.
+lowest crest factor a multisine reaches here), W_k-weighted as a flat spectrum over the band
+(along another axis: ISO 2631-1's 1.4·W_d of what reaches the seat, :func:`_weighted_gain`).
 A(8) adds the segments' energies; the VDV their fourth powers as of a Gaussian signal
 (kurtosis 3: a random drive clipped at its crest factor and a multisine are flatter).
 
 **While a run plays**, the runner stops it (as any abort: ramped down) should what its seat
-accelerometer has recorded, on top of the day before it, pass a limit after all
+accelerometer (and seat IMU, where the rig has one: ISO 2631-1's vector sum of the three
+axes) has recorded, on top of the day before it, pass a limit after all
 (:meth:`ExposureGuard.overrun`): the bound is a prediction, the meter is the measurement.
 
 **The check** (:func:`check_exposure`) adds the bound of the tests about to run to what the
@@ -44,8 +46,13 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from analysis.exposure import (A8_ACTION_M_S2, A8_LIMIT_M_S2, EIGHT_HOURS_S, VDV_ACTION,
-                               VDV_LIMIT, Exposure, daily_a8, daily_vdv, wk_gain_rms)
+import numpy as np
+
+from analysis.exposure import (A8_ACTION_M_S2, A8_LIMIT_M_S2, AXIS_FACTORS, EIGHT_HOURS_S,
+                               VDV_ACTION, VDV_LIMIT, Exposure, daily_a8, daily_vdv,
+                               wd_gain_rms, wk_gain_rms)
+from analysis.lever import STANDARD_GRAVITY_M_S2 as G_M_S2
+from icd.platform6 import AXES, SEAT_REFERENCE_M
 from protocols.definition import TestDefinition
 from protocols.excite import PLAY_DELAY_S, RAMP_DOWN_S
 
@@ -138,6 +145,21 @@ def _segments(d: TestDefinition) -> list[tuple[float, float]]:
             (full, RAMP_DOWN_S)]
 
 
+def _weighted_gain(axis: str, band_hz: tuple[float, float]) -> float:
+    """The weighted rms at the seat per unit rms of a flat spectrum of the axis's FRF input
+    over the band: W_k for heave; 1.4·W_d along a horizontal translation; about a rotation,
+    1.4·W_d of the seat's horizontal specific force, at most ``(|r| + g/ω²)`` per unit
+    angular acceleration (``α × r`` at the seat reference point ``r``, and gravity tilted by
+    the angle ``α/ω²``), the seat axis that moves the most taken for both."""
+    if axis == "heave":
+        return wk_gain_rms(band_hz)
+    factor = AXIS_FACTORS[0]
+    if AXES.index(axis) < 3:
+        return factor * wd_gain_rms(band_hz)
+    arm_m = float(np.linalg.norm(SEAT_REFERENCE_M))
+    return factor * wd_gain_rms(band_hz, per_hz=lambda f: arm_m + G_M_S2 / (2 * np.pi * f) ** 2)
+
+
 def predicted_exposure(d: TestDefinition) -> Exposure | None:
     """An upper bound of the seat vibration test ``d`` exposes its subject to (None when it
     does not move the seat); see the module docstring."""
@@ -145,7 +167,7 @@ def predicted_exposure(d: TestDefinition) -> Exposure | None:
     if part is None:
         return None
     exc = part.excitation
-    target = exc.level_rms * wk_gain_rms(exc.band_hz)
+    target = exc.level_rms * _weighted_gain(exc.axis, exc.band_hz)
     if exc.signal == "multisine" and exc.match == "peak":
         target *= exc.crest_factor / MULTISINE_CREST_FLOOR
     segments = _segments(d)

@@ -28,7 +28,8 @@ from pydantic import (BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from icd.defaults import FS_HZ
 from protocols.campaign import PROTOCOLS, campaign_excitation
-from protocols.definition import TestDefinition, builtin_definitions, load_definition
+from protocols.definition import Axis, TestDefinition, builtin_definitions, load_definition
+from protocols.reach import workspace_problem
 
 __all__ = ["EXCLUDED", "EXCLUDED_FOR_TEST", "OPTION_NAMES", "CampaignOptions", "bounds",
            "given", "problem_for_test"]
@@ -52,6 +53,7 @@ EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
 
 _DEFINITIONS = builtin_definitions()
 _MULTISINE_ONLY = tuple(t for t, d in _DEFINITIONS.items() if d.second is not None)
+_SEAT_ONLY = tuple(t for t, d in _DEFINITIONS.items() if d.moves_along is not None)
 _HANDS_OFF = tuple(t for t, d in _DEFINITIONS.items() if not d.needs_task)
 #: Options (and a task) a test cannot run: (schema with ``test``, why).
 EXCLUDED_FOR_TEST: tuple[tuple[dict[str, Any], str], ...] = (
@@ -60,6 +62,10 @@ EXCLUDED_FOR_TEST: tuple[tuple[dict[str, Any], str], ...] = (
      "signal to 'multisine' or leave it out"),
     (given(test={"enum": list(_HANDS_OFF)}, task={"type": "string"}),
      f"{', '.join(_HANDS_OFF)} has no task: the pilot's hands are off the grip"),
+    (given(test={"not": {"enum": list(_SEAT_ONLY)}},
+           axis={"type": "string", "not": {"const": "heave"}}),
+     f"axis applies to the tests that move the seat alone ({', '.join(_SEAT_ONLY)}): the "
+     "shaker's tests have none"),
     *((given(test={"const": t}, match={"const": "peak"}),
        f"{t}: excitation.match = 'peak' cannot run: {d.excitation.peak_refused}; use "
        "match = 'rms'")
@@ -114,6 +120,10 @@ class CampaignOptions(BaseModel):
         "stop once every line's 95 % gain bound is within ±dB (averages is the ceiling)"))
     precision_deg: float | None = Field(None, ge=0.01, le=90.0, description=(
         "… and its 95 % phase bound within ±degrees (needs precision_db)"))
+    axis: Axis | None = Field(None, description=(
+        "the platform axis b2fol and bdft move the seat along: surge, sway, heave (the "
+        "default), roll, pitch or yaw; the FRF's input is the seat IMU's specific force along "
+        "a translation, the angular acceleration about a rotation"))
 
     @model_validator(mode="after")
     def _compatible(self) -> CampaignOptions:
@@ -167,6 +177,9 @@ class CampaignOptions(BaseModel):
         excitation = {"level_rms": self.level, "signal": signal, "lines": self.lines,
                       "match": self.match}
         out: dict[str, TestDefinition] = {}
+        if protocol is not None and self.axis not in (None, "heave"):
+            raise ValueError(f"axis {self.axis!r}: a campaign decomposes the heave H_BDFT; "
+                             "run b2fol and bdft alone along another axis")
         for test in tests:
             if protocol is None:
                 problem = problem_for_test(test, {**self.chosen(), "signal": signal})
@@ -176,12 +189,12 @@ class CampaignOptions(BaseModel):
                 averages=self.averages, record_s=self.record_s, overlap=self.overlap,
                 precision_db=self.precision_db, precision_deg=self.precision_deg)
             if protocol is None:
-                out[test] = d.with_excitation(**excitation)
+                out[test] = d.with_excitation(**excitation).with_axis(self.axis)
             else:
                 out[test], note = campaign_excitation(d, **excitation)
                 if note and notes is not None:
                     notes.append(note)
-            problem = out[test].problem_at(fs_hz)
+            problem = out[test].problem_at(fs_hz) or workspace_problem(out[test])
             if problem:
                 raise ValueError(problem)
         return out

@@ -17,6 +17,7 @@ import json
 import numpy as np
 
 from analysis import strict_json
+from drivers.can_layer import NodeStatus
 from drivers.streams import Block
 from protocols.aborts import Abort, precondition_problem
 from protocols.definition import TestDefinition
@@ -97,6 +98,11 @@ def set_up(ctx: RunContext) -> None:
 def check_preconditions(ctx: RunContext) -> None:
     """Wait up to 2 s for SAFETY to agree with the definition's preconditions."""
     pre = ctx.definition.preconditions
+    axis = ctx.definition.moves_along
+    if axis not in (None, "heave") and \
+            ctx.rig.layer.nodes()["seat_imu"].state is NodeStatus.ABSENT:
+        raise Abort(f"{ctx.definition.name} along {axis} is measured by the seat IMU (node 8): "
+                    "this rig has none")
     if not ctx.rig.clock.wait_until(lambda: precondition_problem(ctx.rig, pre) is None,
                                     _PRECONDITIONS_WAIT_S):
         raise Abort(precondition_problem(ctx.rig, pre) or "precondition failed")
@@ -112,8 +118,11 @@ def finish(ctx: RunContext) -> None:
     doc = result.run_doc(ctx.subject, ctx.rig.config.lever.model_dump())
     several = len(result.frfs) > 1
     for name, frf in result.frfs.items():
+        part = next((p for p in ctx.definition.parts if p.frf_name == name), None)
         frf_doc = frf.to_dict() | {
-            "name": name, "crest_factor": result.crest_factor,
+            "name": name, "input_axis": (part.excitation.axis if part is not None
+                                         and part.excitation.kind == "platform" else None),
+            "crest_factor": result.crest_factor,
             "crest_factors": result.crest_factors, "stop_reason": result.stop_reason,
             "run": doc}
         rec.write("/frf", ctx.rig.clock.k, frf_doc)

@@ -43,6 +43,8 @@ class RunResult:
     #: the seat vibration it exposed its subject to, from what was recorded (None: the seat
     #: never moved)
     exposure: Exposure | None = None
+    #: the platform axis the seat moved along (a test moving the seat alone; else None)
+    axis: str | None = None
 
     @property
     def frf(self) -> AnyFRF | None:
@@ -64,5 +66,5 @@ class RunResult:
         return {"id": self.run_id, "test": self.test, "subject": subject,
                 "task": None if self.task is None else str(self.task),
                 "context": self.context, "started_at": self.started_at, "outcome": self.state,
-                "reason": self.reason,
+                "reason": self.reason, "axis": self.axis,
                 "software": SOFTWARE_VERSION, "lever": lever}

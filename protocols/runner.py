@@ -28,6 +28,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
 from analysis.exposure import ExposureMeter
 from analysis.pilot_model import PilotTask
 from drivers.rig import RigConnection
@@ -84,7 +86,8 @@ class TestRunner:
         task = PilotTask(task) if definition.needs_task and task is not None else None
         result = RunResult(run_id, definition.name, RunState.FAILED, task=task,
                            context=dict(context or {}),
-                           started_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+                           started_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                           axis=definition.moves_along)
         problem = definition.problem_at(self.rig.config.fs_hz)
         if problem is None and definition.needs_task and task is None:
             problem = f"{definition.name} is a pilot test: it needs a task"
@@ -101,12 +104,14 @@ class TestRunner:
         if not self.rig.lock.acquire(blocking=False):
             result.reason = "rig busy: another run holds it"
             return result
-        meter = ExposureMeter(self.rig.config.fs_hz) if seat else None
+        # the seat IMU, where the rig has one, adds the horizontal axes (ISO 2631-1's a_v)
+        three = "imu_acc" in self.rig.streams.active
+        meter = ExposureMeter(self.rig.config.fs_hz, axes=3 if three else 1) if seat else None
         try:
             rec = RunRecorder(self.out_dir / f"{run_id}.mcap", self.rig.config.fs_hz)
             result.recording = rec.path
             if meter is not None:
-                rec.block_taps.append(lambda k0, data: meter.add(k0, data["seat_accel"])
+                rec.block_taps.append(lambda k0, data: meter.add(k0, _seat_axes(data, three))
                                       if "seat_accel" in data else None)
             checks = extra_checks
             if meter is not None and guard is not None:  # the measurement backs the bound
@@ -138,3 +143,12 @@ class TestRunner:
                         guard.file(run_id, result.exposure)
         finally:
             self.rig.lock.release()
+
+
+def _seat_axes(data: dict, three: bool):
+    """The seat's acceleration in a block: vertical (the seat accelerometer), with the seat
+    IMU's fore-aft and lateral specific force before it where the rig has one."""
+    if not three:
+        return data["seat_accel"]
+    zero = np.zeros_like(data["seat_accel"])
+    return np.vstack([data.get("imu_fx", zero), data.get("imu_fy", zero), data["seat_accel"]])

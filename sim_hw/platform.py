@@ -1,7 +1,9 @@
-"""Rig side of the MAVLink motion platform (rig-icd.md §6), heave axis only.
+"""Rig side of the MAVLink motion platform (rig-icd.md §6 and §6.1): six axes.
 
 A state machine (off, parked, engaging, engaged, parking, fault) and a reference generator:
-the heave reference the platform's position servo follows, sample by sample. It never touches
+the reference the platform's position servos follow, sample by sample — heave
+(:meth:`PlatformSim.reference`, as a §6 platform) and the other five axes
+(:meth:`PlatformSim.other_reference`, zero until a host moves one of them). It never touches
 a socket: incoming messages are handed to :meth:`PlatformSim.handle`, outgoing ones go through
 a pymavlink ``MAVLink`` encoder given at construction. Time is the hub's sample clock;
 ``time_boot_ms`` follows :func:`icd.mavlink.ms_from_k`.
@@ -11,11 +13,20 @@ when more than ``setpoint_stall_s`` passes between two received setpoints (or si
 reported engaged, if none came since), whatever rig times their ``time_boot_ms`` carry.
 Setpoints that arrive while engaging are buffered. Each setpoint's arrival time (rig samples,
 fractional in real time) is kept in :attr:`PlatformSim.arrivals_k` for diagnostics.
+
+Six axes (§6.1): a SET_ATTITUDE_TARGET is kept until the position setpoint of the same
+``time_boot_ms`` arrives, which then carries that attitude (the last one received if none
+came with it; neutral since the engage). Each pose setpoint is checked as it arrives
+(:func:`icd.platform6.pose_problem`: the per-axis envelope, the angular acceleration from the
+previous setpoint's body rates, every leg's stroke and speed); a refusal names the axis or
+leg, and the platform faults and parks. Between setpoints angles and rates are interpolated
+linearly, the angular acceleration is the rates' slope.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from bisect import bisect_left, bisect_right
 from collections import deque
 from dataclasses import dataclass
@@ -25,9 +36,10 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from icd.frames import transition_problem
-from icd.mavlink import (CMD_CLEAR_FAULT, CMD_ENGAGE, HEAVE_FRAME, HEAVE_TYPE_MASK,
-                         PLATFORM_TRANSITIONS, SETPOINT_STALL_S, PlatformState, k_from_ms,
-                         mavlink, ms_from_k, us_from_k)
+from icd.mavlink import (ATTITUDE_TYPE_MASK, CMD_CLEAR_FAULT, CMD_ENGAGE, HEAVE_FRAME,
+                         HEAVE_TYPE_MASK, PLATFORM_TRANSITIONS, SETPOINT_STALL_S, PlatformState,
+                         euler_from_quaternion, k_from_ms, mavlink, ms_from_k, us_from_k)
+from icd.platform6 import pose_problem
 
 __all__ = ["PlatformControllerParams", "PlatformSim", "PlatformState", "arrival_gaps_s"]
 
@@ -51,11 +63,14 @@ class PlatformControllerParams(BaseModel):
     velocity_limit_m_s: float = Field(0.6, gt=0)
     accel_limit_m_s2: float = Field(7.8, gt=0)
     washout_accel_m_s2: float = Field(1.0, gt=0)
+    washout_angular_accel_deg_s2: float = Field(30.0, gt=0)
     setpoint_stall_s: float = Field(SETPOINT_STALL_S, gt=0)
     host_heartbeat_timeout_s: float = Field(3.0, gt=0)
     buffer_ahead_s: float = Field(1.0, gt=0)
     telemetry_hz: float = Field(50.0, gt=0)
     heartbeat_hz: float = Field(1.0, gt=0)
+    heartbeat_on_change: bool = Field(True, description=(
+        "§6.1: a HEARTBEAT at once on every state change (false: a §6 platform, 1 Hz only)"))
 
 
 @dataclass(frozen=True)
@@ -66,11 +81,21 @@ class _Move:
 
     k0: float
     n: float
-    z0: float
-    z1: float
-    v0: float = 0.0
+    z0: float | NDArray
+    z1: float | NDArray
+    v0: float | NDArray = 0.0
 
     def at(self, k: NDArray[np.float64], fs_hz: float) -> tuple[NDArray, NDArray, NDArray]:
+        """Position, velocity and acceleration at samples ``k`` (a column per axis where the
+        move's ends are arrays: shape (axes, n))."""
+        if np.ndim(self.z0):
+            k = np.asarray(k)[None, :]
+            z0, z1, v0 = (np.asarray(x, dtype=float)[:, None] for x in (self.z0, self.z1,
+                                                                          self.v0))
+            return _Move(self.k0, self.n, z0, z1, v0)._at(k, fs_hz)
+        return self._at(k, fs_hz)
+
+    def _at(self, k: NDArray[np.float64], fs_hz: float) -> tuple[NDArray, NDArray, NDArray]:
         t = np.clip((k - self.k0) / self.n, 0.0, 1.0)
         inside = (k >= self.k0) & (k <= self.k0 + self.n)
         dur = self.n / fs_hz
@@ -115,7 +140,22 @@ class PlatformSim:
         self._position = mavlink.MAVLink_local_position_ned_message(0, 0.0, 0.0, 0.0, 0.0,
                                                                      0.0, 0.0)
         self._imu = mavlink.MAVLink_highres_imu_message(
-            0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0b100)
+            0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0b111111)
+        self._attitude = mavlink.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        # -- the five other axes (§6.1) --
+        #: on once a setpoint moved any axis but heave since the engage
+        self.six = False
+        self._other_move: _Move | None = None
+        #: (k, positions ×5, rates ×5, accelerations ×5) per position setpoint while six is on:
+        #: surge and sway as sent, the rotations as Euler angles, Euler rates and their slope
+        self._sp6: list[tuple[float, ...]] = []
+        self._att_pending: dict[int, tuple[float, ...]] = {}  # time_boot_ms → (euler, body rates)
+        self._att_last = (0.0,) * 6
+        self._reference_other = (np.zeros(5), np.zeros(5))  #: the last reference sample
+        #: attitude setpoints received, and position setpoints that came without the
+        #: attitude of their time_boot_ms after one had (the pair out of order), for
+        #: diagnostics
+        self.attitudes = self.unpaired = 0
 
     # -- messages ----------------------------------------------------------------------------
 
@@ -124,7 +164,9 @@ class PlatformSim:
         problem = transition_problem(PLATFORM_TRANSITIONS, self.state, state)
         if problem:
             raise RuntimeError(f"simulated platform: {problem}")
-        self.state = state
+        changed, self.state = state != self.state, state
+        if changed and self.p.heartbeat_on_change:  # §6.1: a HEARTBEAT at once
+            self.heartbeat()
 
     def _text(self, severity: int, text: str) -> None:
         self.statustexts.append(text)
@@ -153,6 +195,8 @@ class PlatformSim:
             if self.state in (PlatformState.ENGAGING, PlatformState.ENGAGED):
                 self._arrival_k = arrived
             self._setpoint(msg, k)
+        elif kind == "SET_ATTITUDE_TARGET":
+            self._attitude_setpoint(msg, k)
 
     def _command(self, msg: mavlink.MAVLink_command_long_message, k: int, *, estop: bool) -> None:
         cmd = msg.command
@@ -165,6 +209,8 @@ class PlatformSim:
                     self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
                     self._enter(PlatformState.ENGAGING)
                     self._move = _Move(k, self.p.engage_s * self.fs_hz, self._hold_z, 0.0)
+                    self.six, self._sp6, self._att_pending = False, [], {}
+                    self._att_last = (0.0,) * 6
                 elif self.state in (PlatformState.ENGAGING, PlatformState.ENGAGED):
                     self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
                 else:
@@ -188,6 +234,18 @@ class PlatformSim:
     def _setpoint(self, msg: mavlink.MAVLink_set_position_target_local_ned_message, k: int) -> None:
         if self.state not in (PlatformState.ENGAGING, PlatformState.ENGAGED):
             return
+        att = self._att_pending.pop(msg.time_boot_ms, None)
+        if att is not None:
+            self._att_last = att
+            for ms in [ms for ms in self._att_pending if ms < msg.time_boot_ms]:
+                del self._att_pending[ms]
+        else:
+            att = self._att_last
+            if self.attitudes:  # a §6.1 host's position setpoint without its attitude
+                self.unpaired += 1
+        if self.six or any(att) or any((msg.x, msg.y, msg.vx, msg.vy, msg.afx, msg.afy)):
+            self._pose_setpoint(msg, att, k)
+            return
         z, vz, az = -msg.z, -msg.vz, -msg.afz
         bad = []
         if abs(z) > self.p.heave_limit_m:
@@ -209,6 +267,62 @@ class PlatformSim:
             self._sp.pop()
         self._sp.append((k_at, z, vz, az))
 
+    def _attitude_setpoint(self, msg: mavlink.MAVLink_set_attitude_target_message,
+                           k: int) -> None:
+        if self.state not in (PlatformState.ENGAGING, PlatformState.ENGAGED):
+            return
+        if msg.type_mask != ATTITUDE_TYPE_MASK:
+            self._park(k, PlatformState.FAULT, "attitude setpoint refused: type_mask "
+                       f"0x{msg.type_mask:02X}, expected 0x{ATTITUDE_TYPE_MASK:02X}")
+            return
+        self.attitudes += 1
+        roll, pitch, yaw = euler_from_quaternion(msg.q)
+        self._att_pending[msg.time_boot_ms] = (roll, pitch, yaw, msg.body_roll_rate,
+                                               msg.body_pitch_rate, msg.body_yaw_rate)
+
+    def _pose_setpoint(self, msg: mavlink.MAVLink_set_position_target_local_ned_message,
+                       att: tuple[float, ...], k: int) -> None:
+        """A setpoint of the six axes (module docstring): checked, then buffered."""
+        from sim_hw.model.cockpit import euler_rates
+
+        if msg.type_mask != HEAVE_TYPE_MASK or msg.coordinate_frame != HEAVE_FRAME:
+            self._park(k, PlatformState.FAULT, "setpoint refused: frame or type_mask")
+            return
+        pose = np.array([msg.x, msg.y, -msg.z, *att[:3]])
+        rates = np.array([msg.vx, msg.vy, -msg.vz, *att[3:]])
+        accel = np.array([msg.afx, msg.afy, -msg.afz, 0.0, 0.0, 0.0])
+        k_at = float(k_from_ms(msg.time_boot_ms, self.fs_hz))
+        if k_at > k + self.p.buffer_ahead_s * self.fs_hz:
+            self._text(mavlink.MAV_SEVERITY_WARNING, "setpoint beyond buffer dropped")
+            return
+        if not self.six:  # the heave setpoints buffered so far: the other axes at neutral
+            self.six = True
+            self._sp6 = [(sp[0], *(0.0,) * 15) for sp in self._sp]
+        while self._sp and self._sp[-1][0] >= k_at:  # it replaces any at or after its time
+            self._sp.pop()
+        while self._sp6 and self._sp6[-1][0] >= k_at:
+            self._sp6.pop()
+        d_euler = euler_rates(pose[None, 3:], rates[None, 3:])[0]
+        # the setpoint before it (neutral at rest after the engage): the angular acceleration
+        # is the change of rates between the two
+        k_prev, prev_pose, prev_rates = k_at - self.fs_hz, np.zeros(6), np.zeros(6)
+        if self._sp6:
+            last = self._sp6[-1]
+            k_prev = last[0]
+            prev_pose = np.array([last[1], last[2], self._sp[-1][1], *last[3:6]])
+            prev_rates = np.array([last[6], last[7], self._sp[-1][2], *last[8:11]])
+        problem = pose_problem([k_prev / self.fs_hz, k_at / self.fs_hz], [prev_pose, pose],
+                               [prev_rates, np.r_[rates[:3], d_euler]], [np.zeros(6), accel])
+        if problem:
+            # as STATUSTEXT's 50 characters allow: what and the value, not the time
+            self._park(k, PlatformState.FAULT, "refused: " + re.sub(r" at -?[\d.]+ s", "",
+                                                                     problem))
+            return
+        slope = (d_euler - prev_rates[3:]) * self.fs_hz / (k_at - k_prev)
+        self._sp.append((k_at, pose[2], rates[2], accel[2]))
+        self._sp6.append((k_at, pose[0], pose[1], *pose[3:], rates[0], rates[1], *d_euler,
+                          accel[0], accel[1], *slope))
+
     # -- events from the rig -----------------------------------------------------------------
 
     def _park(self, k: int, state: PlatformState, reason: str) -> None:
@@ -217,8 +331,15 @@ class PlatformSim:
         z0, v0 = self._reference_zv
         dist = abs(self.p.parked_heave_m - z0)
         dur_s = max(math.pi * math.sqrt(dist / (2.0 * self.p.washout_accel_m_s2)), 0.05)
+        p0, w0 = self._reference_other
+        self._other_move = None
+        if p0.any() or w0.any():  # the other axes return to neutral over the same move
+            limit = np.array([self.p.washout_accel_m_s2] * 2
+                             + [math.radians(self.p.washout_angular_accel_deg_s2)] * 3)
+            dur_s = max(dur_s, float(np.max(math.pi * np.sqrt(np.abs(p0) / (2.0 * limit)))))
+            self._other_move = _Move(k, dur_s * self.fs_hz, p0, np.zeros(5), w0)
         self._move = _Move(k, dur_s * self.fs_hz, z0, self.p.parked_heave_m, v0)
-        self._sp = []
+        self._sp, self._sp6, self._att_pending = [], [], {}
         self._enter(state)
         sev = mavlink.MAV_SEVERITY_CRITICAL if state == PlatformState.FAULT else (
             mavlink.MAV_SEVERITY_NOTICE)
@@ -248,11 +369,11 @@ class PlatformSim:
             self._enter(PlatformState.ENGAGED)
             self._engaged_k = float(k)
             self._hold_z = 0.0
-            self._move = None
+            self._move = self._other_move = None
         elif self.state == PlatformState.PARKING and self._move is not None and self._move.done(k):
             self._enter(PlatformState.PARKED)
             self._hold_z = self.p.parked_heave_m
-            self._move = None
+            self._move = self._other_move = None
         elif self.state == PlatformState.ENGAGED:
             last = max(self._engaged_k, self._arrival_k)
             if k > last + self._stall_n:
@@ -291,6 +412,40 @@ class PlatformSim:
             return ref
         return np.vstack([np.full(n, self._hold_z), np.zeros(n), np.zeros(n)])
 
+    def other_reference(self, k0: int, n: int) -> NDArray[np.float64] | None:
+        """The five other axes' reference (position, rate, acceleration of surge, sway, roll,
+        pitch, yaw; Euler angles and rates) for samples ``k0 … k0+n−1``, shape (3, 5, n), or
+        None where they all rest at neutral (a heave-only motion)."""
+        ref = self._other_reference(k0, n)
+        if ref is None:
+            self._reference_other = (np.zeros(5), np.zeros(5))
+        elif n:
+            self._reference_other = (ref[0, :, -1].copy(), ref[1, :, -1].copy())
+        return ref
+
+    def _other_reference(self, k0: int, n: int) -> NDArray[np.float64] | None:
+        k = k0 + np.arange(n, dtype=float)
+        if self._other_move is not None:
+            if self._other_move.done(k0):
+                return None
+            return np.stack(self._other_move.at(k, self.fs_hz))
+        if self._move is not None or not (self.state == PlatformState.ENGAGED and self.six
+                                          and self._sp6):
+            return None
+        sp = self._sp6
+        old = 0
+        while old + 1 < len(sp) and sp[old + 1][0] < k0 - self.fs_hz:
+            old += 1
+        del sp[:old]
+        lo = max(bisect_right(sp, (k0, math.inf)) - 1, 0)
+        hi = bisect_left(sp, (k0 + n - 1,)) + 1
+        table = np.array(sp[lo:hi]).T
+        ref = np.stack([np.interp(k, table[0], row) for row in table[1:]]).reshape(3, 5, n)
+        ref[1:, :, k < sp[0][0]] = 0.0
+        ref[0, :, k < sp[0][0]] = 0.0
+        ref[1:, :, k > sp[-1][0]] = 0.0
+        return ref
+
     # -- telemetry ---------------------------------------------------------------------------
 
     def heartbeat(self) -> None:
@@ -305,13 +460,34 @@ class PlatformSim:
         self.mav.heartbeat_send(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, base,
                                 int(self.state), status)
 
-    def telemetry(self, k: int, heave_m: float, vel_m_s: float, accel_m_s2: float) -> None:
+    def telemetry(self, k: int, heave_m: float, vel_m_s: float, accel_m_s2: float,
+                  six: tuple[NDArray, NDArray, NDArray, NDArray] | None = None) -> None:
+        """LOCAL_POSITION_NED, ATTITUDE and HIGHRES_IMU of rig sample ``k``: heave, its rate
+        and acceleration (up), and with ``six`` the measured pose (6,), translational rates
+        (3,, base frame, heave up), body rates (3,) and the MRP's acceleration in platform
+        axes, gravity excluded (3,); without it the other axes are at neutral."""
         if self.link_cut:
             return
-        position = self._position
-        position.time_boot_ms = ms_from_k(k, self.fs_hz)
-        position.z, position.vz = -heave_m, -vel_m_s
+        ms = ms_from_k(k, self.fs_hz)
+        position, attitude, imu = self._position, self._attitude, self._imu
+        position.time_boot_ms = attitude.time_boot_ms = ms
+        imu.time_usec = us_from_k(k, self.fs_hz)
+        if six is None:
+            position.z, position.vz = -heave_m, -vel_m_s
+            imu.zacc = -accel_m_s2
+        else:
+            pose, vel, body, acc = (np.asarray(x, dtype=float).tolist() for x in six)
+            position.x, position.y, position.z = pose[0], pose[1], -pose[2]
+            position.vx, position.vy, position.vz = vel[0], vel[1], -vel[2]
+            attitude.roll, attitude.pitch, attitude.yaw = pose[3:]
+            attitude.rollspeed, attitude.pitchspeed, attitude.yawspeed = body
+            imu.xacc, imu.yacc, imu.zacc = acc
+            imu.xgyro, imu.ygyro, imu.zgyro = body
         self.mav.send(position)
-        imu = self._imu
-        imu.time_usec, imu.zacc = us_from_k(k, self.fs_hz), -accel_m_s2
+        self.mav.send(attitude)
         self.mav.send(imu)
+        if six is not None:  # back to neutral for a heave-only report
+            position.x = position.y = position.vx = position.vy = 0.0
+            attitude.roll = attitude.pitch = attitude.yaw = 0.0
+            attitude.rollspeed = attitude.pitchspeed = attitude.yawspeed = 0.0
+            imu.xacc = imu.yacc = imu.xgyro = imu.ygyro = imu.zgyro = 0.0

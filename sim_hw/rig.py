@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import can
 import numpy as np
@@ -31,6 +31,8 @@ from icd.defaults import FS_HZ
 from icd.frame_ring import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_FRAME_DTYPE, CAN_RTR_FLAG,
                             concat_frames, frames_array, messages_from_frames)
 from analysis.pilot_model import PilotTask
+from icd.platform6 import LEVER_PIVOT_M, SEAT_REFERENCE_M
+from sim_hw.model.cockpit import CockpitMotion, antialias_model, servo_model
 from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
 from sim_hw.model.params import RigPhysics
 from sim_hw.model.plant import DiscretePlant
@@ -50,6 +52,10 @@ _VARYING = ("k_a_n_per_m", "b_a_ns_per_m", "k_p_n_per_m", "k_v_ns_per_m")
 #: the data frames a sample can carry, in the order they go out
 _DATA_SLOTS = np.array([icd.ENC_DATA, icd.FORCE_DATA, icd.ACC_DATA, icd.FT6_A, icd.FT6_B,
                         icd.SHK_MON])
+_IMU_SLOTS = np.array([icd.IMU_ACC, icd.IMU_GYR])
+#: below this, the other axes' servo and the IMU's filter count as at rest (their states snap
+#: to zero: a heave-only motion then costs nothing of either)
+_AT_REST = 1e-12
 _DATA_ORDER = 1  # single frames of a lower order go before a sample's data frames
 
 
@@ -64,7 +70,21 @@ class SimRigConfig(BaseModel):
     shaker_module: ShakerModuleParams = ShakerModuleParams()
     platform: PlatformControllerParams = PlatformControllerParams()
     grip_tare_counts: tuple[int, int, int, int, int, int] = (120, -85, 310, 14, -42, 23)
+    imu: bool = Field(True, description="the seat IMU, node 8 (false: a rig without one)")
     seed: int = 0
+
+
+class _OtherAxes(NamedTuple):
+    """The platform's five other axes over a chunk of samples (:meth:`SimRig._other_axes`)."""
+
+    pose: NDArray  #: (n, 6): surge, sway, heave (its reference), roll, pitch, yaw
+    rates: NDArray  #: (n, 3): the translations' rates, base frame, heave up
+    body_rates: NDArray  #: (n, 3)
+    mrp_accel: NDArray  #: (n, 3): the MRP's acceleration, platform axes, gravity excluded
+    #: (3, n): the pivot's extra specific force along the lever's +θ, the pitch acceleration,
+    #: the seat's extra vertical specific force (the plant's inputs beyond heave)
+    plant_inputs: NDArray
+    imu: NDArray  #: (5, n): the seat IMU's x, y specific force and its rates, anti-aliased
 
 
 class NullMavlink:
@@ -182,6 +202,20 @@ class SimRig:
                                     self.cal.current_a_per_count])
         self._noisy_rows = np.flatnonzero(self._noise_sigma > 0)
         self.last_outputs = np.zeros(len(OUTPUTS))
+        # the platform's other five axes (their servos) and the seat IMU's anti-alias filter
+        # on its x, y force and three rates; both stepped only while something moves
+        plat = config.physics.platform
+        self._other_servo = DiscretePlant(servo_model(plat.bandwidth_hz, plat.zeta, 5),
+                                          self.fs_hz)
+        self._imu_filter = DiscretePlant(
+            antialias_model(config.physics.daq_antialias_hz, 5), self.fs_hz)
+        self._imu_rng = np.random.default_rng([config.seed, icd.NODE_IDS["seat_imu"]])
+        self._imu_sigma = np.array([realism.accel_noise_m_s2] * 3 + [realism.gyro_noise_rad_s] * 3)
+        self._imu_per_count = np.array([self.cal.imu_accel_m_s2_per_count] * 3
+                                       + [self.cal.imu_rate_rad_s_per_count] * 3)
+        self._slots = (np.concatenate([_DATA_SLOTS, _IMU_SLOTS]) if config.imu
+                       else _DATA_SLOTS)
+        self._chunk_six: _OtherAxes | None = None  # the chunk's other axes, if any move
 
     # -- configuration -----------------------------------------------------------------------
 
@@ -446,11 +480,48 @@ class SimRig:
     def _inputs(self, k0: int, n: int, volts: NDArray) -> NDArray:
         u = np.zeros((len(INPUTS), n))
         u[_IN["drive_v"]] = volts
-        u[_IN["heave_ref_m"]: _IN["heave_acc_ref_m_s2"] + 1] = self.platform.reference(k0, n)
+        heave_ref = self.platform.reference(k0, n)
+        u[_IN["heave_ref_m"]: _IN["heave_acc_ref_m_s2"] + 1] = heave_ref
+        self._chunk_six = self._other_axes(k0, n, heave_ref)
+        if self._chunk_six is not None:
+            extra = self._chunk_six.plant_inputs
+            u[_IN["pivot_perp_extra_m_s2"]] = extra[0]
+            u[_IN["pitch_accel_rad_s2"]] = extra[1]
+            u[_IN["seat_up_extra_m_s2"]] = extra[2]
         if self._remnant_gain > 0 and self.setup.hand_on_grip:
             noise = self.rng.standard_normal(n)
             u[_IN["remnant_nm"]] = self._remnant_gain * self._remnant(noise)
         return u
+
+    def _other_axes(self, k0: int, n: int, heave_ref: NDArray) -> _OtherAxes | None:
+        """The five other axes over the chunk (science.md §9), None while they rest at
+        neutral. Heave enters the cockpit's kinematics as its reference (the servo's lag on
+        it only matters in products with the other axes' motion, second order)."""
+        ref = self.platform.other_reference(k0, n)
+        servo, imu = self._other_servo, self._imu_filter
+        resting = not (np.any(servo.x) or np.any(imu.x))
+        if ref is None and resting:
+            servo.u_prev = imu.u_prev = None
+            return None
+        if ref is None:
+            ref = np.zeros((3, 5, n))
+        out = servo.step(ref.reshape(15, n))
+        pos, vel, acc = out[:5], out[5:10], out[10:]
+        six = [np.insert(x, 2, h, axis=0).T for x, h in zip((pos, vel, acc), heave_ref)]
+        motion = CockpitMotion(*six)
+        seat = motion.specific_force(SEAT_REFERENCE_M)
+        pivot = motion.specific_force(LEVER_PIVOT_M)
+        th0 = self.config.physics.lever.theta0_rad
+        a_heave = heave_ref[2]
+        extra = np.stack([math.cos(th0) * (-pivot[:, 2] - a_heave) - math.sin(th0) * pivot[:, 0],
+                          motion.alpha[:, 1], -seat[:, 2] - a_heave])
+        raw = np.vstack([seat[:, :2].T, motion.omega.T])
+        filtered = imu.step(raw)
+        for plant in (servo, imu):
+            if np.all(np.abs(plant.x) < _AT_REST) and ref is not None and not ref.any():
+                plant.x[:] = 0.0
+        return _OtherAxes(six[0], six[1][:, :3], motion.omega,
+                          motion.acceleration(np.zeros(3)), extra, filtered)
 
     def _remnant(self, noise: NDArray) -> NDArray:
         """``noise`` through the remnant's low-pass, its state carried between calls."""
@@ -499,8 +570,9 @@ class SimRig:
         silent = self.faults.silent
         # a row of six frame slots per sample (see _DATA_SLOTS); ENC, FORCE and ACC frames
         # for the group k, k+1, k+2 sit in the row of its last sample
-        rec = np.zeros((n, len(_DATA_SLOTS)), dtype=icd.TRIPLET_DTYPE)
-        sent = np.zeros((n, len(_DATA_SLOTS)), dtype=bool)
+        slots = self._slots
+        rec = np.zeros((n, len(slots)), dtype=icd.TRIPLET_DTYPE)
+        sent = np.zeros((n, len(slots)), dtype=bool)
         # triplets: complete every k0 ≡ 0 (mod 3) group, carrying partial groups over
         trip = np.concatenate((self._pending_triplets, counts[:3].T))
         start = self._pending_k0
@@ -521,13 +593,32 @@ class SimRig:
         rec["v"][:, 5, 1] = current
         sent[:, 3:5] = "grip_load_cell" not in silent
         sent[:, 5] = "shaker_module" not in silent
+        if self.config.imu:
+            rec["k"][:, 6:] = (ks & 0xFFFF)[:, None]
+            imu = self._imu_counts(n, y)
+            rec["v"][:, 6] = imu[:3].T
+            rec["v"][:, 7] = imu[3:].T
+            sent[:, 6:] = "seat_imu" not in silent
         at = np.flatnonzero(sent)  # row by row: the frames in sample order
         frames = np.zeros(at.size, dtype=CAN_FRAME_DTYPE)
-        frames["can_id"] = _DATA_SLOTS[at % len(_DATA_SLOTS)]
+        frames["can_id"] = slots[at % len(slots)]
         frames["len"] = 8
         frames["data"] = rec.reshape(-1)[at].view(np.uint8).reshape(-1, 8)
-        self._out_rows.append((frames, ks[at // len(_DATA_SLOTS)]))
+        self._out_rows.append((frames, ks[at // len(slots)]))
         self._periodic(k0, n, y)
+
+    def _imu_counts(self, n: int, y: NDArray) -> NDArray[np.int64]:
+        """The seat IMU's six raw channels over the chunk (rig-icd.md §4): specific force
+        along x, y, z (z: the seat's vertical, as the accelerometer's, FRD down) and the
+        body rates, noise from the IMU's own generator."""
+        values = np.zeros((6, n))
+        values[2] = -y[_OUT["seat_accel_m_s2"]]
+        if self._chunk_six is not None:  # (a force trip may have cut the chunk short)
+            filtered = self._chunk_six.imu[:, :n]
+            values[:2], values[3:] = filtered[:2], filtered[2:]
+        if self._imu_sigma.any():
+            values += self._imu_sigma[:, None] * self._imu_rng.standard_normal((6, n))
+        return _to_counts(values / self._imu_per_count[:, None])
 
     def _periodic(self, k0: int, n: int, y: NDArray) -> None:
         fs, silent = self.fs_hz, self.faults.silent
@@ -538,7 +629,7 @@ class SimRig:
             if "safety" not in silent:
                 self._emit(k, 6, icd.SAFETY, self._safety(k).encode())
             for node, nid in icd.NODE_IDS.items():
-                if node in silent:
+                if node in silent or (node == "seat_imu" and not self.config.imu):
                     continue
                 err = self.faults.node_errors.get(node, icd.NodeError.NONE)
                 state = icd.NodeState.FAULT if err else icd.NodeState.OK
@@ -554,9 +645,16 @@ class SimRig:
                 self._emit(k, 8, icd.SHK_BUF, buf.encode())
         heave, vel = y[_OUT["heave_m"]], y[_OUT["heave_vel_m_s"]]
         accel = y[_OUT["seat_accel_m_s2"]]
+        six = self._chunk_six
         for k in _ticks(k0, n, self.config.platform.telemetry_hz, fs):
             i = k - k0
-            self.platform.telemetry(k, float(heave[i]), float(vel[i]), float(accel[i]))
+            measured = None
+            if six is not None:
+                pose, rates = six.pose[i].copy(), six.rates[i].copy()
+                pose[2], rates[2] = heave[i], vel[i]
+                measured = (pose, rates, six.body_rates[i], six.mrp_accel[i])
+            self.platform.telemetry(k, float(heave[i]), float(vel[i]), float(accel[i]),
+                                    measured)
         for _ in _ticks(k0, n, self.config.platform.heartbeat_hz, fs):
             self.platform.heartbeat()
 

@@ -70,3 +70,21 @@ def test_leg_speeds_are_the_lengths_rate_of_change():
                                   axis=1)
         numeric = (lengths(1.0) - lengths(-1.0)) / (2 * dt)
         assert np.abs(leg_speeds(pose, rates)[0] - numeric).max() < 1e-7
+
+
+def test_leg_lengths_on_1000_random_poses_against_the_icds_table_written_out():
+    """The ICD's joint table typed in again, legs by scipy's rotation, not the module's."""
+    base = np.array([[0.7825, -0.1663, 0.80], [0.7825, 0.1663, 0.80], [-0.2472, 0.7608, 0.80],
+                     [-0.5353, 0.5945, 0.80], [-0.5353, -0.5945, 0.80],
+                     [-0.2472, -0.7608, 0.80]])
+    top = np.array([[0.3680, -0.4087, 0.0], [0.3680, 0.4087, 0.0], [0.1700, 0.5231, 0.0],
+                    [-0.5380, 0.1144, 0.0], [-0.5380, -0.1144, 0.0], [0.1700, -0.5231, 0.0]])
+    rng = np.random.default_rng(11)
+    n = 1000
+    pose = np.column_stack([rng.uniform(-0.24, 0.24, (n, 2)), rng.uniform(-0.15, 0.15, n),
+                            rng.uniform(-math.radians(20), math.radians(20), (n, 3))])
+    rot = Rotation.from_euler("ZYX", pose[:, [5, 4, 3]]).as_matrix()  # yaw, pitch, roll
+    t = np.column_stack([pose[:, 0], pose[:, 1], -pose[:, 2]])
+    theirs = np.array([[np.linalg.norm(t[i] + rot[i] @ top[j] - base[j]) for j in range(6)]
+                       for i in range(n)])
+    assert np.abs(leg_lengths(pose) - theirs).max() < 1e-9

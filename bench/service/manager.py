@@ -26,6 +26,7 @@ from bench.catalog import Catalog, RunRow, RunRowState, SubjectRow
 from bench.service.config import ServiceConfig
 from bench.session import Session, open_session
 from drivers.config import load_lever
+from icd.platform6 import LEG_MAX_M, LEG_MIN_M, leg_lengths
 from protocols.campaign import (
     PROTOCOLS,
     CampaignResult,
@@ -403,7 +404,7 @@ class RunManager:
             "safety": ({"estop": s.estop, "lever_locked": s.lever_locked,
                         "shaker_attached": s.shaker_attached, "grip_contact": s.grip_contact}
                        if s else None),
-            "platform": {"state": p.state if p else None},
+            "platform": _platform_status(p),
             "shaker": ({"state": st.state, "interlocks": list(st.interlocks)}
                        if (st := rig.shaker.status()) else {"state": None, "interlocks": []}),
             "busy": self.busy,
@@ -530,3 +531,12 @@ def _frf_file(row: RunRow, name: str | None = None) -> Path | None:
     if name not in names:
         return None
     return first.with_name(f"{first.name.split('.')[0]}.{name}.frf.json")
+
+
+def _platform_status(p) -> dict[str, Any]:
+    """The platform's state, pose and legs for the rig status (none where unknown)."""
+    pose = p.pose if p is not None else np.full(6, np.nan)
+    known = bool(np.all(np.isfinite(pose)))
+    return {"state": p.state if p else None, "pose": pose.tolist() if known else None,
+            "legs_m": leg_lengths(pose)[0].tolist() if known else None,
+            "stroke_m": (LEG_MIN_M, LEG_MAX_M)}

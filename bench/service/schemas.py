@@ -178,6 +178,7 @@ class RunParams(_Out):
     match: str | None = None
     precision_db: float | None = None
     precision_deg: float | None = None
+    axis: str | None = None
     task: str | None = None
     study: str | None = None
     session: int | None = None
@@ -362,6 +363,12 @@ class SafetyOut(_Out):
 
 class PlatformOut(_Out):
     state: str | None
+    pose: list[float] | None = Field(None, description=(
+        "measured surge, sway, heave (m, heave up) and roll, pitch, yaw (rad), rig-icd.md "
+        "§6.1; none until the platform's telemetry has all six"))
+    legs_m: list[float] | None = Field(None, description=(
+        "the six legs' lengths at that pose, m (their stroke: stroke_m)"))
+    stroke_m: tuple[float, float] = Field(description="a leg's shortest and longest, m")
 
 
 class ShakerOut(_Out):

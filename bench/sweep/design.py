@@ -20,7 +20,7 @@ from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationI
 
 from bench.toml_model import load_model
 from protocols.campaign import PROTOCOLS
-from protocols.definition import ALL_TESTS, TestDefinition
+from protocols.definition import ALL_TESTS, Axis, TestDefinition
 from protocols.options import OPTION_NAMES, CampaignOptions
 
 __all__ = ["OPTIONS", "SweepError", "SweepFile", "Task", "definitions_for", "design",
@@ -55,6 +55,7 @@ class Grid(_Strict):
     match: list[Literal["rms", "peak"]] | None = Field(None, min_length=1)
     precision_db: list[float] | None = Field(None, min_length=1)
     precision_deg: list[float] | None = Field(None, min_length=1)
+    axis: list[Axis] | None = Field(None, min_length=1)
 
     @field_validator(*OPTION_NAMES)
     @classmethod

@@ -11,10 +11,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from icd.platform6 import AXES, LEVER_PIVOT_M, SEAT_REFERENCE_M
+from sim_hw.model.cockpit import G_M_S2
 from sim_hw.model.linear import INPUTS, OUTPUTS, PhysicalSetup, build_model
 from sim_hw.model.params import PilotParams, RigPhysics
 
-__all__ = ["FRF_NAMES", "exact_combined", "exact_frf", "exact_frfs"]
+__all__ = ["FRF_NAMES", "exact_axis_frf", "exact_combined", "exact_frf", "exact_frfs"]
 
 FRF_NAMES = ("h_cd", "h_fdft", "h_b2fol", "h_adm", "h_cdft", "h_bdft")
 
@@ -94,3 +96,55 @@ def exact_combined(
     y = np.array([by_drive["theta_rad"], by_heave["theta_rad"]])
     h = np.einsum("jf,fjk->kf", y, np.linalg.inv(np.moveaxis(u, -1, 0)))
     return {"h_fdft": h[0], "h_bdft": h[1]}
+
+
+def _unit_input(axis: str, freq_hz: NDArray) -> tuple[NDArray, NDArray]:
+    """The linearised specific force change (platform axes, FRD; rows: frequencies) at the
+    pivot and at the seat for a unit FRF input along ``axis`` (science.md §9): a unit
+    specific force for a translation, a unit angular acceleration for a rotation (whose
+    angle is ``−1/ω²``: gravity tilts by it)."""
+    i = AXES.index(axis)
+    n = freq_hz.size
+    if i < 3:
+        e = np.zeros(3)
+        e[i] = 1.0
+        return np.tile(e, (n, 1)), np.tile(e, (n, 1))
+    alpha = np.zeros(3)
+    alpha[i - 3] = 1.0
+    tilt = np.zeros((n, 3))
+    angle = -1.0 / (2 * np.pi * freq_hz) ** 2
+    if axis == "roll":  # right side down reads −g·sin φ along y
+        tilt[:, 1] = -G_M_S2 * angle
+    elif axis == "pitch":  # nose up reads +g·sin φ along x
+        tilt[:, 0] = G_M_S2 * angle
+    return (np.cross(alpha, LEVER_PIVOT_M) + tilt, np.cross(alpha, SEAT_REFERENCE_M) + tilt)
+
+
+def exact_axis_frf(test: str, axis: str, freq_hz: ArrayLike,
+                   physics: RigPhysics = RigPhysics(), pilot: PilotParams | None = None
+                   ) -> NDArray[np.complex128]:
+    """The exact H_BDFT (``test = "bdft"``: lever angle) or H_B2FOL (``"b2fol"``: grip
+    torque) with the platform moving along ``axis`` (science.md §9), per unit of that axis's
+    FRF input: the seat IMU's specific force along it for a translation (heave: the seat
+    accelerometer, :func:`exact_frfs`), the angular acceleration about it for a rotation.
+    The model is linearised about neutral (the cockpit's centripetal terms are second order)."""
+    if axis not in AXES:
+        raise ValueError(f"unknown axis {axis!r}; one of {', '.join(AXES)}")
+    key = test.lower().removeprefix("h_")
+    if key not in ("bdft", "b2fol"):
+        raise ValueError(f"a motion FRF is bdft or b2fol, not {test!r}")
+    f = np.asarray(freq_hz, dtype=float)
+    if axis == "heave":
+        return exact_frf(key, f, physics, pilot)
+    h = build_model(physics, PhysicalSetup.for_test(key), pilot).frequency_response(f)
+    out = OUTPUTS.index("theta_rad" if key == "bdft" else "grip_torque_nm")
+    pivot, seat = _unit_input(axis, f)
+    th0 = physics.lever.theta0_rad
+    perp = np.cos(th0) * -pivot[:, 2] - np.sin(th0) * pivot[:, 0]
+    alpha = np.full(f.shape, 1.0 if axis == "pitch" else 0.0)
+    col = (h[:, out, INPUTS.index("pivot_perp_extra_m_s2")] * perp
+           + h[:, out, INPUTS.index("pitch_accel_rad_s2")] * alpha
+           + h[:, out, INPUTS.index("seat_up_extra_m_s2")] * -seat[:, 2])
+    # the measured input passes the DAQ's anti-alias filter as the output does
+    antialias = h[:, OUTPUTS.index("seat_accel_m_s2"), INPUTS.index("seat_up_extra_m_s2")]
+    return col / antialias

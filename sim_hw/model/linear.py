@@ -3,7 +3,8 @@
 Degrees of freedom (all positive up, torques on the lever in the +θ sense):
 
 - platform heave ``z`` (position servo of bandwidth ω_p, damping ζ_p, with velocity and
-  acceleration feed-forward); the seat acceleration is ``a = z''``;
+  acceleration feed-forward); the seat acceleration is ``a = z''``, plus what the other five
+  axes add at the seat (an input, computed from their motion by :mod:`sim_hw.model.cockpit`);
 - torso ``u`` relative to the seat: ``m_t (u'' + a) + c_t u' + k_t u = F_arm``;
 - lever rotation ``θ`` from θ0 (absent when the pin locks it);
 - the arm between shoulder and hand, ``F_arm = Z_a(s)·(L_e θ − u)`` with
@@ -12,7 +13,10 @@ Degrees of freedom (all positive up, torques on the lever in the +θ sense):
 The pilot's torque on the lever (what the grip load cell measures, hand inertia included) is
 ``T_pilot = −L_e (m_a (L_e θ'' + a) + F_arm) + T_rem``; the stinger force the load cell sees is
 ``F = Bl G V − m_s (r θ'' + a) − c_s r θ' − k_s r θ`` (armature riding on the crank). The lever:
-``J θ'' + c θ' + K θ = −S cos θ0 · a + r F + T_pilot + T_ext``.
+``J θ'' + c θ' + K θ = −S cos θ0 · a + r F + T_pilot + T_ext``. The other axes (science.md §9)
+enter as the extra specific force along the lever's +θ at the pivot, ``Δf⊥``, and the angular
+acceleration about its axis, ``α``: ``−(S + m_a d)·Δf⊥ − (J + m_a d²)·α`` (``d`` the lever's
+length), the hand's part in ``T_pilot``.
 
 The sensed channels (lever angle, stinger force, seat acceleration, grip torque) pass through
 the DAQ's anti-alias filter, a 2nd-order Butterworth low-pass, before they are sampled: without
@@ -44,6 +48,10 @@ INPUTS: tuple[str, ...] = (
     "heave_acc_ref_m_s2",
     "remnant_nm",  # pilot's voluntary torque noise through the grip, N m
     "external_nm",  # any other torque on the lever (Coulomb friction), N m
+    # the platform's other axes (science.md §9), beyond what heave alone does:
+    "pivot_perp_extra_m_s2",  # specific force at the pivot along the lever's +θ, minus cos θ0·a
+    "pitch_accel_rad_s2",  # angular acceleration about the pivot's (lateral) axis
+    "seat_up_extra_m_s2",  # the seat's vertical specific force, minus the heave acceleration
 )
 
 #: Model outputs, in order.
@@ -233,6 +241,9 @@ def build_model(physics: RigPhysics, setup: PhysicalSetup, pilot=None) -> Contin
         + 2.0 * plat.zeta * wp * (m.u("heave_vel_ref_m_s") - vz)
         + m.u("heave_acc_ref_m_s2")
     )
+    seat_up = accel + m.u("seat_up_extra_m_s2")
+    perp_extra, alpha = m.u("pivot_perp_extra_m_s2"), m.u("pitch_accel_rad_s2")
+    d = lev.length_m
     u, du = m.x("torso"), m.x("torso_vel")
     th = m.x("theta") if free else m.zero()
     dth = m.x("theta_rate") if free else m.zero()
@@ -264,6 +275,8 @@ def build_model(physics: RigPhysics, setup: PhysicalSetup, pilot=None) -> Contin
         - lev.k_net_nm_per_rad * th
         - lev.s_kgm * math.cos(lev.theta0_rad) * accel
         + m.u("external_nm")
+        - lev.s_kgm * perp_extra
+        - lev.j_pivot_kgm2 * alpha
     )
     stinger_rest = m.zero()
     if attached:
@@ -275,7 +288,8 @@ def build_model(physics: RigPhysics, setup: PhysicalSetup, pilot=None) -> Contin
         )
     pilot_rest = m.u("remnant_nm") if hand else m.zero()
     if hand:
-        pilot_rest = pilot_rest - le * (m_hand * accel + f_arm)
+        pilot_rest = pilot_rest - le * (m_hand * accel + f_arm) \
+            - m_hand * d * perp_extra - m_hand * d**2 * alpha
     if free:
         j_eff = lev.j_pivot_kgm2 + m_hand * le**2 + m_arm * r**2
         ddth = (1.0 / j_eff) * (torque_rest + r * stinger_rest + pilot_rest)
@@ -283,7 +297,7 @@ def build_model(physics: RigPhysics, setup: PhysicalSetup, pilot=None) -> Contin
         ddth = m.zero()
     stinger = stinger_rest - m_arm * r * ddth if attached else m.zero()
     grip = pilot_rest - le * m_hand * le * ddth if hand else m.zero()
-    ddu = (1.0 / pil.m_t_kg) * (f_arm - pil.c_t_ns_per_m * du - pil.k_t_n_per_m * u) - accel
+    ddu = (1.0 / pil.m_t_kg) * (f_arm - pil.c_t_ns_per_m * du - pil.k_t_n_per_m * u) - seat_up
 
     derivs = {"heave": vz, "heave_vel": accel, "torso": du, "torso_vel": ddu}
     if free:
@@ -293,7 +307,7 @@ def build_model(physics: RigPhysics, setup: PhysicalSetup, pilot=None) -> Contin
         "theta_rad": th,
         "theta_rate_rad_s": dth,
         "stinger_force_n": stinger,
-        "seat_accel_m_s2": accel,
+        "seat_accel_m_s2": seat_up,
         "grip_torque_nm": grip,
         "coil_current_a": shk.amp_gain_a_per_v * m.u("drive_v"),
         "heave_m": z,

@@ -74,6 +74,7 @@ class RealismParams(BaseModel):
     angle_noise_rad: float = Field(1e-5, ge=0)
     force_noise_n: float = Field(0.02, ge=0)
     accel_noise_m_s2: float = Field(0.002, ge=0)
+    gyro_noise_rad_s: float = Field(2e-4, ge=0, description="seat IMU angular rate")
     grip_noise_counts: float = Field(0.5, ge=0)
     current_noise_a: float = Field(0.001, ge=0)
     remnant_torque_nm: float = Field(0.0, ge=0, description="rms pilot remnant torque, < 1 Hz")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import socket
@@ -18,7 +19,8 @@ from tests.sim.test_standalone import _wait_line
 
 NAMES = {"lever_angle", "theta_cd", "stinger_force", "stinger_torque", "seat_accel", "grip_fx",
          "grip_fy", "grip_fz", "grip_mx", "grip_my", "grip_mz", "grip_torque", "drive_voltage",
-         "coil_current"}
+         "coil_current", "imu_fx", "imu_fy", "imu_fz", "imu_wx", "imu_wy", "imu_wz", "imu_ax",
+         "imu_ay", "imu_az"}
 
 
 def _check(report: dict, seconds: float) -> None:
@@ -30,6 +32,17 @@ def _check(report: dict, seconds: float) -> None:
     assert report["safety"] == {"estop": False, "lever_locked": False, "shaker_attached": True,
                                 "grip_contact": False}
     assert report["platform"]["state"] == "parked"
+    assert report["nodes"]["seat_imu"]["state"] == "ok"  # node 8, on by default
+    # parked 0.20 m below neutral and level: each leg is its neutral vector moved 0.20 m
+    # down (ICD §6.1's joint table, written out here)
+    base = [(0.7825, -0.1663), (0.7825, 0.1663), (-0.2472, 0.7608), (-0.5353, 0.5945),
+            (-0.5353, -0.5945), (-0.2472, -0.7608)]
+    top = [(0.3680, -0.4087), (0.3680, 0.4087), (0.1700, 0.5231), (-0.5380, 0.1144),
+           (-0.5380, -0.1144), (0.1700, -0.5231)]
+    expected = [math.dist((px, py, 0.20), (bx, by, 0.80)) for (bx, by), (px, py) in zip(base, top)]
+    legs = report["platform"]["legs_m"]
+    assert max(abs(a - b) for a, b in zip(legs, expected)) < 1e-6, (legs, expected)
+    assert abs(report["channels"]["imu_fz"]["mean"]) < 0.01  # tared: level and at rest
     assert abs(report["channels"]["lever_angle"]["mean"] - 0.38397) < 1e-4
 
 

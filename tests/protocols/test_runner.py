@@ -136,3 +136,25 @@ def test_recording_reads_back_and_recovers_after_truncation(session, tmp_path):
     bad.write_bytes(b"not an mcap file at all")
     with pytest.raises(ValueError, match="not a readable MCAP"):
         recover(bad)
+
+
+def test_heave_is_the_same_to_the_bit_on_a_rig_without_a_seat_imu(tmp_path):
+    """Node 8 and the platform's other axes add frames and code paths, never a change to a
+    heave test: a BDFT on a rig without the IMU gives the same FRF to the last bit, and the
+    host's blocks carry the IMU's channels only where the rig has one."""
+    frfs = {}
+    for imu in (True, False):
+        s = open_session(sim="fast", seed=3, imu=imu)
+        try:
+            result = run(s, tmp_path / str(imu), "bdft", averages=4, record_s=10.0)
+            assert result.state == "done", result.reason
+            frfs[imu] = result.frf
+            nodes = s.rig.layer.nodes()
+            assert nodes["seat_imu"].state == ("ok" if imu else "absent")
+        finally:
+            s.close()
+        with open(result.recording, "rb") as f:
+            _, _, first = next(make_reader(f).iter_messages(topics=["/raw/block"]))
+        assert ("imu_fz" in json.loads(first.data)["channels"]) == imu
+    np.testing.assert_array_equal(frfs[True].hv, frfs[False].hv)
+    np.testing.assert_array_equal(frfs[True].coherence, frfs[False].coherence)

@@ -60,7 +60,7 @@ def _per_frame(aid: int, data: bytes) -> dict[str, int]:
         return {"estop": s.estop, "lever_locked": s.lever_locked,
                 "shaker_attached": s.shaker_attached, "grip_contact": s.grip_contact,
                 "k_now": s.k_now}
-    if icd.STATUS_BASE < aid <= icd.STATUS_BASE + 7:
+    if icd.STATUS_BASE < aid <= icd.STATUS_BASE + 8:
         st = icd.Status.decode(data)
         return {"state": st.state, "error": st.error, "k_now": st.k_now}
     if aid == icd.SHK_ACK:
@@ -86,7 +86,8 @@ _TRIPLET_SIGNALS = {icd.ENC_DATA: ("k0", "lever_angle_"), icd.FORCE_DATA: ("k0",
                     icd.ACC_DATA: ("k0", "seat_accel_"), icd.SHK_DRIVE: ("k0", "drive_voltage_")}
 _CAL = Calibration()
 _SCALES = {icd.ENC_DATA: _CAL.angle_rad_per_count, icd.FORCE_DATA: _CAL.force_n_per_count,
-           icd.ACC_DATA: _CAL.accel_m_s2_per_count, icd.SHK_DRIVE: _CAL.drive_v_per_count}
+           icd.ACC_DATA: _CAL.accel_m_s2_per_count, icd.SHK_DRIVE: _CAL.drive_v_per_count,
+           icd.IMU_ACC: _CAL.imu_accel_m_s2_per_count, icd.IMU_GYR: _CAL.imu_rate_rad_s_per_count}
 
 
 def _triplet_names(aid: int) -> list[str]:
@@ -97,6 +98,10 @@ def _triplet_names(aid: int) -> list[str]:
         return ["k", "raw_ch0", "raw_ch1", "raw_ch2"]
     if aid == icd.FT6_B:
         return ["k", "raw_ch3", "raw_ch4", "raw_ch5"]
+    if aid == icd.IMU_ACC:
+        return ["k", "specific_force_x", "specific_force_y", "specific_force_z"]
+    if aid == icd.IMU_GYR:
+        return ["k", "rate_x", "rate_y", "rate_z"]
     return ["k", "drive_voltage", "coil_current", "reserved"]  # SHK_MON
 
 

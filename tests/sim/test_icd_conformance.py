@@ -6,6 +6,7 @@ import math
 import struct
 
 import numpy as np
+import pytest
 
 from sim_hw.rig import SimRigConfig
 from tests.sim.host import (
@@ -37,8 +38,9 @@ def test_nothing_moves_without_a_grant(make_sim):
     assert sim.rig.k == 0
 
 
-def test_one_second_grant_gives_exactly_the_due_frames(make_sim):
-    sim, host = make_sim()
+@pytest.mark.parametrize("imu", [True, False], ids=["seat-imu", "no-seat-imu"])
+def test_one_second_grant_gives_exactly_the_due_frames(make_sim, imu):
+    sim, host = make_sim(SimRigConfig(imu=imu))
     host.grant(512, span=512)
     counts = {aid: len(v) for aid, v in host.frames.items()}
     # triplets k0 = 0, 3, …, 509 (sample k0+2 < 512), one frame per sample for the others
@@ -46,11 +48,15 @@ def test_one_second_grant_gives_exactly_the_due_frames(make_sim):
     assert counts[ID_FT6A] == counts[ID_FT6B] == counts[ID_MON] == 512
     assert counts[ID_CLOCK] == 10 + 1  # 10 Hz plus the CLOCK closing the grant
     assert counts[ID_SAFETY] == 10
-    for node in range(1, 8):
+    nodes = 8 if imu else 7  # node 8, the seat IMU, is optional
+    for node in range(1, nodes + 1):
         assert counts[0x180 + node] == 10
     assert counts[ID_BUF] == 20
+    imu_ids = {0x106, 0x107} if imu else set()
+    for aid in imu_ids:  # IMU_ACC and IMU_GYR at fs
+        assert counts[aid] == 512
     assert set(counts) == {ID_ENC, ID_FORCE, ID_ACC, ID_FT6A, ID_FT6B, ID_MON, ID_CLOCK,
-                           ID_SAFETY, ID_BUF, *range(0x181, 0x188)}
+                           ID_SAFETY, ID_BUF, *range(0x181, 0x181 + nodes), *imu_ids}
     for aid, frames in host.frames.items():
         assert all(len(d) == 8 for _, d in frames), hex(aid)
 

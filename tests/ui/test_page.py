@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import time
 
+import pytest
 import pyuff
 
 from tests.service.test_api import wait_state
@@ -224,4 +225,29 @@ def test_a_lever_prediction_is_listed_and_drawn_like_a_run(page_as, server, tmp_
         "document.getElementById('bode-title').textContent.startsWith('prediction')")
     assert page.evaluate("window.BENCH.plots['bode-gain'].data[0].length") == 71
     page.screenshot(path=str(tmp_path / "prediction-1280.png"), full_page=True)
+    assert page.console_errors == []
+
+
+def test_the_rig_panel_shows_the_six_axes_and_the_legs_against_their_stroke(page_as, server,
+                                                                             tmp_path):
+    """The platform parked and level: the pose in six axes and each leg's length, as a bar
+    against its stroke, equal to the ICD's joint table worked out here; node 8 listed."""
+    import math
+
+    page = page_as("viewer")
+    page.wait_for_selector("#leg-6", timeout=20_000)
+    pose = page.inner_text("#rig-pose")
+    assert "heave -200.0 mm" in pose and "pitch +0.0 °" in pose, pose
+    base = [(0.7825, -0.1663), (0.7825, 0.1663), (-0.2472, 0.7608), (-0.5353, 0.5945),
+            (-0.5353, -0.5945), (-0.2472, -0.7608)]
+    top = [(0.3680, -0.4087), (0.3680, 0.4087), (0.1700, 0.5231), (-0.5380, 0.1144),
+           (-0.5380, -0.1144), (0.1700, -0.5231)]
+    for i, ((bx, by), (px, py)) in enumerate(zip(base, top), start=1):
+        meter = page.locator(f"#leg-{i}")
+        value = float(meter.get_attribute("value"))
+        assert value == pytest.approx(math.dist((px, py, 0.20), (bx, by, 0.80)), abs=1e-6)
+        assert float(meter.get_attribute("min")) == 0.733
+        assert float(meter.get_attribute("max")) == 1.133
+    assert page.locator("#rig >> text=seat imu").count() == 1
+    page.screenshot(path=str(tmp_path / "rig-six-axes.png"), full_page=True)
     assert page.console_errors == []
