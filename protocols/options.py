@@ -23,8 +23,8 @@ from functools import lru_cache
 from typing import Annotated, Any, Literal
 
 from jsonschema import Draft202012Validator
-from pydantic import (BaseModel, ConfigDict, Field, TypeAdapter, ValidationError,
-                      model_validator)
+from pydantic import (BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, TypeAdapter,
+                      ValidationError, model_serializer, model_validator)
 
 from icd.defaults import FS_HZ
 from protocols.campaign import PROTOCOLS, campaign_excitation
@@ -124,6 +124,14 @@ class CampaignOptions(BaseModel):
         "the platform axis b2fol and bdft move the seat along: surge, sway, heave (the "
         "default), roll, pitch or yaw; the FRF's input is the seat IMU's specific force along "
         "a translation, the angular acceleration about a rotation"))
+
+    @model_serializer(mode="wrap")
+    def _without_default_axis(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # heave-only documents (a study's protocol, a run's options) read as before six axes
+        out = handler(self)
+        if out.get("axis") is None:
+            out.pop("axis", None)
+        return out
 
     @model_validator(mode="after")
     def _compatible(self) -> CampaignOptions:
