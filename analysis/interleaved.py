@@ -32,6 +32,7 @@ settles (:func:`~analysis.periodic.steady_start`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -43,7 +44,8 @@ from analysis.mimo import MimoFRF
 from analysis.multisine import INTERLEAVED_MIN_LINES
 from analysis.periodic import PeriodSpectra, steady_start
 
-__all__ = ["InterleavedFRF", "InterleavedPeriodicAccumulator", "solve_interleaved"]
+__all__ = ["InterleavedFRF", "InterleavedPeriodicAccumulator", "solve_interleaved",
+           "solve_interleaved_inputs"]
 
 _SWEEPS = 3
 
@@ -60,22 +62,50 @@ def solve_interleaved(u1: NDArray[np.complex128], u2: NDArray[np.complex128],
                       ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
     """``(H1, H2)`` on every line from spectra of shape ``(..., lines)``; ``first`` marks
     input 1's lines (module docstring)."""
-    i1, i2 = np.flatnonzero(first), np.flatnonzero(~first)
-    to2 = _spline_matrix(freq_hz[i1], freq_hz[i2])
-    to1 = _spline_matrix(freq_hz[i2], freq_hz[i1])
+    h1, h2 = solve_interleaved_inputs(np.stack([u1, u2], axis=-2), y,
+                                      np.where(first, 0, 1), freq_hz)
+    return h1, h2
+
+
+def solve_interleaved_inputs(u: NDArray[np.complex128], y: NDArray[np.complex128],
+                             owner: NDArray[np.int64], freq_hz: NDArray[np.float64], *,
+                             subtract: bool = True) -> tuple[NDArray[np.complex128], ...]:
+    """One FRF per input on every line, from input spectra ``u`` of shape
+    ``(..., inputs, lines)`` and output spectra ``y`` of shape ``(..., lines)``; ``owner``
+    says which input excites each line.
+
+    ``subtract``: each FRF on its own lines with the others' parts subtracted through their
+    own estimates, swept three times (module docstring), in the order 2, …, N, 1 (two inputs:
+    the sweeps of the combined test). Without it, each FRF is ``Y/U_i`` on its own lines:
+    what a run exciting input ``i`` alone measures, whatever the other inputs read there
+    (:mod:`protocols` uses it for the platform's axes, which move only on their own lines).
+    """
+    n_inputs = u.shape[-2]
+    own = [np.flatnonzero(owner == i) for i in range(n_inputs)]
+    others = [np.flatnonzero(owner != i) for i in range(n_inputs)]
+    to_all = [_spline_matrix(freq_hz[own[j]], freq_hz) for j in range(n_inputs)]
+
+    def on(j: int, where: NDArray[np.int64], h_j: NDArray[np.complex128]
+           ) -> NDArray[np.complex128]:
+        return 1.0 / ((1.0 / h_j) @ to_all[j][where].T)
+
+    h: list[NDArray[np.complex128] | None] = [None] * n_inputs
     with np.errstate(divide="ignore", invalid="ignore"):
-        h1 = y[..., i1] / u1[..., i1]
-        for _ in range(_SWEEPS):
-            h1_on2 = 1.0 / ((1.0 / h1) @ to2.T)
-            h2 = (y[..., i2] - h1_on2 * u1[..., i2]) / u2[..., i2]
-            h2_on1 = 1.0 / ((1.0 / h2) @ to1.T)
-            h1 = (y[..., i1] - h2_on1 * u2[..., i1]) / u1[..., i1]
-        h1_on2 = 1.0 / ((1.0 / h1) @ to2.T)
-    full1 = np.empty(y.shape, dtype=complex)
-    full2 = np.empty(y.shape, dtype=complex)
-    full1[..., i1], full1[..., i2] = h1, h1_on2
-    full2[..., i2], full2[..., i1] = h2, h2_on1
-    return full1, full2
+        for i in (range(n_inputs) if not subtract else (0,)):
+            h[i] = y[..., own[i]] / u[..., i, own[i]]
+        for _ in range(_SWEEPS if subtract else 0):
+            for i in (*range(1, n_inputs), 0):
+                rest = y[..., own[i]]
+                for j in range(n_inputs):
+                    if j != i and h[j] is not None:
+                        rest = rest - on(j, own[i], h[j]) * u[..., j, own[i]]
+                h[i] = rest / u[..., i, own[i]]
+        out = []
+        for i in range(n_inputs):
+            full = np.empty(y.shape, dtype=complex)
+            full[..., own[i]], full[..., others[i]] = h[i], on(i, others[i], h[i])
+            out.append(full)
+    return tuple(out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,25 +154,35 @@ class InterleavedPeriodicAccumulator:
     Parameters
     ----------
     fs_hz, record_s : sample rate, Hz, and period, s (a whole number of samples).
-    lines1, lines2 : DFT line indices of the period excited by input 1 and by input 2.
+    *lines : DFT line indices of the period excited by each input (two or more), disjoint.
     report_lines : the lines the FRFs are given on, between each input's first and last line
-        (default: all of both inputs' there).
+        (default: all of the inputs' there).
     steady_tol : relative floor of the transient test (:func:`~analysis.periodic.steady_start`).
+    inputs, output : the channels, one input per line set.
+    input_responses : per input, its channel's known response (as
+        :class:`~analysis.periodic.PeriodicAccumulator`'s ``input_response``) or None,
+        divided out of its spectrum.
+    subtract : as :func:`solve_interleaved_inputs`'s.
     """
 
-    def __init__(self, fs_hz: float, record_s: float, lines1: ArrayLike, lines2: ArrayLike, *,
+    def __init__(self, fs_hz: float, record_s: float, *lines: ArrayLike,
                  report_lines: ArrayLike | None = None, steady_tol: float = 0.01,
-                 inputs: tuple[Channel, Channel] = (Channel("u1"), Channel("u2")),
-                 output: Channel = Channel("y")) -> None:
+                 inputs: tuple[Channel, ...] | None = None, output: Channel = Channel("y"),
+                 input_responses: Sequence[Callable[[NDArray[np.float64]],
+                                                    NDArray[np.complex128]] | None] = (),
+                 subtract: bool = True) -> None:
         n = record_samples(record_s, fs_hz)
-        l1, l2 = np.asarray(lines1, dtype=int), np.asarray(lines2, dtype=int)
-        if min(l1.size, l2.size) < INTERLEAVED_MIN_LINES or np.intersect1d(l1, l2).size:
+        own = [np.asarray(ls, dtype=int) for ls in lines]
+        if len(own) < 2:
+            raise ValueError("an interleaved estimate needs two inputs or more")
+        if min(ls.size for ls in own) < INTERLEAVED_MIN_LINES or \
+                sum(ls.size for ls in own) != np.unique(np.concatenate(own)).size:
             raise ValueError(f"each input needs at least {INTERLEAVED_MIN_LINES} lines of its "
                              "own")
-        self.lines = np.union1d(l1, l2)
+        self.lines = np.unique(np.concatenate(own))
         if self.lines.min() < 1 or self.lines.max() >= n // 2:
             raise ValueError(f"lines must be inside (0, n/2) for n = {n}")
-        lo, hi = max(l1.min(), l2.min()), min(l1.max(), l2.max())
+        lo, hi = max(ls.min() for ls in own), min(ls.max() for ls in own)
         self.report = (self.lines[(self.lines >= lo) & (self.lines <= hi)]
                        if report_lines is None else np.asarray(report_lines, dtype=int))
         if not np.all(np.isin(self.report, self.lines)) or self.report.min() < lo \
@@ -151,11 +191,21 @@ class InterleavedPeriodicAccumulator:
                              "input's first and last")
         self._shown = np.isin(self.lines, self.report)
         self.fs_hz, self.record_s, self.n = float(fs_hz), float(record_s), n
-        self.first = np.isin(self.lines, l1)
-        self.steady_tol = steady_tol
-        self.inputs, self.output = inputs, output
-        self._cutter = PeriodSpectra(n, 3, self.lines)
-        self._periods: list[NDArray[np.complex128]] = []  # 3 × lines each: u1, u2, y
+        self.owner = np.zeros(self.lines.size, dtype=int)
+        for i, ls in enumerate(own):
+            self.owner[np.isin(self.lines, ls)] = i
+        self.first = self.owner == 0
+        self.steady_tol, self.subtract = steady_tol, subtract
+        self.inputs = inputs or tuple(Channel(f"u{i + 1}") for i in range(len(own)))
+        if len(self.inputs) != len(own):
+            raise ValueError(f"{len(own)} line sets for {len(self.inputs)} input channels")
+        self.output = output
+        responses = list(input_responses) + [None] * (len(own) - len(input_responses))
+        all_hz = self.lines / record_s
+        self._input_inverse = np.array([np.ones(self.lines.size) if r is None
+                                        else 1.0 / np.asarray(r(all_hz)) for r in responses])
+        self._cutter = PeriodSpectra(n, len(own) + 1, self.lines)
+        self._periods: list[NDArray[np.complex128]] = []  # (inputs + 1) × lines each, y last
 
     @property
     def freq_hz(self) -> NDArray[np.float64]:
@@ -168,33 +218,39 @@ class InterleavedPeriodicAccumulator:
         return len(self._periods)
 
     def _start(self) -> int:
-        return steady_start(np.array([p[2] for p in self._periods]), self.steady_tol)
+        return steady_start(np.array([p[-1] for p in self._periods]), self.steady_tol)
 
     @property
     def n_averages(self) -> int:
         """Periods the estimate keeps now."""
         return self.n_periods - self._start() if self._periods else 0
 
-    def add(self, u1: ArrayLike, u2: ArrayLike, y: ArrayLike) -> int:
-        """Append aligned samples of both inputs and the output; returns periods completed."""
-        done = self._cutter.add(u1, u2, y)
+    def add(self, *signals: ArrayLike) -> int:
+        """Append aligned samples of every input, then the output; returns periods
+        completed."""
+        if len(signals) != len(self.inputs) + 1:
+            raise ValueError(f"add() takes {len(self.inputs)} inputs and the output, got "
+                             f"{len(signals)} signals")
+        done = self._cutter.add(*signals)
         self._periods.extend(done)
         return len(done)
 
-    def result(self) -> tuple[InterleavedFRF, InterleavedFRF]:
-        """``(H1, H2)`` on every line; ``ValueError`` before the first whole period."""
+    def result(self) -> tuple[InterleavedFRF, ...]:
+        """One FRF per input on every line; ``ValueError`` before the first whole period."""
         if not self._periods:
             raise ValueError("no whole period received yet")
         start = self._start()
         spec = np.array(self._periods[start:])  # periods × channel × lines
+        u, y = spec[:, :-1] * self._input_inverse, spec[:, -1]
         all_hz, shown = self.lines / self.record_s, self._shown
-        per_period = solve_interleaved(spec[:, 0], spec[:, 1], spec[:, 2], self.first, all_hz)
-        mean = spec.mean(axis=0)
-        of_means = solve_interleaved(mean[0], mean[1], mean[2], self.first, all_hz)
+        per_period = solve_interleaved_inputs(u, y, self.owner, all_hz, subtract=self.subtract)
+        of_means = solve_interleaved_inputs(u.mean(axis=0), y.mean(axis=0), self.owner, all_hz,
+                                            subtract=self.subtract)
         common = dict(freq_hz=self.freq_hz, condition=np.ones(self.report.size),
                       periods_discarded=start, fs_hz=self.fs_hz, record_s=self.record_s,
                       output=(self.output,))
         return tuple(InterleavedFRF(h_pairs=h[:, shown], h_mean=hm[shown],
-                                    interpolated=interp[shown], input=channel, **common)
-                     for h, hm, interp, channel in zip(per_period, of_means,
-                                                       (~self.first, self.first), self.inputs))
+                                    interpolated=(self.owner != i)[shown], input=channel,
+                                    **common)
+                     for i, (h, hm, channel) in enumerate(zip(per_period, of_means,
+                                                              self.inputs)))

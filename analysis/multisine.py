@@ -9,7 +9,8 @@ A multisine of period ``T = n/fs`` is ``x(t) = Σ_k A_k cos(2π k t/T + φ_k)`` 
   output has there (above the noise) is nonlinear distortion: even lines see even-order
   distortion, the left-out odd lines odd-order distortion (Pintelon & Schoukens, ch. 4).
 
-Two inputs can share a set on alternate lines (:func:`interleave`, the combined test).
+Two inputs (or more) can share a set on alternate lines (:func:`interleave`: the combined
+test; the platform's axes in one run).
 
 Phases start from Schroeder's ``φ_k = −π k(k−1)/K`` (low crest factor for flat spectra) and are
 refined by minimising the Lp norm of the period for growing ``p`` (Guillaume et al., IEEE TIM
@@ -67,24 +68,33 @@ def multisine_lines(n: int, fs_hz: float, band_hz: tuple[float, float], lines: L
     return excited, np.setdiff1d(band, excited)
 
 
-def interleave(lines: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Two inputs' lines for a line set: every second line from the first, and the others;
-    an input without an end line of the set also gets the line one spacing beyond that end,
-    so that every line of the set lies between two of each input's lines (an odd-sized set:
-    the first input has both ends, the second one line beyond each)."""
+def interleave(lines: ArrayLike, inputs: int = 2) -> tuple[NDArray[np.int64], ...]:
+    """``inputs`` inputs' lines for a line set: input ``i`` has every ``inputs``-th line from
+    the set's ``i``-th; an input without an end line of the set also gets its next line of
+    the same pattern beyond that end (the set's end spacing continued), so that every line of
+    the set lies between two of each input's lines. Two inputs on an odd-sized set: the first
+    has both ends, the second one line beyond each."""
     ks = np.sort(np.asarray(lines, dtype=int))
-    if ks.size < 2 * INTERLEAVED_MIN_LINES:
-        raise ValueError(f"interleaved inputs need at least {2 * INTERLEAVED_MIN_LINES} "
-                         f"lines, got {ks.size}")
-    below, above = 2 * ks[0] - ks[1], 2 * ks[-1] - ks[-2]
-    if below < 1:
-        raise ValueError(f"no line below the set's first, {ks[0]}: it starts too low")
+    if inputs < 2:
+        raise ValueError(f"interleaving needs at least 2 inputs, got {inputs}")
+    if ks.size < inputs * INTERLEAVED_MIN_LINES:
+        raise ValueError(f"{inputs} interleaved inputs need at least "
+                         f"{inputs * INTERLEAVED_MIN_LINES} lines, got {ks.size}")
+    steps = np.arange(1, inputs)
+    below = ks[0] - (ks[1] - ks[0]) * steps[::-1]
+    above = ks[-1] + (ks[-1] - ks[-2]) * steps
+    if below[0] < 1:
+        raise ValueError(f"no line {inputs - 1} spacing(s) below the set's first, {ks[0]}: it "
+                         "starts too low")
+    extended = np.concatenate([below, ks, above])  # ks[j] is extended[j + inputs − 1]
 
-    def bracketing(own: NDArray[np.int64]) -> NDArray[np.int64]:
-        return np.concatenate([[below] if own[0] != ks[0] else [], own,
-                               [above] if own[-1] != ks[-1] else []]).astype(int)
+    def bracketing(i: int) -> NDArray[np.int64]:
+        at = np.arange(i, ks.size, inputs) + inputs - 1
+        before = [extended[at[0] - inputs]] if i != 0 else []
+        after = [extended[at[-1] + inputs]] if at[-1] != ks.size + inputs - 2 else []
+        return np.concatenate([before, extended[at], after]).astype(int)
 
-    return bracketing(ks[0::2]), bracketing(ks[1::2])
+    return tuple(bracketing(i) for i in range(inputs))
 
 
 def crest_factor(x: NDArray[np.float64]) -> float:

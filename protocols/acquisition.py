@@ -44,8 +44,10 @@ class ExcitedPart:
     """One actuator of a run with its drive loop, and the drive and control it has played
     and measured from the excitation's start (cut into control frames)."""
 
-    def __init__(self, actuator: Actuator, loop: DriveLoop, control_channel: str) -> None:
+    def __init__(self, actuator: Actuator, loop: DriveLoop, control_channel: str,
+                 drive_index: int = 0) -> None:
         self.actuator, self.loop, self.control_channel = actuator, loop, control_channel
+        self.drive_index = drive_index  #: which of the actuator's drives it plays (its axis)
         self.drive: list[NDArray[np.float64]] = []
         self.control: list[NDArray[np.float64]] = []
         self.crest = CrestMeter(loop.frame_n)
@@ -78,6 +80,15 @@ class RunExcitation:
     k_start: int = 0
     drive_written: int = 0
 
+    @property
+    def distinct_actuators(self) -> list[Actuator]:
+        """Each actuator once (the platform's axes share one), in the parts' order."""
+        out: list[Actuator] = []
+        for part in self.parts:
+            if not any(part.actuator is a for a in out):
+                out.append(part.actuator)
+        return out
+
     def write_ahead(self, clock: RigClock, recorder: RunRecorder, k_to: int) -> None:
         """Write every part's drive up to ``k_to`` plus the actuators' lead, and record it."""
         if not self.on:
@@ -86,12 +97,17 @@ class RunExcitation:
         n = upto - self.drive_written
         if n <= 0:
             return
-        for part in self.parts:
-            played = part.actuator.play(self.drive_written, part.loop.take(n), upto)
-            recorder.write("/drive", self.drive_written, {
-                "k0": self.drive_written, "kind": part.actuator.drive_kind,
-                "values": np.round(played, 6)})
-            part.drive.append(played)
+        for actuator in self.distinct_actuators:
+            members = [p for p in self.parts if p.actuator is actuator]
+            drives = [p.loop.take(n) for p in members]
+            played = actuator.play(self.drive_written, drives[0] if len(members) == 1
+                                   else np.stack(drives, axis=1), upto)
+            for part, values in zip(members, played.T if len(members) > 1 else (played,)):
+                recorder.write("/drive", self.drive_written, {
+                    "k0": self.drive_written,
+                    "kind": actuator.drive_kinds[part.drive_index],
+                    "values": np.round(values, 6)})
+                part.drive.append(np.ascontiguousarray(values))
         self.drive_written = upto
 
 
@@ -147,12 +163,16 @@ def acquisition_for(d: TestDefinition, fs_hz: float, parts: list[ExcitedPart], k
     acq = d.acquisition
     k0 = k_start + first_frame * frame_n
     loop = parts[0].loop
-    if d.second is not None and d.second.design == "interleaved":
-        inputs = (d.frf.input, d.second.frf.input)
+    if d.design == "interleaved":
+        inputs = tuple(part.frf.input for part in d.parts)
         acc = InterleavedPeriodicAccumulator(
-            fs_hz, acq.record_s, loop.excited, parts[1].loop.excited,
+            fs_hz, acq.record_s, *(part.loop.excited for part in parts),
             report_lines=loop.set_lines, inputs=tuple(_channel(name) for name in inputs),
-            output=_channel(d.frf.output))
+            output=_channel(d.frf.output),
+            input_responses=[_input_response(name, fs_hz) for name in inputs],
+            # the combined test's shaker and seat act on the lever together: each FRF is the
+            # other input held at zero; the platform's axes move only on their own lines
+            subtract=d.second is not None)
         return AcquiredFRFs(acc, inputs, d.frf.output, k0, acq.record_s)
     if d.second is not None:
         acc = TwoInputPeriodicAccumulator(

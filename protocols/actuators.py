@@ -35,7 +35,7 @@ _PARK_WAIT_S = 15.0  # longest a park move takes (0.2 m at the platform's parkin
 
 class Actuator(Protocol):
     kind: str  #: "shaker" or "platform"
-    drive_kind: str  #: what /drive records: "volts" or "heave_accel"
+    drive_kinds: tuple[str, ...]  #: what /drive records per drive: "volts", "heave_accel", …
     lead_s: float  #: how far ahead of the play position the drive is written
     start_rank: int  #: actuators start in increasing rank
     level_text: str  #: what an excitation's ``level_rms`` is, for people
@@ -56,7 +56,7 @@ class ShakerActuator:
     """The inertial shaker: drive volts streamed to the module, faded out on stop."""
 
     kind = "shaker"
-    drive_kind = "volts"
+    drive_kinds = ("volts",)
     lead_s = 0.5
     start_rank = 1  # last: an enabled shaker must be fed at once
     level_text = "N rms stinger force"  #: what an excitation's level_rms is
@@ -155,28 +155,32 @@ class _Washout:
 
 
 class PlatformActuator:
-    """The motion platform along one axis: setpoints of that axis (washed out, checked
-    against the envelope and, off heave, every leg) over MAVLink — heave alone as §6's
-    setpoints, any other axis as §6.1's pose pair."""
+    """The motion platform along one axis or several at once: each axis's commanded
+    acceleration washed out to its position, rate and acceleration, the pose checked against
+    the envelope and (off heave alone) every leg, sent over MAVLink — heave alone as §6's
+    setpoints, anything else as §6.1's pose pair. :meth:`play` takes one drive per axis, as
+    columns (a single axis: a vector)."""
 
     kind = "platform"
-    drive_kind = "heave_accel"
     lead_s = 0.3
     start_rank = 0  # first: engaging takes rig time
     level_text = "m/s² rms seat acceleration (rad/s² rms about a rotation axis)"
 
-    def __init__(self, rig: RigConnection, axis: str = "heave") -> None:
+    def __init__(self, rig: RigConnection, axis: str | tuple[str, ...] = "heave") -> None:
         self.rig = rig
-        self.axis = axis
-        self._column = AXES.index(axis)
-        self.drive_kind = "heave_accel" if axis == "heave" else f"{axis}_accel"
-        self.washout = _Washout(rig.config.fs_hz)
+        self.axes = (axis,) if isinstance(axis, str) else tuple(axis)
+        self.axis = self.axes[0]
+        self._columns = [AXES.index(a) for a in self.axes]
+        self.drive_kinds = tuple("heave_accel" if a == "heave" else f"{a}_accel"
+                                 for a in self.axes)
+        self.washouts = [_Washout(rig.config.fs_hz) for _ in self.axes]
         self._sent: list[tuple[int, NDArray, NDArray, NDArray]] = []  # (k0, z, v, input)
 
     def drive_limits(self, d: TestDefinition, excitation: Excitation) -> tuple[float, float]:
         limits = self.rig.config.limits
-        peak = (limits.heave_accel_m_s2 if self.axis == "heave"
-                else limits.translation_accel_m_s2 if self._column < 3
+        column = AXES.index(excitation.axis)
+        peak = (limits.heave_accel_m_s2 if excitation.axis == "heave"
+                else limits.translation_accel_m_s2 if column < 3
                 else math.radians(limits.angular_accel_deg_s2))
         return peak, peak / excitation.crest_factor
 
@@ -184,23 +188,31 @@ class PlatformActuator:
         self.rig.platform.engage(self.rig.clock)
 
     def _send(self, k0: int, z: NDArray, v: NDArray, a: NDArray, upto: int) -> None:
-        """The axis's position, rate and acceleration from ``k0`` on, checked, then queued."""
-        if self.axis == "heave":
-            profile = HeaveProfile(k0, z, v, a)
+        """The axes' positions, rates and accelerations (samples × axes) from ``k0`` on,
+        checked, then queued."""
+        if self.axes == ("heave",):
+            profile = HeaveProfile(k0, z[:, 0], v[:, 0], a[:, 0])
             check_envelope(profile, self.rig.config.limits)
             self.rig.platform.send_setpoints(profile, k0, upto)
             return
-        pose, rates, accel = (np.zeros((z.size, 6)) for _ in range(3))
-        pose[:, self._column], rates[:, self._column], accel[:, self._column] = z, v, a
+        pose, rates, accel = (np.zeros((z.shape[0], 6)) for _ in range(3))
+        pose[:, self._columns], rates[:, self._columns], accel[:, self._columns] = z, v, a
         profile = PoseProfile(k0, pose, rates, accel)
         check_pose_profile(profile, self.rig.config.limits, self.rig.config.fs_hz)
         self.rig.platform.send_pose_setpoints(profile, k0, upto)
 
+    def _washed(self, washouts: list[_Washout], commands: NDArray
+                ) -> tuple[NDArray, NDArray, NDArray]:
+        """(z, z', z'') per axis, samples × axes, of the commands (samples × axes)."""
+        runs = [w.run(commands[:, i]) for i, w in enumerate(washouts)]
+        return tuple(np.stack([r[j] for r in runs], axis=1) for j in range(3))
+
     def play(self, k0: int, samples: NDArray[np.float64], upto: int) -> NDArray[np.float64]:
-        z, v, a = self.washout.run(samples)
+        columns = samples.reshape(samples.shape[0], -1)
+        z, v, a = self._washed(self.washouts, columns)
         self._send(k0, z, v, a, upto)
-        self._sent = [*self._sent[-8:], (k0, z, v, samples)]  # the queued future and a little
-        return a
+        self._sent = [*self._sent[-8:], (k0, z, v, columns)]  # the queued future and a little
+        return a.reshape(samples.shape)
 
     def fault(self) -> str | None:
         p = self.rig.platform
@@ -221,21 +233,23 @@ class PlatformActuator:
         self.rig.platform.stream.repeat_if_idle()
 
     def begin_stop(self, k: int, n_ramp: int, written_upto: int) -> None:
-        """Rewrite the queued future from ``k``: the commanded acceleration fades to zero over
-        the ramp through the same washout, from the heave and velocity the platform is at, so
-        the setpoints stay continuous (no position step); parking then moves it smoothly."""
+        """Rewrite the queued future from ``k``: each axis's commanded acceleration fades to
+        zero over the ramp through the same washout, from the position and rate the axis is
+        at, so the setpoints stay continuous (no position step); parking then moves it
+        smoothly."""
         n = n_ramp + 64
-        washout = _Washout(self.rig.config.fs_hz)
-        queued = np.zeros(n)
+        washouts = [_Washout(self.rig.config.fs_hz) for _ in self.axes]
+        queued = np.zeros((n, len(self.axes)))
         for k0, z, v, accel in self._sent:
-            if k0 <= k < k0 + z.size:
-                washout.x = np.array([z[k - k0], v[k - k0]])
-            lo, hi = max(k, k0), min(k + n, k0 + accel.size)
+            if k0 <= k < k0 + z.shape[0]:
+                for i, w in enumerate(washouts):
+                    w.x = np.array([z[k - k0, i], v[k - k0, i]])
+            lo, hi = max(k, k0), min(k + n, k0 + accel.shape[0])
             if hi > lo:
                 queued[lo - k:hi - k] = accel[lo - k0:hi - k0]
-        queued[:n_ramp] *= np.linspace(1.0, 0.0, n_ramp)
+        queued[:n_ramp] *= np.linspace(1.0, 0.0, n_ramp)[:, None]
         queued[n_ramp:] = 0.0
-        z, v, a = washout.run(queued)
+        z, v, a = self._washed(washouts, queued)
         self._send(k, z, v, a, k + n)
 
     def end_stop(self) -> None:
@@ -256,9 +270,12 @@ def actuator_class(kind: str) -> type[ShakerActuator] | type[PlatformActuator]:
     return _ACTUATORS[kind]
 
 
-def actuator_for(excitation: Excitation, rig: RigConnection) -> Actuator:
+def actuator_for(excitation: Excitation, rig: RigConnection, axes: tuple[str, ...] = ()
+                 ) -> Actuator:
+    """The actuator of ``excitation``; the platform's moves ``axes`` (default: the
+    excitation's own)."""
     if excitation.kind == PlatformActuator.kind:
-        return PlatformActuator(rig, excitation.axis)
+        return PlatformActuator(rig, axes or excitation.axis)
     return ShakerActuator(rig)
 
 

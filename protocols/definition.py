@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import tomllib
 from importlib import resources
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal, NamedTuple
 
@@ -67,6 +68,10 @@ class Excitation(_Model):
     kind: Literal["shaker", "platform"]
     axis: Axis = Field("heave", description="the platform's axis it moves along (a shaker "
                        "excitation: heave, unused)")
+    also: tuple[Axis, ...] = Field((), description=(
+        "the platform's further axes moving in the same run, each on its own interleaved "
+        "lines of the set (the first axis has the set's end lines), each with its own "
+        "control loop and FRF at this level"))
     band_hz: tuple[float, float] = DEFAULT_BAND_HZ
     level_rms: float = Field(gt=0)
     start_db: float = Field(-12.0, le=0)
@@ -126,15 +131,19 @@ class Limits(_Model):
     drive_v: float | None = Field(None, gt=0)
 
 
-def _interleave_problem(excitation: Excitation, record_s: float) -> str | None:
-    """Why the interleaved design cannot share this excitation's lines (None if it can)."""
+def _interleave_problem(excitation: Excitation, record_s: float, inputs: int = 2
+                        ) -> str | None:
+    """Why ``inputs`` interleaved inputs cannot share this excitation's lines (None if they
+    can)."""
     n = int(round(record_s * 1000))  # any n works: the lines depend on record_s only
     lines, _ = multisine_lines(n, n / record_s, excitation.band_hz, excitation.lines)
     try:
-        interleave(lines)
+        interleave(lines, inputs)
     except ValueError as exc:
-        return (f"second.design = 'interleaved' on {excitation.band_hz[0]:g}–"
-                f"{excitation.band_hz[1]:g} Hz at record_s = {record_s:g} s: {exc}")
+        what = ("second.design = 'interleaved'" if inputs == 2 and not excitation.also
+                else f"{inputs} axes on interleaved lines")
+        return (f"{what} on {excitation.band_hz[0]:g}–{excitation.band_hz[1]:g} Hz at "
+                f"record_s = {record_s:g} s: {exc}")
     return None
 
 
@@ -195,12 +204,34 @@ class TestDefinition(_Model):
 
     @property
     def parts(self) -> tuple[Part, ...]:
-        """What each actuator plays, controls and measures, the first first."""
-        first = (Part(self.excitation, self.control, self.frf, self.test.frf_name),)
+        """What each actuator (each of the platform's axes) plays, controls and measures, the
+        first first. Several axes: one part per axis, its FRF named ``<frf_name>_<axis>``."""
+        exc = self.excitation
+        if exc.also:
+            return tuple(
+                Part(exc.model_copy(update={"axis": axis, "also": ()}),
+                     self.control.model_copy(update={"channel": AXIS_INPUT[axis]}),
+                     self.frf.model_copy(update={"input": AXIS_INPUT[axis]}),
+                     f"{self.test.frf_name}_{axis}")
+                for axis in self.axes)
+        first = (Part(exc, self.control, self.frf, self.test.frf_name),)
         if self.second is None:
             return first
         s = self.second
         return (*first, Part(s.excitation, s.control, s.frf, s.frf_name))
+
+    @property
+    def axes(self) -> tuple[Axis, ...]:
+        """The platform's axes the excitation moves (heave alone for a shaker test)."""
+        return (self.excitation.axis, *self.excitation.also)
+
+    @property
+    def design(self) -> CombinedDesign | None:
+        """How the parts share the lines (None: one part): the combined test's design, or
+        interleaved for several axes."""
+        if self.second is not None:
+            return self.second.design
+        return "interleaved" if self.excitation.also else None
 
     @property
     def needs_task(self) -> bool:
@@ -251,6 +282,21 @@ class TestDefinition(_Model):
             if exc.kind == "platform" and frf.input != wanted:
                 raise ValueError(f"a platform excitation along {exc.axis} measures its FRF "
                                  f"from {wanted}, not {frf.input}")
+        if self.excitation.also:
+            exc = self.excitation
+            if exc.kind != "platform" or self.second is not None:
+                raise ValueError("excitation.also: several axes are the platform's, in a test "
+                                 "that moves the seat alone")
+            if len(set(self.axes)) != len(self.axes):
+                raise ValueError(f"excitation axes {', '.join(self.axes)}: each axis once")
+            if exc.signal != "multisine":
+                raise ValueError("several axes in one run excite with multisines, each on its "
+                                 "own lines: set excitation.signal to 'multisine' (random "
+                                 "excitation in several axes needs the multi-input estimator, "
+                                 "not built)")
+            problem = _interleave_problem(exc, self.acquisition.record_s, len(self.axes))
+            if problem:
+                raise ValueError(problem)
         if self.second is not None:
             s = self.second
             if s.excitation.kind == self.excitation.kind:
@@ -354,6 +400,24 @@ class TestDefinition(_Model):
         doc["control"]["channel"] = channel
         doc["frf"]["input"] = channel
         return TestDefinition.model_validate(doc)
+
+    def with_axes(self, axes: Sequence[str] | None) -> TestDefinition:
+        """The same test moving the seat along every axis of ``axes`` at once (None keeps
+        it), each on its own interleaved multisine lines, the first with the set's ends
+        (:meth:`parts`); a multisine is implied."""
+        if axes is None:
+            return self
+        axes = tuple(axes)
+        if len(axes) < 2:
+            return self.with_axis(axes[0] if axes else None)
+        one = self.with_axis(axes[0])
+        doc = one.model_dump()
+        doc["excitation"].update(also=axes[1:], signal="multisine")
+        try:
+            return TestDefinition.model_validate(doc)
+        except ValidationError as exc_:
+            raise ValueError("; ".join(e["msg"].removeprefix("Value error, ")
+                                       for e in exc_.errors(include_url=False))) from None
 
     def with_level(self, level_rms: float | None) -> TestDefinition:
         return self.with_excitation(level_rms=level_rms)

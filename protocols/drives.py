@@ -95,7 +95,8 @@ class MultisineDrive:
     Interleaved lines (the combined test's ``interleaved`` design): ``share`` 0 plays every
     second line of the set from the first, ``share`` 1 the others and one line beyond each end
     (:func:`~analysis.multisine.interleave`), at the same rms over the band, so each of its
-    lines carries about twice the power. ``set_lines`` stays the whole set (the FRFs' lines).
+    lines carries about twice the power; ``shares`` N > 2 inputs (the platform's axes in one
+    run) each play every N-th line, N times the power. ``set_lines`` stays the whole set (the FRFs' lines).
     The loop is not coupled to the other actuator's: each controls its own lines, where the
     other plays nothing.
 
@@ -115,8 +116,8 @@ class MultisineDrive:
 
     def __init__(self, excitation: Excitation, control: Control, record_s: float,
                  fs_hz: float, drive_peak_limit: float, *, signs: tuple[float, ...] = (1.0,),
-                 block_periods: int = 0, settle_periods: int = 1, share: int | None = None
-                 ) -> None:
+                 block_periods: int = 0, settle_periods: int = 1, share: int | None = None,
+                 shares: int = 2) -> None:
         exc, ctl = excitation, control
         if len(signs) > 1 and not 1 <= settle_periods < block_periods:
             raise ValueError("alternating experiments need 1 ≤ settle_periods < block_periods")
@@ -126,7 +127,7 @@ class MultisineDrive:
                                                        seed=LINE_SET_SEED)
         self.set_lines = self.excited
         if share is not None:
-            self.excited = interleave(self.excited)[share]
+            self.excited = interleave(self.excited, shares)[share]
         self.freq_hz = self.excited * fs_hz / self.n
         phases = low_crest_phases(self.n, self.excited, np.ones(self.excited.size))
         shape = np.exp(1j * phases)
@@ -300,13 +301,14 @@ def _start_near_rest(n: int, lines: NDArray[np.int64], shape: NDArray[np.complex
 def drive_for(excitation: Excitation, control: Control, record_s: float, fs_hz: float,
               rng: np.random.Generator, *, drive_peak_limit: float, drive_rms_limit: float,
               signs: tuple[float, ...] = (1.0,), block_periods: int = 0,
-              settle_periods: int = 1, share: int | None = None) -> DriveLoop:
+              settle_periods: int = 1, share: int | None = None, shares: int = 2
+              ) -> DriveLoop:
     """The drive loop ``excitation.signal`` asks for (``signs``: a multisine's experiments,
-    ``share``: its half of interleaved lines)."""
+    ``share``: its part of the lines interleaved among ``shares`` inputs)."""
     if excitation.signal == "multisine":
         return MultisineDrive(excitation, control, record_s, fs_hz, drive_peak_limit,
                               signs=signs, block_periods=block_periods,
-                              settle_periods=settle_periods, share=share)
+                              settle_periods=settle_periods, share=share, shares=shares)
     return RandomDrive(excitation, control, fs_hz, rng, drive_rms_limit)
 
 

@@ -27,7 +27,7 @@ from drivers.streams import Block
 from protocols.aborts import Abort, data_problem, limit_problem
 from protocols.acquisition import (ExcitedPart, RunExcitation, acquisition_for, estimate_summary,
                                    stop_reason)
-from protocols.actuators import actuator_for
+from protocols.actuators import Actuator, actuator_for
 from protocols.control import ControlStatus
 from protocols.drives import drive_for
 from protocols.engine import RunContext
@@ -44,15 +44,19 @@ PLAY_DELAY_S = 0.05  # the first drive sample plays this long after the actuator
 def _excitation_parts(ctx: RunContext) -> RunExcitation:
     d, rig = ctx.definition, ctx.rig
     rng = np.random.default_rng(ctx.seed)
-    design = d.second.design if d.second is not None else None
+    design = d.design
+    actuators: dict[str, Actuator] = {}  # one per kind: the platform's axes share it
     parts: list[ExcitedPart] = []
     for i, (exc, ctl, _, _) in enumerate(d.parts):
-        actuator = actuator_for(exc, rig)
+        actuator = actuators.setdefault(exc.kind, actuator_for(exc, rig, d.axes))
         peak, rms = actuator.drive_limits(d, exc)
         if design == "alternating":
             experiments = dict(signs=(1.0, 1.0) if i == 0 else (1.0, -1.0),
                                block_periods=d.second.block_periods,
                                settle_periods=d.second.settle_periods)
+        elif design == "interleaved" and d.second is None:  # the platform's axes: the
+            # first (heave, as given first) has the set's end lines
+            experiments = dict(share=i, shares=len(d.parts))
         elif design == "interleaved":  # no seat motion outside the band (below it: motion
             # sickness's range): the seat has the set's end lines, the shaker a line beyond each
             experiments = dict(share=0 if exc.kind == "platform" else 1)
@@ -60,7 +64,8 @@ def _excitation_parts(ctx: RunContext) -> RunExcitation:
             experiments = {}
         loop = drive_for(exc, ctl, d.acquisition.record_s, ctx.rig.config.fs_hz, rng,
                          drive_peak_limit=peak, drive_rms_limit=rms, **experiments)
-        parts.append(ExcitedPart(actuator, loop, ctl.channel))
+        drive_index = d.axes.index(exc.axis) if exc.kind == "platform" else 0
+        parts.append(ExcitedPart(actuator, loop, ctl.channel, drive_index))
     if design == "alternating":  # each loop knows what the other plays (MultisineDrive.partner)
         parts[0].loop.partner, parts[1].loop.partner = parts[1].loop, parts[0].loop
     frame_n = parts[0].loop.frame_n
@@ -80,9 +85,9 @@ def start_excitation(ctx: RunContext) -> None:
     clock.advance(clock.seconds(_HEARTBEATS_S))
     ctx.excitation = excitation
     ctx.enter(RunState.RAMPING)
-    for part in sorted(excitation.parts, key=lambda p: p.actuator.start_rank):
-        part.actuator.start()
-        excitation.actuators.append(part.actuator)
+    for actuator in sorted(excitation.distinct_actuators, key=lambda a: a.start_rank):
+        actuator.start()
+        excitation.actuators.append(actuator)
     excitation.on = True
     excitation.k_start = excitation.drive_written = clock.k + clock.seconds(PLAY_DELAY_S)
     ctx.result.k_excitation_on = excitation.k_start
@@ -103,15 +108,16 @@ def control_and_acquire(ctx: RunContext) -> None:
     played at every sample is what a step-by-step clock would play."""
     excitation, clock = ctx.excitation, ctx.rig.clock
     progress = _Progress(ctl_k_next=excitation.k_start)
-    for part in excitation.parts:
-        clock.add_hook(part.actuator.before_grant)
+    actuators = excitation.distinct_actuators
+    for actuator in actuators:
+        clock.add_hook(actuator.before_grant)
     try:
         with clock.pipelined():  # the rig simulates the next step while this one is handled
             while not _one_step(ctx, excitation, progress):
                 pass
     finally:
-        for part in excitation.parts:
-            clock.remove_hook(part.actuator.before_grant)
+        for actuator in actuators:
+            clock.remove_hook(actuator.before_grant)
 
 
 def _one_step(ctx: RunContext, excitation: RunExcitation, progress: _Progress) -> bool:
@@ -120,8 +126,8 @@ def _one_step(ctx: RunContext, excitation: RunExcitation, progress: _Progress) -
     rig.health.feed()
     excitation.write_ahead(clock, ctx.recorder, clock.k + clock.step_n)
     clock.advance(clock.step_n)
-    for part in excitation.parts:
-        part.actuator.record(ctx.recorder, clock.k)
+    for actuator in excitation.distinct_actuators:
+        actuator.record(ctx.recorder, clock.k)
     ctx.check_aborts()
     blocks = _file_data(ctx, excitation, progress)
     _close_control_frames(ctx, excitation, progress)

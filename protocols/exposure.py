@@ -167,7 +167,10 @@ def predicted_exposure(d: TestDefinition) -> Exposure | None:
     if part is None:
         return None
     exc = part.excitation
-    target = exc.level_rms * _weighted_gain(exc.axis, exc.band_hz)
+    # several axes play on different lines: their weighted powers add
+    target = exc.level_rms * math.sqrt(sum(
+        _weighted_gain(p.excitation.axis, exc.band_hz) ** 2
+        for p in d.parts if p.excitation.kind == "platform"))
     if exc.signal == "multisine" and exc.match == "peak":
         target *= exc.crest_factor / MULTISINE_CREST_FLOOR
     segments = _segments(d)

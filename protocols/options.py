@@ -23,13 +23,14 @@ from functools import lru_cache
 from typing import Annotated, Any, Literal
 
 from jsonschema import Draft202012Validator
-from pydantic import (BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, TypeAdapter,
-                      ValidationError, model_serializer, model_validator)
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field,
+                      SerializerFunctionWrapHandler, TypeAdapter, ValidationError,
+                      model_serializer, model_validator)
 
 from icd.defaults import FS_HZ
 from protocols.campaign import PROTOCOLS, campaign_excitation
 from protocols.definition import Axis, TestDefinition, builtin_definitions, load_definition
-from protocols.reach import workspace_problem
+from protocols.reach import OutsideWorkspace, workspace_problem
 
 __all__ = ["EXCLUDED", "EXCLUDED_FOR_TEST", "OPTION_NAMES", "CampaignOptions", "bounds",
            "given", "problem_for_test"]
@@ -49,6 +50,12 @@ EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
     ({**given(precision_deg={"type": "number"}),
       "not": given(precision_db={"type": "number"})},
      "precision_deg needs precision_db"),
+    (given(axis={"type": "string"}, axes={}),
+     "axis and axes: give one (axes lists every axis the seat moves along)"),
+    (given(signal={"const": "random"}, axes={}),
+     "several axes in one run excite with multisines, each on its own lines: set signal to "
+     "'multisine' or leave it out (random excitation in several axes needs the multi-input "
+     "estimator, not built)"),
 )
 
 _DEFINITIONS = builtin_definitions()
@@ -65,6 +72,9 @@ EXCLUDED_FOR_TEST: tuple[tuple[dict[str, Any], str], ...] = (
     (given(test={"not": {"enum": list(_SEAT_ONLY)}},
            axis={"type": "string", "not": {"const": "heave"}}),
      f"axis applies to the tests that move the seat alone ({', '.join(_SEAT_ONLY)}): the "
+     "shaker's tests have none"),
+    (given(test={"not": {"enum": list(_SEAT_ONLY)}}, axes={}),
+     f"axes applies to the tests that move the seat alone ({', '.join(_SEAT_ONLY)}): the "
      "shaker's tests have none"),
     *((given(test={"const": t}, match={"const": "peak"}),
        f"{t}: excitation.match = 'peak' cannot run: {d.excitation.peak_refused}; use "
@@ -91,6 +101,14 @@ def _first_match(rules: Iterable[tuple[dict[str, Any], str]], doc: dict[str, Any
 def problem_for_test(test: str, doc: dict[str, Any]) -> str | None:
     """Why test ``test`` cannot run the options (and ``task``) in ``doc``, or None."""
     return _first_match(EXCLUDED_FOR_TEST, {**doc, "test": test})
+
+
+def _comma_separated(value: Any) -> Any:
+    return tuple(a.strip() for a in value.split(",")) if isinstance(value, str) else value
+
+
+#: platform axes, as a list or one comma-separated string (``heave,surge,pitch``)
+AxisList = Annotated[tuple[Axis, ...], BeforeValidator(_comma_separated)]
 
 
 class CampaignOptions(BaseModel):
@@ -125,12 +143,18 @@ class CampaignOptions(BaseModel):
         "default), roll, pitch or yaw; the FRF's input is the seat IMU's specific force along "
         "a translation, the angular acceleration about a rotation"))
 
+    axes: AxisList | None = Field(None, min_length=2, max_length=6, description=(
+        "several platform axes b2fol and bdft move the seat along at once, comma-separated "
+        "(heave,surge,pitch): each plays its own interleaved multisine lines (the first the "
+        "set's end lines) and has its own FRF; implies multisine"))
+
     @model_serializer(mode="wrap")
     def _without_default_axis(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
         # heave-only documents (a study's protocol, a run's options) read as before six axes
         out = handler(self)
-        if out.get("axis") is None:
-            out.pop("axis", None)
+        for name in ("axis", "axes"):
+            if out.get(name) is None:
+                out.pop(name, None)
         return out
 
     @model_validator(mode="after")
@@ -173,7 +197,8 @@ class CampaignOptions(BaseModel):
         """The definitions of ``tests`` with these options; ``protocol`` (a campaign's:
         ``separate`` or ``combined``) applies its rules (module docstring), and what it
         changed is appended to ``notes``. ``ValueError`` names what cannot run."""
-        signal = self.signal or ("multisine" if self.lines or self.match else None)
+        signal = self.signal or ("multisine" if self.lines or self.match or self.axes
+                                 else None)
         if protocol == "combined":
             if self.signal == "random":
                 raise ValueError("the combined campaign measures with multisines: drop "
@@ -188,6 +213,9 @@ class CampaignOptions(BaseModel):
         if protocol is not None and self.axis not in (None, "heave"):
             raise ValueError(f"axis {self.axis!r}: a campaign decomposes the heave H_BDFT; "
                              "run b2fol and bdft alone along another axis")
+        if protocol is not None and self.axes is not None:
+            raise ValueError(f"axes {','.join(self.axes)}: a campaign decomposes the heave "
+                             "H_BDFT; run b2fol and bdft alone along several axes")
         for test in tests:
             if protocol is None:
                 problem = problem_for_test(test, {**self.chosen(), "signal": signal})
@@ -197,14 +225,18 @@ class CampaignOptions(BaseModel):
                 averages=self.averages, record_s=self.record_s, overlap=self.overlap,
                 precision_db=self.precision_db, precision_deg=self.precision_deg)
             if protocol is None:
-                out[test] = d.with_excitation(**excitation).with_axis(self.axis)
+                out[test] = d.with_excitation(**excitation).with_axis(self.axis).with_axes(
+                    self.axes)
             else:
                 out[test], note = campaign_excitation(d, **excitation)
                 if note and notes is not None:
                     notes.append(note)
-            problem = out[test].problem_at(fs_hz) or workspace_problem(out[test])
+            problem = out[test].problem_at(fs_hz)
             if problem:
                 raise ValueError(problem)
+            problem = workspace_problem(out[test])
+            if problem:
+                raise OutsideWorkspace(problem)
         return out
 
 

@@ -98,11 +98,11 @@ def set_up(ctx: RunContext) -> None:
 def check_preconditions(ctx: RunContext) -> None:
     """Wait up to 2 s for SAFETY to agree with the definition's preconditions."""
     pre = ctx.definition.preconditions
-    axis = ctx.definition.moves_along
-    if axis not in (None, "heave") and \
-            ctx.rig.layer.nodes()["seat_imu"].state is NodeStatus.ABSENT:
-        raise Abort(f"{ctx.definition.name} along {axis} is measured by the seat IMU (node 8): "
-                    "this rig has none")
+    d = ctx.definition
+    off_heave = [a for a in d.axes if a != "heave"] if d.moves_along else []
+    if off_heave and ctx.rig.layer.nodes()["seat_imu"].state is NodeStatus.ABSENT:
+        raise Abort(f"{d.name} along {', '.join(off_heave)} is measured by the seat IMU "
+                    "(node 8): this rig has none")
     if not ctx.rig.clock.wait_until(lambda: precondition_problem(ctx.rig, pre) is None,
                                     _PRECONDITIONS_WAIT_S):
         raise Abort(precondition_problem(ctx.rig, pre) or "precondition failed")

@@ -12,40 +12,61 @@ check the host's supervisor and the platform run on every setpoint).
 
 from __future__ import annotations
 
+import itertools
 import re
 
 import numpy as np
 
+from numpy.typing import NDArray
+
+from analysis.multisine import interleave, multisine_lines
 from icd.platform6 import AXES, pose_problem
 from protocols.definition import TestDefinition
 
-__all__ = ["peak_excursion", "workspace_problem"]
+__all__ = ["OutsideWorkspace", "peak_excursion", "workspace_problem"]
 
 
-def peak_excursion(d: TestDefinition) -> tuple[float, float]:
-    """The most position (m or rad) and rate (m/s or rad/s) test ``d`` may ask of its axis."""
+class OutsideWorkspace(ValueError):
+    """A test whose seat motion may leave the platform's workspace: the rig's limit, not a
+    combination of settings (the service answers 409)."""
+
+
+def peak_excursion(d: TestDefinition) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The most position (m or rad) and rate (m/s or rad/s) test ``d`` may ask of each axis
+    it moves (one value per axis of ``d.axes``). Several axes: each plays its own lines
+    (:func:`~analysis.multisine.interleave`), some below the band, each at the whole level,
+    so the bound is over that axis's lines."""
     exc = d.excitation
     level = exc.level_rms * 10 ** (d.control.tolerance_db / 20)
-    w = 2 * np.pi * np.linspace(exc.band_hz[0], exc.band_hz[1], 400)
-    return (exc.crest_factor * level * float(np.sqrt(np.mean(w**-4.0))),
-            exc.crest_factor * level * float(np.sqrt(np.mean(w**-2.0))))
+    if len(d.axes) == 1:
+        w = 2 * np.pi * np.linspace(exc.band_hz[0], exc.band_hz[1], 400)
+        ws = [w]
+    else:
+        n = int(round(d.acquisition.record_s * 1000))  # the lines depend on record_s only
+        lines, _ = multisine_lines(n, n / d.acquisition.record_s, exc.band_hz, exc.lines)
+        ws = [2 * np.pi * own / d.acquisition.record_s for own in interleave(lines, len(d.axes))]
+    return (np.array([exc.crest_factor * level * float(np.sqrt(np.mean(w**-4.0))) for w in ws]),
+            np.array([exc.crest_factor * level * float(np.sqrt(np.mean(w**-2.0))) for w in ws]))
 
 
 def workspace_problem(d: TestDefinition) -> str | None:
     """Why test ``d``'s seat motion may leave the platform's workspace (None if it cannot, or
-    the test does not move the seat alone): the axis or leg and the value."""
-    axis = d.moves_along
-    if axis is None:
+    the test does not move the seat alone): the axis or leg and the value. Several axes are
+    checked at their peaks together, in every combination of signs."""
+    if d.moves_along is None:
         return None
     position, rate = peak_excursion(d)
-    i = AXES.index(axis)
-    pose, rates = np.zeros((2, 6)), np.zeros((2, 6))
-    pose[:, i], rates[:, i] = (position, -position), (rate, -rate)
-    problem = pose_problem([0.0, 100.0], pose, rates)  # far apart: no acceleration
+    columns = [AXES.index(a) for a in d.axes]
+    signs = np.array(list(itertools.product((1.0, -1.0), repeat=len(columns))))
+    pose, rates = np.zeros((signs.shape[0], 6)), np.zeros((signs.shape[0], 6))
+    pose[:, columns], rates[:, columns] = signs * position, signs * rate
+    # far apart in time: no acceleration between them
+    problem = pose_problem(100.0 * np.arange(signs.shape[0]), pose, rates)
     if problem is None:
         return None
     what = re.sub(r" at -?[\d.]+ s", "", problem)
-    return (f"{d.name} along {axis} at {d.excitation.level_rms:g} rms may reach {what} "
+    along = " + ".join(d.axes)
+    return (f"{d.name} along {along} at {d.excitation.level_rms:g} rms may reach {what} "
             f"(its crest factor "
             f"{d.excitation.crest_factor:g} × the rms the level asks of the axis): lower the "
             "level")

@@ -43,8 +43,11 @@ class RunResult:
     #: the seat vibration it exposed its subject to, from what was recorded (None: the seat
     #: never moved)
     exposure: Exposure | None = None
-    #: the platform axis the seat moved along (a test moving the seat alone; else None)
+    #: the platform axis the seat moved along (a test moving the seat alone; else None): the
+    #: first of ``axes``
     axis: str | None = None
+    #: every axis it moved along at once, when more than one (each has its own FRF)
+    axes: tuple[str, ...] = ()
 
     @property
     def frf(self) -> AnyFRF | None:
@@ -67,4 +70,5 @@ class RunResult:
                 "task": None if self.task is None else str(self.task),
                 "context": self.context, "started_at": self.started_at, "outcome": self.state,
                 "reason": self.reason, "axis": self.axis,
+                **({"axes": list(self.axes)} if len(self.axes) > 1 else {}),
                 "software": SOFTWARE_VERSION, "lever": lever}

@@ -87,7 +87,8 @@ class TestRunner:
         result = RunResult(run_id, definition.name, RunState.FAILED, task=task,
                            context=dict(context or {}),
                            started_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                           axis=definition.moves_along)
+                           axis=definition.moves_along,
+                           axes=definition.axes if definition.moves_along else ())
         problem = definition.problem_at(self.rig.config.fs_hz)
         if problem is None and definition.needs_task and task is None:
             problem = f"{definition.name} is a pilot test: it needs a task"

@@ -149,6 +149,7 @@ _MATCH = campaign_option("match")
 _PREC = campaign_option("precision_db")
 _PREC_DEG = campaign_option("precision_deg")
 _AXIS = campaign_option("axis")
+_AXES = campaign_option("axes")
 _SEED = typer.Option(0, "--seed", help="random seed (excitation and simulated rig)")
 _REAL = typer.Option("off", "--realism", help="simulated pilot remnant/variability/friction")
 _YES = typer.Option(False, "--yes", help="external rig: confirm every operator step")
@@ -165,9 +166,10 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
              task: str = _TASK, pilot_display: str = PILOT_DISPLAY,
              subject_code: str = SUBJECT, exposure_limit: float = EXPOSURE_LIMIT,
              vdv_limit: float = VDV_LIMIT, exposure_log: str = EXPOSURE_LOG,
-             axis: str = _AXIS) -> None:
+             axis: str = _AXIS, axes: str = _AXES) -> None:
     """Run one test; writes OUT/<run id>.mcap and OUT/<run id>.frf.json (the combined fdbt:
-    OUT/<run id>.h_fdft.frf.json and OUT/<run id>.h_bdft.frf.json)."""
+    OUT/<run id>.h_fdft.frf.json and OUT/<run id>.h_bdft.frf.json; several axes: one
+    OUT/<run id>.h_bdft_<axis>.frf.json per axis)."""
     _prestart_rig(sim, sim_transport, can_url, config)
     import time
 
@@ -180,15 +182,15 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
     options = campaign_options(console, averages=averages, record_s=record_s,
                                overlap=overlap, level=level, signal=signal, lines=lines,
                                match=match, precision_db=precision_db,
-                               precision_deg=precision_deg, axis=axis)
+                               precision_deg=precision_deg, axis=axis, axes=axes)
     definition = _definitions([test], options)[test]
     guard = _guard(out, exposure_log, subject_code, pilot, exposure_limit, vdv_limit)
     admit(console, guard, [definition])
     session, subject = _session(sim, can_url, mavlink, config, pilot, seed, realism, yes,
                                 sim_transport, sim_lever)
-    along = definition.moves_along
+    along = "-".join(definition.axes) if definition.moves_along else "heave"
     run_id = (f"{time.strftime('%Y%m%d-%H%M%S')}-{test}"
-              + (f"-{along}" if along not in (None, "heave") else ""))
+              + (f"-{along}" if along != "heave" else ""))
     with session:
         display = open_display(console, session, pilot_display)
         runner = TestRunner(session.rig, session.operator, out, seed=seed,

@@ -19,6 +19,7 @@ from bench.service.manager import Busy, PreconditionFailed, RunManager
 from bench.service.schemas import RunIn, SubjectIn
 from bench.study.design import StudyError, StudyFile, check_run
 from protocols.exposure import ExposurePastLimit
+from protocols.reach import OutsideWorkspace
 from protocols.runner import DEFAULT_TASK
 
 __all__ = ["Actions"]
@@ -89,6 +90,8 @@ class Actions:
         limit (a test that moves the seat): 409 naming what is missing or the numbers."""
         try:
             definition = self.mgr.definition(body.test, body.model_dump())
+        except OutsideWorkspace as exc:  # the rig's limit, not the request's shape
+            raise HTTPException(409, str(exc)) from exc
         except ValueError as exc:
             raise HTTPException(422, [{"loc": ["body"], "msg": str(exc)}]) from exc
         cfg = self.mgr.config

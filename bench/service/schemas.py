@@ -179,6 +179,7 @@ class RunParams(_Out):
     precision_db: float | None = None
     precision_deg: float | None = None
     axis: str | None = None
+    axes: list[str] | None = None
     task: str | None = None
     study: str | None = None
     session: int | None = None

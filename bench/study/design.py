@@ -26,13 +26,13 @@ import itertools
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from analysis.pilot_model import PilotTask
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from bench.toml_model import load_model
 from protocols.campaign import PROTOCOLS
-from protocols.definition import Axis, TestDefinition
+from protocols.definition import TestDefinition
 from protocols.options import CampaignOptions
 
 __all__ = ["PILOT_TESTS", "StudyError", "StudyFile", "check_protocol", "check_run", "load_study",
@@ -55,16 +55,6 @@ class Protocol(CampaignOptions):
     command line's; left out: the definition's own) and the simulated rig's realism."""
 
     realism: Literal["on", "off"] = Field("off", description="simulated rig only")
-    axis: Axis | None = Field(None, description=(
-        "not a study's: its campaigns decompose the heave H_BDFT"))
-
-    @field_validator("axis")
-    @classmethod
-    def _heave(cls, axis: Axis | None) -> None:
-        if axis not in (None, "heave"):
-            raise ValueError(f"axis {axis!r}: a study's campaigns decompose the heave H_BDFT; "
-                             "run b2fol and bdft alone along another axis")
-        return None
 
 
 class Population(_Strict):

@@ -56,6 +56,7 @@ class Grid(_Strict):
     precision_db: list[float] | None = Field(None, min_length=1)
     precision_deg: list[float] | None = Field(None, min_length=1)
     axis: list[Axis] | None = Field(None, min_length=1)
+    axes: list[str] | None = Field(None, min_length=1, description="each comma-separated")
 
     @field_validator(*OPTION_NAMES)
     @classmethod
