@@ -84,8 +84,9 @@ def interleave(lines: ArrayLike, inputs: int = 2) -> tuple[NDArray[np.int64], ..
     below = ks[0] - (ks[1] - ks[0]) * steps[::-1]
     above = ks[-1] + (ks[-1] - ks[-2]) * steps
     if below[0] < 1:
-        raise ValueError(f"no line {inputs - 1} spacing(s) below the set's first, {ks[0]}: it "
-                         "starts too low")
+        below_what = "" if inputs == 2 else f" {inputs - 1} spacings"
+        raise ValueError(f"no line{below_what} below the set's first, {ks[0]}: it starts too "
+                         "low")
     extended = np.concatenate([below, ks, above])  # ks[j] is extended[j + inputs − 1]
 
     def bracketing(i: int) -> NDArray[np.int64]:

@@ -23,7 +23,7 @@ from functools import lru_cache
 from typing import Annotated, Any, Literal
 
 from jsonschema import Draft202012Validator
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field,
+from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field,
                       SerializerFunctionWrapHandler, TypeAdapter, ValidationError,
                       model_serializer, model_validator)
 
@@ -104,11 +104,22 @@ def problem_for_test(test: str, doc: dict[str, Any]) -> str | None:
 
 
 def _comma_separated(value: Any) -> Any:
-    return tuple(a.strip() for a in value.split(",")) if isinstance(value, str) else value
+    if isinstance(value, str):
+        return tuple(a.strip() for a in value.split(","))
+    return tuple(value) if isinstance(value, list) else value  # a JSON array, even strict
 
 
-#: platform axes, as a list or one comma-separated string (``heave,surge,pitch``)
-AxisList = Annotated[tuple[Axis, ...], BeforeValidator(_comma_separated)]
+def _each_once(axes: tuple[str, ...]) -> tuple[str, ...]:
+    if len(set(axes)) != len(axes):
+        raise ValueError(f"{', '.join(axes)}: each axis once")
+    return axes
+
+
+#: two or more platform axes, each once, as a list or one comma-separated string
+#: (``heave,surge,pitch``)
+AxisList = Annotated[tuple[Axis, ...],
+                     Field(min_length=2, max_length=6, json_schema_extra={"uniqueItems": True}),
+                     BeforeValidator(_comma_separated), AfterValidator(_each_once)]
 
 
 class CampaignOptions(BaseModel):
@@ -143,7 +154,7 @@ class CampaignOptions(BaseModel):
         "default), roll, pitch or yaw; the FRF's input is the seat IMU's specific force along "
         "a translation, the angular acceleration about a rotation"))
 
-    axes: AxisList | None = Field(None, min_length=2, max_length=6, description=(
+    axes: AxisList | None = Field(None, description=(
         "several platform axes b2fol and bdft move the seat along at once, comma-separated "
         "(heave,surge,pitch): each plays its own interleaved multisine lines (the first the "
         "set's end lines) and has its own FRF; implies multisine"))

@@ -24,7 +24,7 @@ from analysis.pilot_model import PilotTask
 from bench.catalog.schema import STORABLE_TEXT
 from bench.catalog.search import IsoDate, RunFilter
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
-from protocols.definition import ALL_TESTS, builtin_definitions
+from protocols.definition import ALL_TESTS, Axis, builtin_definitions
 from protocols.options import EXCLUDED, EXCLUDED_FOR_TEST, CampaignOptions, bounds, given
 
 __all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "ComplexLines", "Confirmed",
@@ -40,7 +40,10 @@ Id = Annotated[int, Path(ge=1, le=MAX_ID)]
 TestName = Literal[ALL_TESTS]  # type: ignore[valid-type]
 #: FRF names a run can have (``h_<test>``; the combined fdbt: h_fdft and h_bdft).
 FrfName = Literal[tuple(dict.fromkeys(  # type: ignore[misc]
-    p.frf_name for d in builtin_definitions().values() for p in d.parts))]
+    [p.frf_name for d in builtin_definitions().values() for p in d.parts]
+    # a test that moves the seat alone, in several axes at once: one FRF per axis
+    + [f"{d.test.frf_name}_{axis}" for d in builtin_definitions().values()
+       if d.moves_along is not None for axis in Axis.__args__]))]
 #: How an FRF was estimated (``analysis.frf_io.load_frf`` reads each).
 Estimator = Literal["welch", "periodic", "mimo-periodic", "mimo-interleaved"]
 

@@ -213,6 +213,25 @@ def test_the_combined_test_through_the_api_gives_both_frfs(live):
     assert op.get(f"/runs/{run['id']}/frf", params={"name": "h_cd"}).status_code == 409
 
 
+def test_a_run_in_several_axes_through_the_api_gives_one_frf_per_axis(live):
+    op = live.client("operator")
+    sid = op.post("/subjects", json=SUBJECT).json()["id"]
+    r = op.post("/runs", json={"test": "bdft", "subject_id": sid, "averages": 2,
+                               "axes": ["heave", "pitch"], "task": "relax"})
+    assert r.status_code == 202, r.json()
+    run = wait_state(op, r.json()["id"], {"done", "aborted", "failed"})
+    assert run["state"] == "done", run["reason"]
+    assert run["params"]["axes"] == ["heave", "pitch"]
+    assert run["summary"]["frfs"] == ["h_bdft_heave", "h_bdft_pitch"]
+    pitch = op.get(f"/runs/{run['id']}/frf", params={"name": "h_bdft_pitch"}).json()
+    assert pitch["input"]["name"] == "imu_ay" and pitch["input_axis"] == "pitch"
+    assert pitch["run"]["axes"] == ["heave", "pitch"]
+    # the same axes with random excitation: refused, naming why
+    r = op.post("/runs", json={"test": "bdft", "subject_id": sid, "signal": "random",
+                               "axes": "heave,pitch", "task": "relax"})
+    assert r.status_code == 422 and "multi-input estimator" in r.text
+
+
 def test_a_prediction_from_the_runs_of_a_campaign(live):
     op = live.client("operator")
     sid = op.post("/subjects", json={**SUBJECT, "code": "P01"}).json()["id"]
