@@ -22,7 +22,9 @@ __all__ = [
     "complex_from_dict",
     "complex_to_dict",
     "frf_document",
+    "is_noise_floor",
     "record_samples",
+    "resolved_share",
     "scatter_radius",
     "scatter_radius_any_shape",
     "within_precision",
@@ -116,6 +118,22 @@ class CircleBounds:
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = np.where(gain > 0, r / gain, np.inf)
         return np.where(rel < 1.0, np.degrees(np.arcsin(np.minimum(rel, 1.0))), 180.0)
+
+
+#: An estimate is a measured FRF where its 95 % circle leaves out zero on at least this share
+#: of its lines; below that it is a noise floor: ``|H|`` plus its radius bounds whatever
+#: coupling there is (an axis that does not reach the lever: sway, science.md §9).
+RESOLVED_SHARE_MIN = 0.5
+
+
+def resolved_share(frf: CircleBounds) -> float:
+    """Share of the estimate's lines whose 95 % circle leaves out zero (``|H| > r``)."""
+    return float(np.mean(np.abs(frf.hv) > frf.ci95_radius()))
+
+
+def is_noise_floor(frf: CircleBounds) -> bool:
+    """Whether the estimate tells no FRF from zero on most lines (:data:`RESOLVED_SHARE_MIN`)."""
+    return resolved_share(frf) < RESOLVED_SHARE_MIN
 
 
 def within_precision(frf: CircleBounds, gain_db: float, phase_deg: float | None = None

@@ -15,9 +15,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from analysis.frf_base import RESOLVED_SHARE_MIN, is_noise_floor, resolved_share  # noqa: E402
 from bench.report_page import write_report_page  # noqa: E402
 
-__all__ = ["bode_png", "distortion_png", "png_base64", "write_report"]
+__all__ = ["bode_png", "distortion_png", "png_base64", "write_axes_report", "write_report"]
 
 
 def png_base64(fig) -> str:
@@ -41,6 +42,12 @@ def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit
                                            gridspec_kw={"height_ratios": [3, 2, 1.2]})
     for c in curves:
         style = c.get("style", "-")  # a format without a colour: the colour is shared
+        if "floor" in c:  # a bound on |H| alone: no phase to draw
+            ax_m.semilogy(freq_hz, c["floor"], style, lw=1.4, label=c["label"],
+                          **({"color": c["color"]} if "color" in c else {}))
+            if "coherence" in c:
+                ax_c.plot(freq_hz, c["coherence"], style, lw=1.2)
+            continue
         if "h" not in c:
             ax_c.plot(freq_hz, c["coherence"], style, lw=1.2, label=c["label"])
             ax_c.legend(fontsize=7, loc="lower right")
@@ -58,13 +65,16 @@ def bode_png(title: str, freq_hz: np.ndarray, curves: list[dict[str, Any]], unit
         if np.any(c.get("interpolated", False)):
             at = np.asarray(c["interpolated"], dtype=bool)
             ax_m.plot(freq_hz[at], mag[at], "o", mfc="none", ms=3.5, color=color,
-                      label=f"{c['label']}: between its actuator's lines")
+                      label=f"{c['label']}: between its {c.get('own', 'actuator')}'s lines")
             ax_p.plot(freq_hz[at], phase[at], "o", mfc="none", ms=3.5, color=color)
         if "phase_hw_deg" in c:
             hw = np.asarray(c["phase_hw_deg"], dtype=float)
             ax_p.fill_between(freq_hz, phase - hw, phase + hw, color=color, alpha=0.2, lw=0)
         if "coherence" in c:
             ax_c.plot(freq_hz, c["coherence"], style, color=color, lw=1.2)
+    if all("floor" in c or "h" not in c for c in curves):
+        ax_p.text(0.5, 0.5, "no phase: a noise floor bounds |H| only", ha="center",
+                  va="center", transform=ax_p.transAxes, color="0.4")
     ax_m.set_title(title)
     ax_m.set_ylabel(f"|H| [{unit}]")
     ax_m.grid(True, which="both", alpha=0.3)
@@ -192,4 +202,67 @@ def write_report(result, subject: dict[str, Any], path: Path,
 <h2>Reconstructed against direct H_BDFT</h2>
 <table><tr><th>band</th><th>max |Δ| dB</th><th>rms dB</th><th>max |Δ| °</th><th>rms °</th>
 <th>low-coherence lines</th></tr>{rows}</table>
+{imgs}""")
+
+
+_ORDINALS = {2: "second", 3: "third", 4: "fourth", 5: "fifth", 6: "sixth"}
+
+
+def _axis_curves(axis: str, frf, exact: np.ndarray | None) -> tuple[list[dict[str, Any]], str]:
+    """The curves of one axis's FRF (a noise floor where it resolves nothing) and how it is
+    shown."""
+    if is_noise_floor(frf):
+        curves = [{"label": f"noise floor along {axis}: |H| + 95 % radius",
+                   "floor": frf.gain_ci95[1], "coherence": frf.coherence, "style": ":"}]
+        shown = "noise floor"
+    else:
+        curves = [_measured(f"measured along {axis}", frf) | {"own": "axis"}]
+        shown = "FRF"
+    if exact is not None and np.any(np.abs(exact) > 0):
+        curves.append({"label": "model, exact", "h": exact, "style": "--", "color": "k"})
+    return curves, shown
+
+
+def write_axes_report(result, subject: dict[str, Any], path: Path,
+                      exact: dict[str, np.ndarray] | None = None) -> Path:
+    """Write the HTML report of a run in several axes: one Bode plot per axis (a noise floor
+    where the axis's FRF tells nothing from zero), each against the model's exact FRF when
+    ``exact`` (axis → H on the FRF's lines) is given."""
+    figures, rows = [], []
+    test = result.test.upper()
+    for name, frf in result.frfs.items():
+        axis = name.rsplit("_", 1)[1]
+        truth = None if exact is None else exact.get(axis)
+        curves, shown = _axis_curves(axis, frf, truth)
+        unit = f"{frf.output[0].unit}/({frf.input.unit})"
+        title = f"H_{test} along {axis} — {frf.output[0].name} / {frf.input.name}"
+        figures.append((title, bode_png(title, frf.freq_hz, curves, unit)))
+        error = "–"
+        if truth is not None and shown == "FRF":
+            ratio = frf.hv / truth
+            error = (f"{np.median(np.abs(20 * np.log10(np.abs(ratio)))):.3f} dB, "
+                     f"{np.median(np.abs(np.degrees(np.angle(ratio)))):.2f}°")
+        rows.append(f"<tr><td>{html.escape(axis)}</td><td>{html.escape(frf.input.name)}</td>"
+                    f"<td>{frf.n_averages}</td><td>{resolved_share(frf):.0%}</td>"
+                    f"<td>{shown}</td><td>{int(np.sum(frf.interpolated))} of "
+                    f"{frf.freq_hz.size}</td><td>{error}</td></tr>")
+    subj = ", ".join(f"{html.escape(str(k))}={html.escape(str(v))}" for k, v in subject.items())
+    axes = ", ".join(result.axes)
+    imgs = "".join(f'<h2>{html.escape(t)}</h2><img alt="{html.escape(t)}" '
+                   f'src="data:image/png;base64,{png}">' for t, png in figures)
+    crests = ", ".join(f"{ch} {c:.2f}" for ch, c in result.crest_factors.items() if c is not None)
+    return write_report_page(path, title=f"{test} in several axes", heading=(
+        f"{test} along {axes} in one run"), body=f"""
+<p>Subject: {subj}. Run {html.escape(result.run_id)}: {result.state}
+{html.escape(result.reason)}; stopped on {html.escape(result.stop_reason or "–")}; crest
+factors {html.escape(crests or "–")}.</p>
+<p class="note">Each axis played its own multisine lines, every {_ORDINALS[len(result.axes)]}
+line of the set (the first axis, {html.escape(result.axes[0])}, with the set's ends); each FRF is
+measured on its axis's lines and the others come from a cubic spline of 1/H between them
+(open circles). An axis whose 95 % circle leaves out zero on fewer than
+{RESOLVED_SHARE_MIN:.0%} of its lines is shown as a noise floor, not as an FRF. The
+simulated pilot's torso moves only vertically (science.md §9): a cross-axis FRF measured on a
+real pilot is a finding about the pilot, not the model.</p>
+<table><tr><th>axis</th><th>input</th><th>averages</th><th>lines resolved</th><th>shown as</th>
+<th>interpolated</th><th>median error against the model's nominal pilot</th></tr>{"".join(rows)}</table>
 {imgs}""")

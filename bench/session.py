@@ -21,7 +21,7 @@ from drivers.config import PilotDisplayConfig, RigConfig, load_rig_config
 from drivers.rig import RigConnection
 from protocols.pilot_display import PilotDisplay
 from protocols.operator import AutoConfirmOperator, Operator, SimulatedOperator, TerminalOperator
-from sim_hw.model.exact import exact_frfs
+from sim_hw.model.exact import exact_axis_frf, exact_frfs
 from sim_hw.model.params import RealismParams, RigPhysics, Subject
 from sim_hw.process import RigProcess
 from sim_hw.rig import SimRigConfig
@@ -82,6 +82,15 @@ class Session:
         if self.physics is None:
             return None
         return exact_frfs(freq_hz, self.physics, self.physics.pilot_for(task))
+
+    def exact_axes(self, test: str, axes: tuple[str, ...], freq_hz: np.ndarray,
+                   task: PilotTask | None = None) -> dict[str, np.ndarray] | None:
+        """The simulated rig's exact FRF of ``test`` along each of ``axes`` (science.md §9)
+        for the pilot holding ``task`` (None on a real rig)."""
+        if self.physics is None:
+            return None
+        pilot = self.physics.pilot_for(task)
+        return {a: exact_axis_frf(test, a, freq_hz, self.physics, pilot) for a in axes}
 
     def close(self) -> None:
         if self.display is not None:

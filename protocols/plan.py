@@ -17,6 +17,7 @@ import json
 import numpy as np
 
 from analysis import strict_json
+from analysis.frf_base import is_noise_floor
 from drivers.can_layer import NodeStatus
 from drivers.streams import Block
 from protocols.aborts import Abort, precondition_problem
@@ -125,6 +126,8 @@ def finish(ctx: RunContext) -> None:
             "crest_factor": result.crest_factor,
             "crest_factors": result.crest_factors, "stop_reason": result.stop_reason,
             "run": doc}
+        if len(result.axes) > 1:  # an axis that does not reach the lever is a noise floor
+            frf_doc["noise_floor"] = is_noise_floor(frf)
         rec.write("/frf", ctx.rig.clock.k, frf_doc)
         path = ctx.out_dir / (f"{result.run_id}.{name}.frf.json" if several
                               else f"{result.run_id}.frf.json")

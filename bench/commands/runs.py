@@ -196,6 +196,9 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
         runner = TestRunner(session.rig, session.operator, out, seed=seed,
                             on_event=_progress_printer(), display=display, exposure=guard)
         result = runner.run(definition, subject.model_dump(), run_id, task=pilot_task)
+
+        def exact_axes(freq_hz):
+            return session.exact_axes(test, result.axes, freq_hz, pilot_task)
     console.print(f"{test}: {result.state} {result.reason}".rstrip())
     if result.frf is not None:
         crests = ", ".join(f"{ch} {'-' if c is None else f'{c:.2f}'}"
@@ -210,6 +213,14 @@ def run_test(test: str = typer.Argument(..., help="cd, fdft, b2fol or bdft"),
                       highlight=False)
     for name, path in result.frf_paths.items():
         console.print(f"FRF {name}: {path}")
+    if len(result.axes) > 1 and result.state == "done":
+        from bench.report import write_axes_report
+
+        f = result.frf.freq_hz
+        report = write_axes_report(result, subject.model_dump(),
+                                   Path(out) / f"{result.run_id}.report.html",
+                                   exact=exact_axes(f))
+        console.print(f"report: {report}")
     if result.state != "done":
         raise typer.Exit(1)
 

@@ -251,3 +251,30 @@ def test_the_rig_panel_shows_the_six_axes_and_the_legs_against_their_stroke(page
     assert page.locator("#rig >> text=seat imu").count() == 1
     page.screenshot(path=str(tmp_path / "rig-six-axes.png"), full_page=True)
     assert page.console_errors == []
+
+
+def test_a_run_in_two_axes_shows_each_axis_and_sway_as_a_noise_floor(page_as, server, tmp_path):
+    """BDFT in heave and sway from the form: one plot button per axis, heave drawn as an FRF,
+    sway (which does not reach the lever, science.md §9) as a noise floor."""
+    page = page_as("operator")
+    _add_subject(page, "S06")
+    before = max((r["id"] for r in server.client("viewer").get("/runs").json()), default=0)
+    page.fill("#start-axes", "heave,sway")
+    page.select_option("#start-signal", "multisine")  # several axes: multisines only
+    _start(page, "S06", "bdft", averages=3, record_s=10.0)
+    page.wait_for_function(
+        f"document.getElementById('run-id')?.textContent.includes('#{before + 1}')")
+    page.wait_for_selector("#run-state.state-done", timeout=90_000)
+    row = page.locator(f"#run-row-{before + 1}")
+    row.locator("button.plot-run[data-frf=h_bdft_sway]").wait_for(timeout=60_000)
+    assert "BDFT · heave + sway" in row.locator(".run-test").inner_text()
+    row.locator("button.plot-run[data-frf=h_bdft_heave]").click()
+    page.wait_for_function("document.getElementById('bode-panel').dataset.noiseFloor === 'false'")
+    title = page.evaluate("document.getElementById('bode-title').textContent")
+    assert "h_bdft_heave): theta_cd / seat_accel" in title and "its axis's" in title, title
+    row.locator("button.plot-run[data-frf=h_bdft_sway]").click()
+    page.wait_for_function("document.getElementById('bode-panel').dataset.noiseFloor === 'true'")
+    title = page.evaluate("document.getElementById('bode-title').textContent")
+    assert "h_bdft_sway): theta_cd / imu_fy" in title and "noise floor" in title, title
+    page.screenshot(path=str(tmp_path / "two-axes-sway-floor.png"), full_page=True)
+    assert page.console_errors == []

@@ -127,8 +127,8 @@ def ui_start_run(who: Operator, actions: ActionsDep, views: Views,
                  test: str = Form(...), subject_id: int = Form(...),
                  averages: int = Form(...), record_s: float = Form(...),
                  signal: str = Form("random"), precision_db: str = Form(""),
-                 task: str = Form(""), study: str = Form(""), session: str = Form("")
-                 ) -> HTMLResponse:
+                 task: str = Form(""), study: str = Form(""), session: str = Form(""),
+                 axes: str = Form("")) -> HTMLResponse:
     fields: dict = {"test": test, "subject_id": subject_id, "averages": averages,
                     "record_s": record_s}
     if task and load_definition(test).needs_task:  # a hands-off test has none
@@ -141,6 +141,11 @@ def ui_start_run(who: Operator, actions: ActionsDep, views: Views,
         fields["signal"] = signal
     if precision_db.strip():  # blank: every average; else validated like the API's
         fields["precision_db"] = precision_db
+    named = [a.strip() for a in axes.split(",") if a.strip()]
+    if len(named) == 1:  # one axis is the axis option, several the axes option
+        fields["axis"] = named[0]
+    elif named:
+        fields["axes"] = named
     actions.start_run(_form(RunIn, fields), who)
     return HTMLResponse(views.run(who))
 

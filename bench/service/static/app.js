@@ -36,7 +36,8 @@
       bands: [{ series: [3, 2], fill: "rgba(31,119,180,0.15)" }],
       axes: [{ label: "frequency (Hz)" }, { label: "gain (" + (window.BENCH.unit || "out/in") + ")" }],
     }, g);
-    const pl = phase.map((p, i) => p - phaseHw[i]), ph = phase.map((p, i) => p + phaseHw[i]);
+    const pl = phase.map((p, i) => (p === null ? null : p - phaseHw[i]));
+    const ph = phase.map((p, i) => (p === null ? null : p + phaseHw[i]));
     const p = [f, phase, pl, ph], ps = [{ label: "f (Hz)" }, { label: "phase (°)", stroke: "#d62728", width: 2 },
       Object.assign({ label: "95 % lo" }, band("#d62728")), Object.assign({ label: "95 % hi" }, band("#d62728"))];
     (extra || []).forEach((t) => { p.push(t.phase); ps.push({ label: t.label, stroke: t.color, width: 1.5 }); });
@@ -70,8 +71,10 @@
   function onControl(e) {
     if (!e || !e.freq_hz || !e.error_db) return;
     const part = e.part || 0, id = part ? "control-plot-" + part : "control-plot";
-    if (e.part === undefined && plots["control-plot-1"]) {  // a one-part run: no stale second plot
-      plots["control-plot-1"].destroy(); delete plots["control-plot-1"];
+    if (e.part === undefined) {  // a one-part run: no stale plots of other parts
+      Object.keys(plots).filter((k) => k.startsWith("control-plot-")).forEach((k) => {
+        plots[k].destroy(); delete plots[k];
+      });
     }
     const n = e.freq_hz.length, c = (v) => new Array(n).fill(v);
     makePlot(id, {
@@ -103,10 +106,19 @@
     window.BENCH.unit = d.output.unit + "/(" + d.input.unit + ")";
     // a combined test's FRF on interleaved lines: how many come from the spline between its
     // actuator's lines
+    const own = d.input_axis && d.run && d.run.axes ? "axis's" : "actuator's";
     const between = d.interpolated_hz ? ", " + d.interpolated_hz.length + " of " + d.freq_hz.length +
-      " lines between its actuator's (spline of 1/H)" : "";
-    drawBode("run #" + id + " (final" + (name ? ", " + name : "") + "): " + d.output.name + " / " + d.input.name + ", " + d.n_averages + " averages" + between,
-      d.freq_hz, mag(h), d.gain_ci95.lo, d.gain_ci95.hi, deg(h), d.phase_ci95_deg.map((v) => (v === null ? 180 : v)), d.coherence);
+      " lines between its " + own + " (spline of 1/H)" : "";
+    const title = "run #" + id + " (final" + (name ? ", " + name : "") + "): " + d.output.name + " / " + d.input.name + ", " + d.n_averages + " averages" + between;
+    if (d.noise_floor) {  // a run in several axes says so of each axis (analysis.frf_base)
+      const hi = d.gain_ci95.hi, none = hi.map(() => null);  // no phase to draw
+      drawBode(title + " — noise floor: no coupling measured, |H| is below this 95 % bound",
+        d.freq_hz, hi, hi, hi, none, none, d.coherence);
+      document.getElementById("bode-panel").dataset.noiseFloor = "true";
+      return;
+    }
+    document.getElementById("bode-panel").dataset.noiseFloor = "false";
+    drawBode(title, d.freq_hz, mag(h), d.gain_ci95.lo, d.gain_ci95.hi, deg(h), d.phase_ci95_deg.map((v) => (v === null ? 180 : v)), d.coherence);
   }
 
   // a lever prediction, drawn like a run's final FRF: the predicted H_BDFT and its 95 % bands
