@@ -47,6 +47,7 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 from pydantic import BaseModel, ConfigDict, Field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from analysis.exposure import (A8_ACTION_M_S2, A8_LIMIT_M_S2, AXIS_FACTORS, EIGHT_HOURS_S,
                                VDV_ACTION, VDV_LIMIT, Exposure, daily_a8, daily_vdv,
@@ -57,6 +58,7 @@ from protocols.definition import TestDefinition
 from protocols.excite import PLAY_DELAY_S, RAMP_DOWN_S
 
 __all__ = ["DailyExposure", "ExposureGuard", "ExposureLedger", "ExposureLimits",
+           "recorded_seat_motion",
            "ExposurePastLimit", "JsonLinesLedger", "MULTISINE_CREST_FLOOR", "STOP_OVERSHOOT_S",
            "check_exposure", "lab_day", "lab_timezone", "moves_seat", "predicted_exposure"]
 
@@ -305,3 +307,23 @@ class ExposureGuard:
     def file(self, run_id: str, exposure: Exposure) -> None:
         self.ledger.file(self.subject, run_id, exposure)
 
+
+
+def recorded_seat_motion(path: str | Path) -> tuple[int, NDArray[np.float64]]:
+    """What a recording kept of the seat's motion for its exposure: the first sample's index
+    and the seat accelerometer's samples, or — where the rig had the seat IMU — its fore-aft
+    and lateral specific force stacked before them (3 × samples, the runner's meter's layout),
+    on the samples every channel has. ``ValueError`` when it kept no seat acceleration."""
+    from protocols.recording import read_channel
+
+    k0, vertical = read_channel(path, "seat_accel")
+    try:
+        (kx, fx), (ky, fy) = read_channel(path, "imu_fx"), read_channel(path, "imu_fy")
+    except ValueError:  # a rig without node 8
+        return k0, vertical
+    start = max(k0, kx, ky)
+    end = min(k0 + vertical.size, kx + fx.size, ky + fy.size)
+    if end <= start:
+        return k0, vertical
+    return start, np.vstack([fx[start - kx:end - kx], fy[start - ky:end - ky],
+                             vertical[start - k0:end - k0]])

@@ -35,10 +35,10 @@ from protocols.campaign import (
 )
 from protocols.definition import TestDefinition, load_definition
 from protocols.exposure import (DailyExposure, ExposureGuard, lab_day, lab_timezone,
-                                moves_seat)
+                                moves_seat, recorded_seat_motion)
 from protocols.operator import ConfirmedOperator
 from protocols.options import OPTION_NAMES, CampaignOptions
-from protocols.recording import read_channel, recover
+from protocols.recording import recover
 from protocols.result import RunResult
 from protocols.runner import DEFAULT_TASK, TestRunner
 from protocols.states import RunState
@@ -176,11 +176,11 @@ class RunManager:
                     or not moves_seat(load_definition(row.test)):
                 continue
             try:
-                k0, accel = read_channel(row.recording, "seat_accel")
+                k0, motion = recorded_seat_motion(row.recording)
             except (OSError, ValueError):
                 continue  # nothing of the seat was kept
-            meter = ExposureMeter(fs_hz)
-            meter.add(k0, accel)
+            meter = ExposureMeter(fs_hz, axes=3 if motion.ndim == 2 else 1)
+            meter.add(k0, motion)
             subject = self.catalog.subject(row.subject_id)
             if subject is not None:
                 self.exposure_guard(subject, row.id).file(f"run-{row.id}", meter.exposure())

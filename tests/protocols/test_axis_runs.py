@@ -95,3 +95,22 @@ def test_a_level_the_workspace_cannot_hold_is_refused_before_anything_moves(tmp_
         "\n", " "), result.output
     assert list(tmp_path.iterdir()) == []
     CampaignOptions(axis="pitch", level=1.0).definitions(["bdft"])  # inside: no refusal
+
+
+def test_the_exposure_read_back_from_a_recording_is_the_one_filed(session, tmp_path):
+    """A service restarted mid-run files an interrupted run's exposure from its recording:
+    along surge that must be the seat IMU's three axes, as the runner's meter filed it."""
+    from analysis.exposure import ExposureMeter
+    from protocols.exposure import recorded_seat_motion
+
+    result = _run(session, tmp_path, "bdft", "surge", record_s=5.0)
+    k0, motion = recorded_seat_motion(result.recording)
+    assert motion.shape[0] == 3  # fore-aft, lateral, vertical
+    meter = ExposureMeter(session.rig.config.fs_hz, axes=3)
+    meter.add(k0, motion)
+    again = meter.exposure()
+    assert again.wk_rms_m_s2 == pytest.approx(result.exposure.wk_rms_m_s2, rel=1e-9)
+    assert again.vdv_m_s175 == pytest.approx(result.exposure.vdv_m_s175, rel=1e-9)
+    vertical_only = ExposureMeter(session.rig.config.fs_hz)
+    vertical_only.add(k0, motion[2])
+    assert vertical_only.exposure().wk_rms_m_s2 < 0.5 * again.wk_rms_m_s2  # surge is fore-aft
