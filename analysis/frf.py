@@ -444,7 +444,10 @@ class WelchAccumulator:
         self._pending[:, : self._fill] = rest
         return n_seg
 
-    def _accumulate(self, stream: NDArray[np.float64], n_seg: int) -> None:
+    def _segment_spectra(self, stream: NDArray[np.float64], n_seg: int
+                         ) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
+        """The band's spectra of each channel's ``n_seg`` segments (channels × segments ×
+        lines), each segment's mean removed, and the windowed segments."""
         # segments: (channels, n_seg, nperseg), a strided view of the stream
         segs = np.lib.stride_tricks.sliding_window_view(stream, self.nperseg, axis=1)
         segs = segs[:, : (n_seg - 1) * self.step + 1 : self.step]
@@ -453,6 +456,10 @@ class WelchAccumulator:
         windowed = segs * self._window
         spec = np.fft.rfft(windowed, axis=-1)[..., self._bins]
         spec -= segs.mean(axis=-1, keepdims=True) * self._window_dft
+        return spec, windowed
+
+    def _accumulate(self, stream: NDArray[np.float64], n_seg: int) -> None:
+        spec, windowed = self._segment_spectra(stream, n_seg)
         x_spec, y_spec = spec[0], spec[1:]
         if self._input_inverse is not None:
             x_spec = x_spec * self._input_inverse

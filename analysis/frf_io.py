@@ -8,17 +8,19 @@ from analysis.frf import FRF
 from analysis.frf_base import frf_document
 from analysis.interleaved import InterleavedFRF
 from analysis.mimo import MimoFRF
+from analysis.miso import MisoFRF
 from analysis.periodic import PeriodicFRF
 from analysis.prediction import PredictedFRF
 
 __all__ = ["AnyFRF", "ESTIMATORS", "load_frf"]
 
-AnyFRF = FRF | PeriodicFRF | MimoFRF | InterleavedFRF | PredictedFRF
+AnyFRF = FRF | PeriodicFRF | MimoFRF | InterleavedFRF | MisoFRF | PredictedFRF
 
 #: the ``"estimator"`` of a file, and the class that reads it
-ESTIMATORS: dict[str, type[FRF] | type[PeriodicFRF] | type[MimoFRF] | type[PredictedFRF]] = {
+ESTIMATORS: dict[str, type[FRF] | type[PeriodicFRF] | type[MimoFRF] | type[MisoFRF]
+                 | type[PredictedFRF]] = {
     "welch": FRF, "periodic": PeriodicFRF, "mimo-periodic": MimoFRF,
-    "mimo-interleaved": InterleavedFRF, "prediction": PredictedFRF}
+    "mimo-interleaved": InterleavedFRF, "mimo-welch": MisoFRF, "prediction": PredictedFRF}
 
 
 def load_frf(source: str | bytes | Path) -> AnyFRF:

@@ -74,3 +74,31 @@ def test_inputs_that_move_together_are_named():
     assert why is not None and "imu_fx and imu_ay" in why and "0.99" in why, why
     with pytest.raises(ValueError, match="more than 2 averages"):
         miso_estimate(gxx[:, :, :], np.zeros((gxx.shape[0], 2)), np.ones(gxx.shape[0]), 2)
+
+
+def test_the_streaming_estimator_gives_the_same_numbers_and_reads_back():
+    from analysis.frf_base import Channel
+    from analysis.frf_io import load_frf
+    from analysis.miso import MisoWelchAccumulator
+
+    rng = np.random.default_rng(6)
+    x, y = _system(rng, 60 * N_SEG, mix=0.5, noise=0.2)
+    acc = MisoWelchAccumulator(FS_HZ, N_SEG / FS_HZ, window="hann", band_hz=(1.0, 100.0),
+                               inputs=(Channel("imu_fx", "m/s²"), Channel("imu_ay", "rad/s²")),
+                               output=Channel("theta_cd", "rad"))
+    for lo in range(0, x.shape[1], 777):  # blocks of any length
+        acc.add(x[0, lo:lo + 777], x[1, lo:lo + 777], y[lo:lo + 777])
+    frfs = acc.result()
+    gxx, gxy, gyy, n = _spectra(x, y)
+    f = np.fft.rfftfreq(N_SEG, 1 / FS_HZ)[1:-1]
+    band = (f >= 1.0 - 1e-9) & (f <= 100.0 + 1e-9)
+    # the segments' mean is removed in the accumulator: compare away from DC, where it is 0
+    est = miso_estimate(gxx[band], gxy[band], gyy[band], n)
+    for i, frf in enumerate(frfs):
+        np.testing.assert_allclose(frf.hv[5:], est.h[band.sum() - frf.hv.size + 5:, i],
+                                   rtol=1e-6)
+        again = load_frf(frf.to_json())
+        assert again.estimator == "mimo-welch" and again.input.name == frf.input.name
+        np.testing.assert_array_equal(again.hv, frf.hv)
+        np.testing.assert_array_equal(again.ci95_radius(), frf.ci95_radius())
+    assert acc.correlated() is None
