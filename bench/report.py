@@ -223,6 +223,19 @@ def _axis_curves(axis: str, frf, exact: np.ndarray | None) -> tuple[list[dict[st
     return curves, shown
 
 
+def _design_note(result) -> str:
+    """How a run in several axes shared the band among them, for people."""
+    if result.frf.estimator == "mimo-welch":
+        return ("Each axis had its own random drive on the whole band; the FRFs are the "
+                "multi-input estimate H = G_yx·G_xx⁻¹, each axis's own path with the other "
+                "inputs held at zero, and their coherence is each input's partial coherence "
+                "with the output.")
+    return (f"Each axis played its own multisine lines, every {_ORDINALS[len(result.axes)]} "
+            f"line of the set (the first axis, {html.escape(result.axes[0])}, with the set's "
+            "ends); each FRF is measured on its axis's lines and the others come from a cubic "
+            "spline of 1/H between them (open circles).")
+
+
 def write_axes_report(result, subject: dict[str, Any], path: Path,
                       exact: dict[str, np.ndarray] | None = None) -> Path:
     """Write the HTML report of a run in several axes: one Bode plot per axis (a noise floor
@@ -244,7 +257,7 @@ def write_axes_report(result, subject: dict[str, Any], path: Path,
                      f"{np.median(np.abs(np.degrees(np.angle(ratio)))):.2f}°")
         rows.append(f"<tr><td>{html.escape(axis)}</td><td>{html.escape(frf.input.name)}</td>"
                     f"<td>{frf.n_averages}</td><td>{resolved_share(frf):.0%}</td>"
-                    f"<td>{shown}</td><td>{int(np.sum(frf.interpolated))} of "
+                    f"<td>{shown}</td><td>{int(np.sum(getattr(frf, 'interpolated', 0)))} of "
                     f"{frf.freq_hz.size}</td><td>{error}</td></tr>")
     subj = ", ".join(f"{html.escape(str(k))}={html.escape(str(v))}" for k, v in subject.items())
     axes = ", ".join(result.axes)
@@ -256,10 +269,7 @@ def write_axes_report(result, subject: dict[str, Any], path: Path,
 <p>Subject: {subj}. Run {html.escape(result.run_id)}: {result.state}
 {html.escape(result.reason)}; stopped on {html.escape(result.stop_reason or "–")}; crest
 factors {html.escape(crests or "–")}.</p>
-<p class="note">Each axis played its own multisine lines, every {_ORDINALS[len(result.axes)]}
-line of the set (the first axis, {html.escape(result.axes[0])}, with the set's ends); each FRF is
-measured on its axis's lines and the others come from a cubic spline of 1/H between them
-(open circles). An axis whose 95 % circle leaves out zero on fewer than
+<p class="note">{_design_note(result)} An axis whose 95 % circle leaves out zero on fewer than
 {RESOLVED_SHARE_MIN:.0%} of its lines is shown as a noise floor, not as an FRF. The
 simulated pilot's torso moves only vertically (science.md §9): a cross-axis FRF measured on a
 real pilot is a finding about the pilot, not the model.</p>

@@ -14,6 +14,7 @@ from analysis.frf import FRF, WelchAccumulator, backward_difference_response
 from analysis.frf_base import Channel, within_precision
 from analysis.interleaved import InterleavedPeriodicAccumulator
 from analysis.mimo import MimoFRF, TwoInputPeriodicAccumulator
+from analysis.miso import MisoWelchAccumulator
 from analysis.multisine import crest_factor
 from analysis.periodic import PeriodicAccumulator, PeriodicFRF
 from drivers.clock import RigClock
@@ -113,8 +114,8 @@ class RunExcitation:
 
 class AcquiredFRFs:
     """The run's FRF estimator from the first acquired sample ``k0`` on: Welch for random
-    excitation, periodic for a multisine, two-input periodic (interleaved or alternating)
-    for the combined test."""
+    excitation (multi-input for several axes), periodic for a multisine, two-input periodic
+    (interleaved or alternating) for the combined test, interleaved for several axes."""
 
     def __init__(self, acc: WelchAccumulator | PeriodicAccumulator
                  | TwoInputPeriodicAccumulator | InterleavedPeriodicAccumulator,
@@ -139,6 +140,12 @@ class AcquiredFRFs:
     def result(self) -> list[FRF | PeriodicFRF | MimoFRF]:
         out = self.acc.result()
         return list(out) if isinstance(out, tuple) else [out]
+
+    def inputs_problem(self, max_coherence: float) -> str | None:
+        """Why the inputs cannot be separated (several axes driven at random whose inputs
+        move together past ``max_coherence``), or None."""
+        correlated = getattr(self.acc, "correlated", None)
+        return correlated(max_coherence) if correlated is not None else None
 
     def median_coherence(self) -> float | None:
         """Median coherence of the first FRF (estimated again only when an average is added)."""
@@ -173,6 +180,13 @@ def acquisition_for(d: TestDefinition, fs_hz: float, parts: list[ExcitedPart], k
             # the combined test's shaker and seat act on the lever together: each FRF is the
             # other input held at zero; the platform's axes move only on their own lines
             subtract=d.second is not None)
+        return AcquiredFRFs(acc, inputs, d.frf.output, k0, acq.record_s)
+    if len(d.parts) > 1 and d.design is None:  # several axes, random: independent drives
+        inputs = tuple(part.frf.input for part in d.parts)
+        acc = MisoWelchAccumulator(
+            fs_hz, acq.record_s, acq.overlap, acq.window, band_hz=d.excitation.band_hz,
+            inputs=tuple(_channel(name) for name in inputs), output=_channel(d.frf.output),
+            input_responses=[_input_response(name, fs_hz) for name in inputs])
         return AcquiredFRFs(acc, inputs, d.frf.output, k0, acq.record_s)
     if d.second is not None:
         acc = TwoInputPeriodicAccumulator(

@@ -11,6 +11,7 @@ from typing import Literal, NamedTuple
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from analysis.band import DEFAULT_BAND_HZ
+from analysis.miso import MAX_INPUT_COHERENCE
 from analysis.multisine import interleave, multisine_lines
 from analysis.pilot_model import PilotTask
 from analysis.validation import describe_invalid
@@ -114,6 +115,10 @@ class Acquisition(_Model):
         None, gt=0, le=90, description="… and its 95 % phase bound within ±degrees")
     min_averages: int = Field(
         6, ge=3, description="averages (periods) before precision may stop the acquisition")
+    max_input_coherence: float = Field(
+        MAX_INPUT_COHERENCE, gt=0, lt=1, description="several axes driven at random: the "
+        "median coherence between two inputs past which the run stops, the axes not "
+        "separable")
     max_discarded_periods: int = Field(
         3, ge=0, le=20, description="periodic: transient periods the estimate may discard "
         "before the acquisition stops anyway (bounds the run's length and exposure)")
@@ -231,7 +236,10 @@ class TestDefinition(_Model):
         interleaved for several axes."""
         if self.second is not None:
             return self.second.design
-        return "interleaved" if self.excitation.also else None
+        # several axes: multisines on interleaved lines; random drives, each on the whole
+        # band, independent (the multi-input estimator, analysis.miso)
+        return ("interleaved" if self.excitation.also and self.excitation.signal == "multisine"
+                else None)
 
     @property
     def needs_task(self) -> bool:
@@ -289,14 +297,10 @@ class TestDefinition(_Model):
                                  "that moves the seat alone")
             if len(set(self.axes)) != len(self.axes):
                 raise ValueError(f"excitation axes {', '.join(self.axes)}: each axis once")
-            if exc.signal != "multisine":
-                raise ValueError("several axes in one run excite with multisines, each on its "
-                                 "own lines: set excitation.signal to 'multisine' (random "
-                                 "excitation in several axes needs the multi-input estimator, "
-                                 "not built)")
-            problem = _interleave_problem(exc, self.acquisition.record_s, len(self.axes))
-            if problem:
-                raise ValueError(problem)
+            if exc.signal == "multisine":
+                problem = _interleave_problem(exc, self.acquisition.record_s, len(self.axes))
+                if problem:
+                    raise ValueError(problem)
         if self.second is not None:
             s = self.second
             if s.excitation.kind == self.excitation.kind:
@@ -403,8 +407,9 @@ class TestDefinition(_Model):
 
     def with_axes(self, axes: Sequence[str] | None) -> TestDefinition:
         """The same test moving the seat along every axis of ``axes`` at once (None keeps
-        it), each on its own interleaved multisine lines, the first with the set's ends
-        (:meth:`parts`); a multisine is implied."""
+        it): with a multisine (the default), each on its own interleaved lines, the first
+        with the set's ends; with random excitation, each with its own independent drive on
+        the whole band (:meth:`parts`, :attr:`design`)."""
         if axes is None:
             return self
         axes = tuple(axes)
@@ -412,7 +417,7 @@ class TestDefinition(_Model):
             return self.with_axis(axes[0] if axes else None)
         one = self.with_axis(axes[0])
         doc = one.model_dump()
-        doc["excitation"].update(also=axes[1:], signal="multisine")
+        doc["excitation"].update(also=axes[1:])
         try:
             return TestDefinition.model_validate(doc)
         except ValidationError as exc_:

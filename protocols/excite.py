@@ -217,6 +217,10 @@ def _acquire(ctx: RunContext, excitation: RunExcitation, blocks: list[Block],
                   * acquisition.averages_s})
     if acquisition.n_received > progress.estimated and acquisition.n_averages > 0:
         progress.estimated = acquisition.n_received
+        if acquisition.n_averages >= acq.min_averages:  # enough to judge the inputs apart
+            why = acquisition.inputs_problem(acq.max_input_coherence)
+            if why is not None:
+                raise Abort(why)
         estimates = acquisition.result()
         ctx.on_event({"type": "estimate", **estimate_summary(estimates[0])})
         stop = stop_reason(estimates, acq)

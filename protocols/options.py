@@ -52,10 +52,6 @@ EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
      "precision_deg needs precision_db"),
     (given(axis={"type": "string"}, axes={}),
      "axis and axes: give one (axes lists every axis the seat moves along)"),
-    (given(signal={"const": "random"}, axes={}),
-     "several axes in one run excite with multisines, each on its own lines: set signal to "
-     "'multisine' or leave it out (random excitation in several axes needs the multi-input "
-     "estimator, not built)"),
 )
 
 _DEFINITIONS = builtin_definitions()
@@ -156,8 +152,9 @@ class CampaignOptions(BaseModel):
 
     axes: AxisList | None = Field(None, description=(
         "several platform axes b2fol and bdft move the seat along at once, comma-separated "
-        "(heave,surge,pitch): each plays its own interleaved multisine lines (the first the "
-        "set's end lines) and has its own FRF; implies multisine"))
+        "(heave,surge,pitch), each with its own FRF: a multisine (the default) plays each "
+        "axis on its own interleaved lines, the first with the set's ends; signal = random "
+        "drives each independently and separates them by the multi-input estimator"))
 
     @model_serializer(mode="wrap")
     def _without_default_axis(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:

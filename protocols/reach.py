@@ -33,14 +33,14 @@ class OutsideWorkspace(ValueError):
 
 def peak_excursion(d: TestDefinition) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The most position (m or rad) and rate (m/s or rad/s) test ``d`` may ask of each axis
-    it moves (one value per axis of ``d.axes``). Several axes: each plays its own lines
-    (:func:`~analysis.multisine.interleave`), some below the band, each at the whole level,
-    so the bound is over that axis's lines."""
+    it moves (one value per axis of ``d.axes``). Several axes on a multisine: each plays its
+    own lines (:func:`~analysis.multisine.interleave`), some below the band, each at the
+    whole level, so the bound is over that axis's lines."""
     exc = d.excitation
     level = exc.level_rms * 10 ** (d.control.tolerance_db / 20)
-    if len(d.axes) == 1:
+    if len(d.axes) == 1 or exc.signal == "random":  # each axis on the whole band
         w = 2 * np.pi * np.linspace(exc.band_hz[0], exc.band_hz[1], 400)
-        ws = [w]
+        ws = [w] * len(d.axes)
     else:
         n = int(round(d.acquisition.record_s * 1000))  # the lines depend on record_s only
         lines, _ = multisine_lines(n, n / d.acquisition.record_s, exc.band_hz, exc.lines)

@@ -45,7 +45,7 @@ FrfName = Literal[tuple(dict.fromkeys(  # type: ignore[misc]
     + [f"{d.test.frf_name}_{axis}" for d in builtin_definitions().values()
        if d.moves_along is not None for axis in Axis.__args__]))]
 #: How an FRF was estimated (``analysis.frf_io.load_frf`` reads each).
-Estimator = Literal["welch", "periodic", "mimo-periodic", "mimo-interleaved"]
+Estimator = Literal["welch", "periodic", "mimo-periodic", "mimo-interleaved", "mimo-welch"]
 
 
 def _integral(value: object) -> object:

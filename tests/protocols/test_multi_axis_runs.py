@@ -1,6 +1,7 @@
-"""BDFT in several axes at once (science.md §9): each axis on its own interleaved lines, one
-FRF per axis against the model's exact FRF for that axis, the files that say so, and the
-refusals (random excitation, a campaign, a shaker test, a workspace the axes leave together)."""
+"""BDFT in several axes at once (science.md §9): with a multisine each axis on its own
+interleaved lines, at random each with its own drive and the multi-input estimator; one FRF
+per axis against the model's exact FRF for that axis, the files that say so, and the refusals
+(a campaign, a shaker test, inputs that move together, a workspace the axes leave together)."""
 
 from __future__ import annotations
 
@@ -78,7 +79,6 @@ def test_the_exposure_filed_is_under_the_bound_of_all_axes(run):
 
 
 @pytest.mark.parametrize("options, test, says", [
-    ({"axes": "heave,surge", "signal": "random"}, "bdft", "multi-input estimator"),
     ({"axes": "heave,surge"}, "fdft", "axes applies to the tests that move the seat alone"),
     ({"axes": "heave,surge", "axis": "surge"}, "bdft", "axis and axes: give one"),
     ({"axes": "heave,heave"}, "bdft", "each axis once"),
@@ -96,3 +96,46 @@ def test_axes_that_leave_the_workspace_together_are_refused_before_motion():
     with pytest.raises(OutsideWorkspace, match=r"surge position 0\.5\d+ m outside ±0\.24 m"):
         CampaignOptions(axes="heave,surge,pitch", lines="random-odd", record_s=20.0) \
             .definitions(["bdft"])
+
+
+def _random_run(tmp_path, axes: str, **acquisition):
+    s = open_session(sim="fast", seed=4)
+    try:
+        d = CampaignOptions(axes=axes, signal="random", averages=20).definitions(["bdft"])["bdft"]
+        d = d.with_acquisition(**acquisition)
+        result = TestRunner(s.rig, s.operator, tmp_path, seed=2).run(d, {"code": "S01"},
+                                                                   "t-random", task="relax")
+        return result, s.physics
+    finally:
+        s.close()
+
+
+def test_random_drives_in_two_axes_are_separated_by_the_multi_input_estimator(tmp_path):
+    """Heave and surge, each its own random drive on the whole band: H = G_yx·G_xx⁻¹ gives
+    each axis's FRF (their inputs are independent: the partial FRF is the axis's own)."""
+    result, physics = _random_run(tmp_path, "heave,surge")
+    assert result.state == "done", result.reason
+    for axis in ("heave", "surge"):
+        frf = result.frfs[f"h_bdft_{axis}"]
+        assert frf.estimator == "mimo-welch" and frf.n_averages == 20
+        truth = exact_axis_frf("bdft", axis, frf.freq_hz, physics)
+        ratio = frf.hv / truth
+        db, deg = np.abs(20 * np.log10(np.abs(ratio))), np.abs(np.degrees(np.angle(ratio)))
+        inside = np.mean(np.abs(frf.hv - truth) <= frf.ci95_radius())
+        print(f"\n{axis}: median {np.median(db):.3f} dB, {np.median(deg):.2f}°, "
+              f"{inside:.0%} inside the 95 % circle")
+        assert np.median(db) < 0.2 and np.median(deg) < 1.5 and inside > 0.85, axis
+        assert np.median(frf.coherence) > 0.9  # partial coherence: the other axis removed
+        doc = json.loads(result.frf_paths[f"h_bdft_{axis}"].read_text())
+        assert doc["estimator"] == "mimo-welch" and len(doc["multiple_coherence"]) == \
+            frf.freq_hz.size
+
+
+def test_random_axes_whose_inputs_move_together_stop_naming_the_pair(tmp_path):
+    """Pitch tilts gravity into the fore-aft specific force surge is measured by: the two
+    inputs are partly coherent; past the definition's bound the run stops, naming them."""
+    result, _ = _random_run(tmp_path, "surge,pitch", max_input_coherence=0.2)
+    assert result.state == "aborted"
+    assert "inputs imu_fx and imu_ay move together (median coherence 0." in result.reason, \
+        result.reason
+    assert result.frfs == {}

@@ -226,10 +226,10 @@ def test_a_run_in_several_axes_through_the_api_gives_one_frf_per_axis(live):
     pitch = op.get(f"/runs/{run['id']}/frf", params={"name": "h_bdft_pitch"}).json()
     assert pitch["input"]["name"] == "imu_ay" and pitch["input_axis"] == "pitch"
     assert pitch["run"]["axes"] == ["heave", "pitch"]
-    # the same axes with random excitation: refused, naming why
-    r = op.post("/runs", json={"test": "bdft", "subject_id": sid, "signal": "random",
-                               "axes": "heave,pitch", "task": "relax"})
-    assert r.status_code == 422 and "multi-input estimator" in r.text
+    # axes on a shaker test: refused, naming why
+    r = op.post("/runs", json={"test": "fdft", "subject_id": sid, "axes": "heave,pitch",
+                               "task": "relax"})
+    assert r.status_code == 422 and "axes applies to the tests that move the seat" in r.text
 
 
 def test_a_prediction_from_the_runs_of_a_campaign(live):
