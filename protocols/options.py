@@ -27,12 +27,13 @@ from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Fi
                       SerializerFunctionWrapHandler, TypeAdapter, ValidationError,
                       model_serializer, model_validator)
 
+from analysis.multisine import INTERLEAVED_MIN_LINES, multisine_lines
 from icd.defaults import FS_HZ
 from protocols.campaign import PROTOCOLS, campaign_excitation
 from protocols.definition import Axis, TestDefinition, builtin_definitions, load_definition
 from protocols.reach import OutsideWorkspace, workspace_problem
 
-__all__ = ["EXCLUDED", "EXCLUDED_FOR_TEST", "OPTION_NAMES", "CampaignOptions", "bounds",
+__all__ = ["EXCLUDED", "EXCLUDED_AXES", "EXCLUDED_FOR_TEST", "OPTION_NAMES", "CampaignOptions", "bounds",
            "given", "problem_for_test"]
 
 
@@ -58,6 +59,57 @@ _DEFINITIONS = builtin_definitions()
 _MULTISINE_ONLY = tuple(t for t, d in _DEFINITIONS.items() if d.second is not None)
 _SEAT_ONLY = tuple(t for t, d in _DEFINITIONS.items() if d.moves_along is not None)
 _HANDS_OFF = tuple(t for t, d in _DEFINITIONS.items() if not d.needs_task)
+_RECORD_GRID_S = tuple(2.0 + 0.25 * i for i in range(393))  # the record_s option's values
+
+
+@lru_cache(maxsize=None)
+def _most_axes(band_hz: tuple[float, float], lines: str) -> tuple[int, ...]:
+    """Per record length of :data:`_RECORD_GRID_S`, the most axes that can share a
+    multisine's lines there (:func:`~analysis.multisine.interleave`'s conditions: four lines
+    each, and room below the set for a line of each axis's pattern)."""
+    most = []
+    for record_s in _RECORD_GRID_S:
+        k = int(round(record_s * 1000))  # any n works: the lines depend on record_s only
+        ks, _ = multisine_lines(k, k / record_s, band_hz, lines)
+        by_count = ks.size // INTERLEAVED_MIN_LINES
+        by_room = (ks[0] - 1) // (ks[1] - ks[0]) + 1 if ks.size > 1 else 0
+        most.append(min(by_count, by_room))
+    return tuple(most)
+
+
+def _axes_cannot_share(tests: Iterable[str]) -> tuple[dict[str, Any], str]:
+    """One rule refusing ``axes`` where the multisine's lines are too few for that many axes
+    (a flat alternative per test, line set and number of axes: the API schema's generators
+    take one ``not`` of alternatives, not many ``not``), and what it says: the record length
+    each number of axes needs. An option left out, or null, is its default — a multisine
+    (``axes`` implies it), all lines, the definition's record length."""
+    cases, least = [], {}
+    for test in tests:
+        d = _DEFINITIONS[test]
+        for lines in ("all", "random-odd"):
+            most = _most_axes(d.excitation.band_hz, lines)
+            for n in range(2, 7):
+                bad = [r for r, m in zip(_RECORD_GRID_S, most) if m < n]
+                if not bad:
+                    continue
+                good = [r for r in _RECORD_GRID_S if r > max(bad)]
+                least[n, lines] = max(least.get((n, lines), 0.0), good[0] if good else 1e9)
+                default_bad = d.acquisition.record_s in bad
+                cases.append({"properties": {
+                    "test": {"const": test}, "axes": {"minItems": n, "maxItems": n},
+                    "record_s": {"enum": [*bad, None] if default_bad else bad},
+                    "lines": {"enum": ["all", None]} if lines == "all" else {"const": lines},
+                    "signal": {"enum": ["multisine", None]}},
+                    "required": ["test", "axes", *(() if default_bad else ("record_s",)),
+                                 *(() if lines == "all" else ("lines",))]})
+    needs = "; ".join(f"{n} axes {least[n, 'all']:g} s ({least[n, 'random-odd']:g} s on "
+                      "random-odd lines)" for n in range(2, 7) if (n, "all") in least)
+    return ({"anyOf": cases},
+            "too many axes for the multisine's lines at that record length (each axis needs "
+            f"lines on both sides of the set, some below the band): set record_s to at least "
+            f"{needs}")
+
+
 #: Options (and a task) a test cannot run: (schema with ``test``, why).
 EXCLUDED_FOR_TEST: tuple[tuple[dict[str, Any], str], ...] = (
     (given(signal={"const": "random"}, test={"enum": list(_MULTISINE_ONLY)}),
@@ -76,6 +128,7 @@ EXCLUDED_FOR_TEST: tuple[tuple[dict[str, Any], str], ...] = (
        f"{t}: excitation.match = 'peak' cannot run: {d.excitation.peak_refused}; use "
        "match = 'rms'")
       for t, d in _DEFINITIONS.items() if d.excitation.peak_refused),
+    EXCLUDED_AXES := _axes_cannot_share(_SEAT_ONLY),
 )
 
 
@@ -89,7 +142,8 @@ def _said(err: dict[str, Any], spell: Callable[[str], str]) -> str:
 
 def _first_match(rules: Iterable[tuple[dict[str, Any], str]], doc: dict[str, Any]
                  ) -> str | None:
-    doc = {k: v for k, v in doc.items() if v is not None}
+    # JSON's arrays (a tuple is none to a JSON Schema validator)
+    doc = {k: list(v) if isinstance(v, tuple) else v for k, v in doc.items() if v is not None}
     return next((why for schema, why in rules if Draft202012Validator(schema).is_valid(doc)),
                 None)
 

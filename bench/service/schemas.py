@@ -25,7 +25,8 @@ from bench.catalog.schema import STORABLE_TEXT
 from bench.catalog.search import IsoDate, RunFilter
 from analysis.subject import AgeYears, HeightM, MassKg, Sex
 from protocols.definition import ALL_TESTS, Axis, builtin_definitions
-from protocols.options import EXCLUDED, EXCLUDED_FOR_TEST, CampaignOptions, bounds, given
+from protocols.options import (EXCLUDED, EXCLUDED_AXES, EXCLUDED_FOR_TEST, CampaignOptions, bounds,
+                               given)
 
 __all__ = ["MAX_ID", "SSE_EVENT_SCHEMA", "Aborting", "AuditEntry", "ComplexLines", "Confirmed",
            "ConsentIn", "ConsentOut", "Created", "Decomposition", "error_responses", "ErrorItem",
@@ -129,11 +130,14 @@ class SubjectOut(_Out):
 #: Combinations that cannot run: the campaign options' own rules, a test's, and a study's
 #: filing (schema, why), published in the schema and checked by the model.
 _EXCLUDED: tuple[tuple[dict[str, Any], str], ...] = (
-    *EXCLUDED, *EXCLUDED_FOR_TEST,
+    *EXCLUDED, *(rule for rule in EXCLUDED_FOR_TEST if rule is not EXCLUDED_AXES),
     ({**given(study={"type": "string"}), "not": given(session={"type": "integer"})},
      "a run filed under a study names its session"),
     ({**given(session={"type": "integer"}), "not": given(study={"type": "string"})},
      "session needs study"),
+    # last: the generators the contract tests draw requests with canonicalise this schema
+    # only with the many alternatives of the axes' rule after the others
+    EXCLUDED_AXES,
 )
 
 
@@ -164,7 +168,7 @@ class RunIn(CampaignOptions):
 
     @model_validator(mode="after")
     def _runnable(self) -> RunIn:
-        doc = self.model_dump()
+        doc = self.model_dump(mode="json")  # JSON's arrays: what the rules are written for
         for schema, why in _EXCLUDED:
             if Draft202012Validator(schema).is_valid(doc):
                 raise ValueError(why)

@@ -6,6 +6,7 @@ per axis against the model's exact FRF for that axis, the files that say so, and
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from mcap.reader import make_reader
 from analysis.multisine import interleave, multisine_lines
 from bench.session import open_session
 from protocols.exposure import predicted_exposure
+from protocols.definition import load_definition
 from protocols.options import CampaignOptions
 from protocols.reach import OutsideWorkspace
 from protocols.runner import TestRunner
@@ -82,7 +84,7 @@ def test_the_exposure_filed_is_under_the_bound_of_all_axes(run):
     ({"axes": "heave,surge"}, "fdft", "axes applies to the tests that move the seat alone"),
     ({"axes": "heave,surge", "axis": "surge"}, "bdft", "axis and axes: give one"),
     ({"axes": "heave,heave"}, "bdft", "each axis once"),
-    ({"axes": "heave,surge,pitch", "record_s": 2.0}, "bdft", "3 axes on interleaved lines"),
+    ({"axes": "heave,surge,pitch", "record_s": 2.0}, "bdft", "3 axes 4.25 s"),
 ])
 def test_what_several_axes_cannot_do_is_refused(options, test, says):
     with pytest.raises(ValueError, match=says):
@@ -139,3 +141,28 @@ def test_random_axes_whose_inputs_move_together_stop_naming_the_pair(tmp_path):
     assert "inputs imu_fx and imu_ay move together (median coherence 0." in result.reason, \
         result.reason
     assert result.frfs == {}
+
+
+@pytest.mark.parametrize("axes, record_s, lines", [
+    ("heave,surge,pitch,roll,yaw,sway", None, "all"), ("heave,surge", 2.0, "all"),
+    ("heave,surge,pitch", None, "random-odd"), ("heave,surge,pitch,roll", 3.0, "all")])
+def test_too_many_axes_for_the_lines_are_refused_by_the_options_as_by_the_definition(
+        axes, record_s, lines):
+    """The options' rule (in the API's schema) and the definition's own check agree: axes
+    that cannot share the lines at that record length are refused, saying the record length
+    each number of axes needs; at that length the definition takes them, a step shorter not."""
+    options = {"axes": axes, "lines": lines, **({"record_s": record_s} if record_s else {})}
+    with pytest.raises(ValueError, match="too many axes for the multisine's lines") as refused:
+        CampaignOptions(**options).definitions(["bdft"])
+    n = len(axes.split(","))
+    found = re.search(rf"{n} axes ([\d.]+) s \(([\d.]+) s on random-odd lines\)",
+                      str(refused.value))
+    least = float(found.group(1 if lines == "all" else 2))
+
+    def moved(record_s: float):
+        return load_definition("bdft").with_acquisition(record_s=record_s).with_excitation(
+            signal="multisine", lines=lines).with_axes(axes.split(","))
+
+    assert moved(least).axes == tuple(axes.split(","))
+    with pytest.raises(ValueError, match=f"{n} axes on interleaved lines"):
+        moved(least - 0.25)
