@@ -13,6 +13,7 @@ import pytest
 from mcap.reader import make_reader
 
 from analysis.multisine import interleave, multisine_lines
+from icd.defaults import FS_HZ
 from bench.session import open_session
 from protocols.exposure import predicted_exposure
 from protocols.definition import load_definition
@@ -53,8 +54,8 @@ def test_each_axis_frf_is_that_axis_exact_frf(run):
 
 def test_each_axis_plays_every_third_line_and_its_frf_says_which(run):
     result, _ = run
-    n = 10 * 1024  # 10 s at the rig's 1024 Hz
-    lines, _ = multisine_lines(n, 1024.0, (0.5, 7.5), "all")
+    n = int(10 * FS_HZ)  # a 10 s period
+    lines, _ = multisine_lines(n, FS_HZ, (0.5, 7.5), "all")
     own = interleave(lines, 3)
     for i, axis in enumerate(AXES):
         doc = json.loads(result.frf_paths[f"h_bdft_{axis}"].read_text())
