@@ -412,10 +412,15 @@ class RunManager:
         }
 
     def latest_runs(self, subject_id: int) -> dict[str, RunRow]:
-        """The subject's latest done and valid run of each test whose FRF files are there."""
+        """The subject's latest done and valid run of each test whose FRF files are there,
+        of those a campaign could have run: the seat in heave alone (a run along another
+        axis, or several, measures another FRF and is never decomposed with them)."""
         out: dict[str, RunRow] = {}
         for row in self.catalog.runs(subject_id):
             if row.state != RunRowState.DONE or not row.valid:
+                continue
+            params = row.params or {}
+            if params.get("axes") or params.get("axis") not in (None, "heave"):
                 continue
             if all(p is not None and p.exists() for p in _frf_files(row).values()):
                 out[row.test] = row

@@ -158,6 +158,13 @@ def test_decomposition_and_report_after_four_tests(live):
     assert op.post(f"/runs/{other}/validity", json={"valid": False, "reason": "wrong task"}
                    ).status_code == 200
     assert op.get(f"/subjects/{sid}/decomposition").json()["h_adm"]["re"] == doc["h_adm"]["re"]
+    # later BDFTs along pitch and in two axes measure other FRFs: never taken for heave's
+    for axes in ({"axis": "pitch"}, {"axes": ["heave", "surge"], "signal": "multisine"}):
+        later = op.post("/runs", json={"test": "bdft", "subject_id": sid, **SHORT, **axes}
+                        ).json()["id"]
+        assert wait_state(op, later, {"done", "aborted", "failed"})["state"] == "done"
+        again = op.get(f"/subjects/{sid}/decomposition").json()
+        assert again["h_bdft_direct"] == doc["h_bdft_direct"], axes
 
 
 def test_the_service_runs_its_rig_in_a_process_and_ends_it_on_stop(tmp_path):
