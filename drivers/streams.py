@@ -63,7 +63,6 @@ CHANNELS: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 
 
-
 @dataclass(frozen=True)
 class Block:
     """Samples ``k0 … k0+n−1`` of every channel, in engineering units."""

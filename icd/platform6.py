@@ -90,14 +90,19 @@ def leg_speeds(pose: ArrayLike, rates: ArrayLike) -> NDArray[np.float64]:
 
 
 def pose_problem(t_s: ArrayLike, pose: ArrayLike, rates: ArrayLike,
-                 accel: ArrayLike | None = None) -> str | None:
+                 accel: ArrayLike | None = None, *, timed: bool = True) -> str | None:
     """The first sample of a profile that leaves the platform's workspace — the per-axis
     envelope (position, velocity; acceleration where ``accel`` is given: translations, and
     for the rotations the change of body rates between samples), a leg's stroke or its speed
-    — said as the platform says it (the axis or leg, the time and the value), or None."""
+    — said as the platform says it (the axis or leg, the time unless not ``timed``, and the
+    value), or None."""
     t, pose, rates = np.atleast_1d(np.asarray(t_s, dtype=float)), _as_poses(pose), \
         _as_poses(rates)
     checks: list[tuple[int, float, str]] = []  # (first bad sample, how far past, message)
+
+    def at(j: int) -> str:
+        return f" at {t[j]:.3f} s" if timed else ""
+
     for i, axis in enumerate(AXES):
         pos_max, vel_max, acc_max = ENVELOPE[axis]
         unit, scale = ("m", 1.0) if i < 3 else ("°", 180 / math.pi)
@@ -107,7 +112,7 @@ def pose_problem(t_s: ArrayLike, pose: ArrayLike, rates: ArrayLike,
             if bad.any():
                 j = int(np.argmax(bad))
                 checks.append((j, abs(values[j]) / limit - 1.0,
-                               f"{axis} {what} {values[j] * scale:.4f} {u} at {t[j]:.3f} s "
+                               f"{axis} {what} {values[j] * scale:.4f} {u}{at(j)} "
                                f"outside ±{limit * scale:g} {u}"))
         if accel is not None and i < 3:
             values = _as_poses(accel)[:, i]
@@ -123,7 +128,7 @@ def pose_problem(t_s: ArrayLike, pose: ArrayLike, rates: ArrayLike,
             u = "m/s²" if i < 3 else "°/s²"
             s = 1.0 if i < 3 else 180 / math.pi
             checks.append((j, abs(values[j]) / acc_max - 1.0,
-                           f"{axis} acceleration {values[j] * s:.4f} {u} at {t[j]:.3f} s "
+                           f"{axis} acceleration {values[j] * s:.4f} {u}{at(j)} "
                            f"outside ±{acc_max * s:g} {u}"))
     lengths, speeds = leg_lengths(pose), leg_speeds(pose, rates)
     for leg in range(6):
@@ -135,8 +140,8 @@ def pose_problem(t_s: ArrayLike, pose: ArrayLike, rates: ArrayLike,
                 j = int(np.argmax(bad))
                 side = f"> {hi:g}" if values[j] > hi else f"< {lo:g}"
                 past = (values[j] - hi if values[j] > hi else lo - values[j]) / (hi - lo)
-                checks.append((j, past, f"leg {leg + 1} {what} {values[j]:.4f} {u} {side} {u} "
-                                        f"at {t[j]:.3f} s"))
+                checks.append((j, past, f"leg {leg + 1} {what} {values[j]:.4f} {u} {side} {u}"
+                                        f"{at(j)}"))
     if not checks:
         return None
     # the earliest sample; of what fails there, what fails the most

@@ -13,7 +13,6 @@ check the host's supervisor and the platform run on every setpoint).
 from __future__ import annotations
 
 import itertools
-import re
 
 import numpy as np
 
@@ -61,10 +60,9 @@ def workspace_problem(d: TestDefinition) -> str | None:
     pose, rates = np.zeros((signs.shape[0], 6)), np.zeros((signs.shape[0], 6))
     pose[:, columns], rates[:, columns] = signs * position, signs * rate
     # far apart in time: no acceleration between them
-    problem = pose_problem(100.0 * np.arange(signs.shape[0]), pose, rates)
-    if problem is None:
+    what = pose_problem(100.0 * np.arange(signs.shape[0]), pose, rates, timed=False)
+    if what is None:
         return None
-    what = re.sub(r" at -?[\d.]+ s", "", problem)
     along = " + ".join(d.axes)
     return (f"{d.name} along {along} at {d.excitation.level_rms:g} rms may reach {what} "
             f"(its crest factor "

@@ -26,7 +26,6 @@ linearly, the angular acceleration is the rates' slope.
 from __future__ import annotations
 
 import math
-import re
 from bisect import bisect_left, bisect_right
 from collections import deque
 from dataclasses import dataclass
@@ -311,12 +310,12 @@ class PlatformSim:
             k_prev = last[0]
             prev_pose = np.array([last[1], last[2], self._sp[-1][1], *last[3:6]])
             prev_rates = np.array([last[6], last[7], self._sp[-1][2], *last[8:11]])
+        # as STATUSTEXT's 50 characters allow: what and the value, not the time
         problem = pose_problem([k_prev / self.fs_hz, k_at / self.fs_hz], [prev_pose, pose],
-                               [prev_rates, np.r_[rates[:3], d_euler]], [np.zeros(6), accel])
+                               [prev_rates, np.r_[rates[:3], d_euler]], [np.zeros(6), accel],
+                               timed=False)
         if problem:
-            # as STATUSTEXT's 50 characters allow: what and the value, not the time
-            self._park(k, PlatformState.FAULT, "refused: " + re.sub(r" at -?[\d.]+ s", "",
-                                                                     problem))
+            self._park(k, PlatformState.FAULT, "refused: " + problem)
             return
         slope = (d_euler - prev_rates[3:]) * self.fs_hz / (k_at - k_prev)
         self._sp.append((k_at, pose[2], rates[2], accel[2]))
