@@ -58,9 +58,9 @@ from protocols.definition import TestDefinition
 from protocols.excite import PLAY_DELAY_S, RAMP_DOWN_S
 
 __all__ = ["DailyExposure", "ExposureGuard", "ExposureLedger", "ExposureLimits",
-           "recorded_seat_motion",
-           "ExposurePastLimit", "JsonLinesLedger", "MULTISINE_CREST_FLOOR", "STOP_OVERSHOOT_S",
-           "check_exposure", "lab_day", "lab_timezone", "moves_seat", "predicted_exposure"]
+           "ExposurePastLimit", "JsonLinesLedger", "MULTISINE_CREST_FLOOR", "SEAT_AXES_CHANNELS",
+           "STOP_OVERSHOOT_S", "check_exposure", "lab_day", "lab_timezone", "moves_seat",
+           "predicted_exposure", "recorded_seat_motion", "seat_motion"]
 
 #: The lowest crest factor a multisine reaches here: at equal peak its rms is at most the
 #: random test's peak over this.
@@ -309,21 +309,34 @@ class ExposureGuard:
 
 
 
+#: The channels an exposure meter weighs, in its rows' order where the rig has the seat IMU:
+#: fore-aft and lateral specific force, then the seat accelerometer's vertical
+SEAT_AXES_CHANNELS = ("imu_fx", "imu_fy", "seat_accel")
+
+
+def seat_motion(data: dict[str, NDArray[np.float64]], three: bool) -> NDArray[np.float64]:
+    """A block's seat motion for the exposure meter: the vertical alone, or (``three``: the
+    rig has the seat IMU) the rows of :data:`SEAT_AXES_CHANNELS`."""
+    if not three:
+        return data["seat_accel"]
+    zero = np.zeros_like(data["seat_accel"])
+    return np.vstack([data.get(name, zero) for name in SEAT_AXES_CHANNELS])
+
+
 def recorded_seat_motion(path: str | Path) -> tuple[int, NDArray[np.float64]]:
     """What a recording kept of the seat's motion for its exposure: the first sample's index
-    and the seat accelerometer's samples, or — where the rig had the seat IMU — its fore-aft
-    and lateral specific force stacked before them (3 × samples, the runner's meter's layout),
-    on the samples every channel has. ``ValueError`` when it kept no seat acceleration."""
+    and the seat accelerometer's samples, or — where the rig had the seat IMU — the rows of
+    :data:`SEAT_AXES_CHANNELS` (as :func:`seat_motion`), on the samples every channel has.
+    ``ValueError`` when it kept no seat acceleration."""
     from protocols.recording import read_channel
 
     k0, vertical = read_channel(path, "seat_accel")
     try:
-        (kx, fx), (ky, fy) = read_channel(path, "imu_fx"), read_channel(path, "imu_fy")
+        channels = [read_channel(path, name) for name in SEAT_AXES_CHANNELS]
     except ValueError:  # a rig without node 8
         return k0, vertical
-    start = max(k0, kx, ky)
-    end = min(k0 + vertical.size, kx + fx.size, ky + fy.size)
+    start = max(k for k, _ in channels)
+    end = min(k + x.size for k, x in channels)
     if end <= start:
         return k0, vertical
-    return start, np.vstack([fx[start - kx:end - kx], fy[start - ky:end - ky],
-                             vertical[start - k0:end - k0]])
+    return start, np.vstack([x[start - k:end - k] for k, x in channels])

@@ -28,8 +28,6 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
-
 from analysis.exposure import ExposureMeter
 from analysis.pilot_model import PilotTask
 from drivers.rig import RigConnection
@@ -37,7 +35,7 @@ from protocols.aborts import Abort
 from protocols.acquisition import estimate_summary
 from protocols.definition import TestDefinition
 from protocols.engine import RunContext, RunEngine
-from protocols.exposure import ExposureGuard, ExposurePastLimit, moves_seat
+from protocols.exposure import ExposureGuard, ExposurePastLimit, moves_seat, seat_motion
 from protocols.operator import Operator
 from protocols.pilot_display import PilotDisplay
 from protocols.plan import plan_for
@@ -112,7 +110,7 @@ class TestRunner:
             rec = RunRecorder(self.out_dir / f"{run_id}.mcap", self.rig.config.fs_hz)
             result.recording = rec.path
             if meter is not None:
-                rec.block_taps.append(lambda k0, data: meter.add(k0, _seat_axes(data, three))
+                rec.block_taps.append(lambda k0, data: meter.add(k0, seat_motion(data, three))
                                       if "seat_accel" in data else None)
             checks = extra_checks
             if meter is not None and guard is not None:  # the measurement backs the bound
@@ -145,11 +143,3 @@ class TestRunner:
         finally:
             self.rig.lock.release()
 
-
-def _seat_axes(data: dict, three: bool):
-    """The seat's acceleration in a block: vertical (the seat accelerometer), with the seat
-    IMU's fore-aft and lateral specific force before it where the rig has one."""
-    if not three:
-        return data["seat_accel"]
-    zero = np.zeros_like(data["seat_accel"])
-    return np.vstack([data.get("imu_fx", zero), data.get("imu_fy", zero), data["seat_accel"]])

@@ -39,6 +39,7 @@ from icd.mavlink import (ATTITUDE_TYPE_MASK, CMD_CLEAR_FAULT, CMD_ENGAGE, HEAVE_
                          HEAVE_TYPE_MASK, PLATFORM_TRANSITIONS, SETPOINT_STALL_S, PlatformState,
                          euler_from_quaternion, k_from_ms, mavlink, ms_from_k, us_from_k)
 from icd.platform6 import pose_problem
+from sim_hw.model.cockpit import euler_rates
 
 __all__ = ["PlatformControllerParams", "PlatformSim", "PlatformState", "arrival_gaps_s"]
 
@@ -282,8 +283,6 @@ class PlatformSim:
     def _pose_setpoint(self, msg: mavlink.MAVLink_set_position_target_local_ned_message,
                        att: tuple[float, ...], k: int) -> None:
         """A setpoint of the six axes (module docstring): checked, then buffered."""
-        from sim_hw.model.cockpit import euler_rates
-
         if msg.type_mask != HEAVE_TYPE_MASK or msg.coordinate_frame != HEAVE_FRAME:
             self._park(k, PlatformState.FAULT, "setpoint refused: frame or type_mask")
             return

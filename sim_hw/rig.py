@@ -518,7 +518,7 @@ class SimRig:
         raw = np.vstack([seat[:, :2].T, motion.omega.T])
         filtered = imu.step(raw)
         for plant in (servo, imu):
-            if np.all(np.abs(plant.x) < _AT_REST) and ref is not None and not ref.any():
+            if np.all(np.abs(plant.x) < _AT_REST) and not ref.any():
                 plant.x[:] = 0.0
         return _OtherAxes(six[0], six[1][:, :3], motion.omega,
                           motion.acceleration(np.zeros(3)), extra, filtered)

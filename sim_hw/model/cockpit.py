@@ -21,7 +21,7 @@ from icd.platform6 import rotation
 from sim_hw.model.linear import ContinuousModel, PhysicalSetup
 
 __all__ = ["G_M_S2", "CockpitMotion", "antialias_model", "body_rates", "euler_rates",
-           "servo_model", "specific_force"]
+           "servo_model"]
 
 G_M_S2 = STANDARD_GRAVITY_M_S2
 
@@ -86,12 +86,6 @@ class CockpitMotion:
         f = self.acceleration(r_m) - self._gravity
         f[:, 2] += G_M_S2
         return f
-
-
-def specific_force(pose: NDArray, rate: NDArray, accel: NDArray, r_m: NDArray
-                   ) -> NDArray[np.float64]:
-    """Specific force at the platform point ``r_m`` for a motion (module docstring), (n, 3)."""
-    return CockpitMotion(pose, rate, accel).specific_force(r_m)
 
 
 def servo_model(bandwidth_hz: float, zeta: float, axes: int) -> ContinuousModel:
