@@ -7,8 +7,6 @@ from typing import Any
 
 import numpy as np
 
-from icd.platform6 import leg_lengths
-
 from drivers.rig import RigConnection
 from drivers.streams import CHANNELS, Block, Gap
 
@@ -45,11 +43,6 @@ def _read(rig: RigConnection, seconds: float) -> tuple[list[Block], list[Gap], i
     return inside, gaps, k_end - k_start
 
 
-def _finite(values: np.ndarray) -> list[float] | None:
-    """The values as a list, or None if any is unknown (a §6 platform sends no ATTITUDE)."""
-    return values.tolist() if np.all(np.isfinite(values)) else None
-
-
 def check_rig(rig: RigConnection, seconds: float, *, tare: bool = False) -> dict[str, Any]:
     """Read ``seconds`` of rig time and summarise every channel and node (JSON-ready).
 
@@ -80,8 +73,7 @@ def check_rig(rig: RigConnection, seconds: float, *, tare: bool = False) -> dict
               if s else None)
     p = rig.platform
     platform = ({"state": p.state, "armed": p.armed, "link_lost": p.link_lost(),
-                 "heave_m": p.heave[0], "pose": _finite(p.pose),
-                 "legs_m": _finite(leg_lengths(p.pose)[0]), "events": p.events[-5:]}
+                 "heave_m": p.heave[0], **p.pose_status(), "events": p.events[-5:]}
                 if p else None)
     shaker = rig.shaker.status()
     return {

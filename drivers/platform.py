@@ -30,7 +30,7 @@ from typing import Callable
 
 from icd import mavlink as mav_icd  # selects MAVLink 2 before pymavlink.mavutil loads
 from icd.frames import transition_problem  # noqa: E402
-from icd.platform6 import pose_problem  # noqa: E402
+from icd.platform6 import leg_lengths, pose_problem  # noqa: E402
 
 import numpy as np  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
@@ -420,6 +420,13 @@ class PlatformDriver:
             msg.afx, msg.afy, msg.afz = ax, ay, -az
             self.conn.mav.send(msg)
             msg.x = msg.y = msg.vx = msg.vy = msg.afx = msg.afy = 0.0  # as a heave-only one
+
+    def pose_status(self) -> dict[str, list[float] | None]:
+        """The measured pose and the six legs' lengths (m) it gives, for people; both None
+        until every axis was reported (a §6 platform sends no ATTITUDE)."""
+        known = bool(np.all(np.isfinite(self.pose)))
+        return {"pose": self.pose.tolist() if known else None,
+                "legs_m": leg_lengths(self.pose)[0].tolist() if known else None}
 
     def link_lost(self) -> bool:
         """No platform HEARTBEAT for ``platform_link_lost_s`` of rig time."""

@@ -26,7 +26,7 @@ from bench.catalog import Catalog, RunRow, RunRowState, SubjectRow
 from bench.service.config import ServiceConfig
 from bench.session import Session, open_session
 from drivers.config import load_lever
-from icd.platform6 import LEG_MAX_M, LEG_MIN_M, leg_lengths
+from icd.platform6 import LEG_MAX_M, LEG_MIN_M
 from protocols.campaign import (
     PROTOCOLS,
     CampaignResult,
@@ -540,8 +540,5 @@ def _frf_file(row: RunRow, name: str | None = None) -> Path | None:
 
 def _platform_status(p) -> dict[str, Any]:
     """The platform's state, pose and legs for the rig status (none where unknown)."""
-    pose = p.pose if p is not None else np.full(6, np.nan)
-    known = bool(np.all(np.isfinite(pose)))
-    return {"state": p.state if p else None, "pose": pose.tolist() if known else None,
-            "legs_m": leg_lengths(pose)[0].tolist() if known else None,
-            "stroke_m": (LEG_MIN_M, LEG_MAX_M)}
+    known = p.pose_status() if p is not None else {"pose": None, "legs_m": None}
+    return {"state": p.state if p else None, **known, "stroke_m": (LEG_MIN_M, LEG_MAX_M)}
