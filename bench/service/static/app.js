@@ -34,7 +34,10 @@
     makePlot("bode-gain", {
       title: "gain", scales: { x: { time: false }, y: { distr: 3 } }, series: gs,
       bands: [{ series: [3, 2], fill: "rgba(31,119,180,0.15)" }],
-      axes: [{ label: "frequency (Hz)" }, { label: "gain (" + (window.BENCH.unit || "out/in") + ")" }],
+      // uPlot's default labels round a log axis's ticks under 0.001 to "0"
+      axes: [{ label: "frequency (Hz)" }, { label: "gain (" + (window.BENCH.unit || "out/in") + ")",
+        values: (u, ticks) => ticks.map((v) => (v === null ? "" : Math.abs(v) >= 0.001
+          ? String(Number(v.toPrecision(2))) : v.toExponential(0))) }],
     }, g);
     const pl = phase.map((p, i) => (p === null ? null : p - phaseHw[i]));
     const ph = phase.map((p, i) => (p === null ? null : p + phaseHw[i]));
